@@ -38,7 +38,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     from avis.diagnosis import diagnose as diagnose_module
-    from avis.diagnosis.hidden_effect import HiddenEffectOptions, hidden_effect_campaign
+    from avis.harness.hidden_effect import HiddenEffectOptions, hidden_effect_campaign
 
     campaign = hidden_effect_campaign(args.effect, args.seed, HiddenEffectOptions(repeat_levels_v=()))
     times, result = [], None

@@ -3,7 +3,7 @@
 
 Phases, each timed by wall clock (``time.perf_counter``) around one Python API call:
 
-* *measure*: :func:`avis.harness.identification_tests.measure_campaign` on the reference
+* *measure*: :func:`avis.harness.measure.measure_campaign` on the reference
   plant FMU, the twelve tests of Table 1 with the default ``MeasureOptions()`` (what
   ``avis measure`` runs: 2 s settling + 64 s record per test at a 1 ms step, H1 by Welch
   averaging of 8 s segments, no noise). The FMU is built beforehand (not timed).
@@ -103,7 +103,7 @@ def worst_error(result, true: dict[str, float]) -> tuple[str, float]:
 
 def run_benchmark(repeat: int, log: Callable[[str], None]) -> list[Phase]:
     from avis.build_scripts.build_plant import build_plant_fmu
-    from avis.harness.identification_tests import MeasureOptions, measure_campaign
+    from avis.harness.measure import MeasureOptions, measure_campaign
     from avis.identification.fit import identify
     from avis.identification.table1 import IDENTIFIED_PARAMETERS
     from avis.physics import reference_table

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Mapping, Sequence
 from xml.dom.minidom import parseString
 from xml.etree import ElementTree as ET
+from avis.errors import ModelDescriptionError, UnitError
 
 __all__ = ["ModelDescriptionError", "UnitError", "parse_unit", "finalize_model_description",
            "read_model_description_xml"]
@@ -39,19 +40,6 @@ _TOKEN = re.compile(r"^([A-Za-z]+)(?:\^?(-?\d+))?$")
 _ORDER = ("ModelExchange", "CoSimulation", "UnitDefinitions", "TypeDefinitions",
           "LogCategories", "DefaultExperiment", "VendorAnnotations", "ModelVariables",
           "ModelStructure")
-
-
-class UnitError(ValueError):
-    """A unit string that :func:`parse_unit` cannot read."""
-
-
-class ModelDescriptionError(ValueError):
-    """The finished model description fails validation; ``problems`` lists why."""
-
-    def __init__(self, fmu_path: str | Path, problems: Sequence[str]):
-        self.problems = list(problems)
-        super().__init__(f"{fmu_path}: {len(self.problems)} problem(s) in {MODEL_DESCRIPTION}:\n"
-                         + "\n".join(f"  - {p}" for p in self.problems))
 
 
 def parse_unit(unit: str) -> tuple[str, dict[str, int]]:

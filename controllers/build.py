@@ -41,6 +41,7 @@ import numpy as np
 
 from . import laws
 from .contract import CONTROLLER_INPUTS, CONTROLLER_OUTPUTS
+from avis.errors import ControllerBuildError, ControllerDimensionError, ControllerFileError
 
 __all__ = ["ControllerBuildError", "ControllerFileError", "ControllerDimensionError",
            "ControllerSpec", "controller_spec", "system_matrices", "load_matrices",
@@ -54,18 +55,6 @@ _LAWS_LINE = re.compile(r'^LAWS_MODULE = "avis\.controllers\.laws".*$', re.MULTI
 _CLASS_LINE = re.compile(r"^class ControllerSlave\(Fmi2Slave\):$", re.MULTILINE)
 _DEFAULT_LABEL = re.compile(r"^[uy]\[\d+\]$")
 _IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-
-
-class ControllerBuildError(ValueError):
-    """A controller FMU cannot be built from what was given."""
-
-
-class ControllerFileError(ControllerBuildError):
-    """A matrix file (.npz, .mat) that is unreadable or lacks a well-shaped field."""
-
-
-class ControllerDimensionError(ControllerBuildError):
-    """A controller whose inputs or outputs do not match the contract."""
 
 
 @dataclass

@@ -53,6 +53,7 @@ import control as ct
 import numpy as np
 
 from avis.physics import COORDINATES, Response, TableModel
+from avis.errors import DesignError
 
 __all__ = [
     "ControllerDesign", "PassiveDesign", "SisoDesign", "MimoDesign",
@@ -64,10 +65,6 @@ __all__ = [
 
 MEASUREMENT_POINTS = ("M1", "M2", "M3")
 AXES = ("x", "y", "z")
-
-
-class DesignError(ValueError):
-    """A controller design cannot be made or does not fit the model."""
 
 
 # ----------------------------------------------------------------------------- designs

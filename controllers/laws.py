@@ -50,8 +50,11 @@ KINDS = ("passive", "siso", "mimo", "lti")
 Matrices = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
-class LawError(ValueError):
-    """Parameter values or matrices that do not make a controller law."""
+try:  # inside avis: the project's error base
+    from avis.errors import LawError
+except ImportError:  # embedded in a controller FMU, where avis is not installed
+    class LawError(ValueError):
+        """Parameter values or matrices that do not make a controller law."""
 
 
 def _matrix(value, name: str, shape: tuple[int | None, int | None] | None = None) -> np.ndarray:

@@ -33,6 +33,7 @@ import numpy as np
 from scipy import fft as scipy_fft, interpolate, signal
 
 from avis.physics.rigid_body import COORDINATES, COORDINATE_UNITS
+from avis.errors import DisturbanceError
 
 __all__ = [
     "DisturbanceError",
@@ -77,17 +78,6 @@ VC_CURVES: dict[str, float] = {
 VC_FIRST_BAND_HZ, VC_LAST_BAND_HZ = 1.0, 80.0
 # Bandwidth of a third-octave band relative to its centre frequency.
 _THIRD_OCTAVE_RELATIVE_BANDWIDTH = 2.0 ** (1 / 6) - 2.0 ** (-1 / 6)
-
-
-class DisturbanceError(ValueError):
-    """Bad input to a disturbance generator; ``problems`` lists every problem found."""
-
-    def __init__(self, problems: str | Sequence[str]):
-        self.problems = [problems] if isinstance(problems, str) else list(problems)
-        shown = self.problems[:20]
-        more = len(self.problems) - len(shown)
-        text = "; ".join(shown) if len(shown) == 1 else "\n  " + "\n  ".join(shown)
-        super().__init__(text + (f"\n  ... and {more} more" if more > 0 else ""))
 
 
 # ----------------------------------------------------------------------------- result

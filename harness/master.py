@@ -38,6 +38,7 @@ import numpy as np
 
 from .results import RunResult, sha256_of_file
 from .system import CheckedSystem, System, split_name, unit_of
+from avis.errors import CosimulationError, DivergenceError, FmuStatusError
 
 __all__ = [
     "CosimulationError",
@@ -71,34 +72,6 @@ class DivergenceRule:
     limit: float = 1e10
     limits: Mapping[str, float] = field(default_factory=dict)
     enabled: bool = True
-
-
-class CosimulationError(RuntimeError):
-    """A run stopped early; ``result`` keeps everything recorded until then."""
-
-    def __init__(self, message: str, result: RunResult, time: float, component: str | None):
-        super().__init__(message)
-        self.result = result
-        self.time = time
-        self.component = component
-
-
-class DivergenceError(CosimulationError):
-    """A monitored value was non-finite or beyond its limit (see :class:`DivergenceRule`)."""
-
-    def __init__(self, message, result, time, component, variable: str, value: float):
-        super().__init__(message, result, time, component)
-        self.variable = variable
-        self.value = value
-
-
-class FmuStatusError(CosimulationError):
-    """An FMU returned fmi2Discard, fmi2Error or fmi2Fatal (or raised through FMPy)."""
-
-    def __init__(self, message, result, time, component, function: str, status: int):
-        super().__init__(message, result, time, component)
-        self.function = function
-        self.status = status
 
 
 @dataclass

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any, Union
 
 import numpy as np
+from avis.errors import SystemCheckError
 
 __all__ = [
     "CheckedSystem",
@@ -120,15 +121,6 @@ class Problem:
         if self.sourceline:
             where.append(f"modelDescription.xml line {self.sourceline}")
         return self.message + (f" [{', '.join(where)}]" if where else "")
-
-
-class SystemCheckError(ValueError):
-    """Every problem found in a system before the first step, in one exception."""
-
-    def __init__(self, problems: Sequence[Problem]):
-        self.problems = list(problems)
-        lines = "\n".join(f"  - {p}" for p in self.problems)
-        super().__init__(f"{len(self.problems)} problem(s) in the co-simulation system:\n{lines}")
 
 
 @dataclass(frozen=True)

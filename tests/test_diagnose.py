@@ -140,12 +140,12 @@ def test_random_drive_linearisation_of_friction_is_its_fixed_point():
 
 
 def test_cli_add_writes_report_table_and_fmu(tmp_path):
-    from avis.diagnosis.cli_diagnose import diagnose_main
+    from avis.cli import main as avis_main
     from avis.identification.campaign_io import save_campaign
 
     folder = save_campaign(analytic_campaign([("time_delay", {"tau": 1e-3})]), tmp_path / "campaign")
     out = tmp_path / "out"
-    assert diagnose_main([str(folder), "--add", "time_delay", "--out", str(out), "--json"]) == 0
+    assert avis_main(["diagnose", str(folder), "--add", "time_delay", "--out", str(out), "--json"]) == 0
     html = (out / "diagnose.html").read_text()
     assert "data:image/png;base64" in html and "Error history" in html
     assert (out / "IsolationTable_with_effects.fmu").is_file()
@@ -175,7 +175,7 @@ class PointMass(Effect):
 def test_a_user_effect_loaded_by_path_is_a_candidate_and_found(tmp_path, capsys):
     """The user's own effect (a file of theirs, loaded by path) is ranked with the
     catalog; an added mass is no catalog effect, so only it explains the data."""
-    from avis.diagnosis.cli_diagnose import diagnose_main
+    from avis.cli import main as avis_main
     from avis.identification.campaign_io import save_campaign
     from avis.physics.effects import load_effect
 
@@ -184,7 +184,7 @@ def test_a_user_effect_loaded_by_path_is_a_candidate_and_found(tmp_path, capsys)
     effect = load_effect(f"{path}:PointMass")
     campaign = analytic_campaign([(effect, {"m_p": 0.8})], seed=5)
     folder = save_campaign(campaign, tmp_path / "campaign")
-    assert diagnose_main([str(folder), "--effect", f"{path}:PointMass", "--json",
+    assert avis_main(["diagnose", str(folder), "--effect", f"{path}:PointMass", "--json",
                           "--out", str(tmp_path / "out")]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["verdict"]["kind"] == "missing_effect"

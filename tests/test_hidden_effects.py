@@ -2,7 +2,7 @@
 effect, no effect, and ground noise only.
 
 Each case builds the plant FMU with the hidden effect at a magnitude drawn from its
-realistic range (avis.diagnosis.hidden_effect.REALISTIC_RANGES), measures the twelve
+realistic range (avis.harness.hidden_effect.REALISTIC_RANGES), measures the twelve
 Table 1 tests at 1 V plus tests 1, 8 and 12 at 0.3 V (24 s records, 8 s segments,
 accelerometer noise), and diagnoses with the full catalog. The seed is 1 unless the
 environment variable AVIS_HIDDEN_SEED names another. The cases run once, in two
@@ -28,8 +28,8 @@ CASES = [(e, SEED) for e in EFFECTS] + [(None, SEED), ("ground", SEED)]
 
 
 def _run(case):
-    from avis.diagnosis.hidden_effect import HiddenEffectOptions, run_case
-    from avis.harness.identification_tests import GroundNoise
+    from avis.harness.hidden_effect import HiddenEffectOptions, run_case
+    from avis.harness.measure import GroundNoise
 
     effect, seed = case
     if effect == "ground":

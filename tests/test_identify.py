@@ -9,7 +9,6 @@ H1 random errors of known standard deviation where noise is wanted.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 
@@ -215,15 +214,13 @@ def test_figures_written_with_the_plotted_data(noisy_joint, noisy_campaign, tmp_
 
 def test_cli_hook_writes_table_and_prints_json(noisy_campaign, tmp_path, capsys):
     from avis.identification.campaign_io import save_campaign
-    from avis.identification.cli_identify import add_identify_arguments, run_identify
+    from avis.cli import main as avis_main
 
     folder = tmp_path / "campaign"
     save_campaign(noisy_campaign, folder)
-    parser = argparse.ArgumentParser()
-    add_identify_arguments(parser)
     out = tmp_path / "out"
-    rc = run_identify(parser.parse_args([str(folder), "--out", str(out), "--json", "--starts", "1",
-                                         "--figures", "5"]))
+    rc = avis_main(["identify", str(folder), "--out", str(out), "--json", "--starts", "1",
+                    "--figures", "5"])
     assert rc == 0
     data = json.loads(capsys.readouterr().out)
     values = {p["name"]: p["value"] for p in data["parameters"]}

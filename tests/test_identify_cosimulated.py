@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from avis.harness.identification_tests import GroundNoise, MeasureOptions, measure_campaign
+from avis.harness.measure import GroundNoise, MeasureOptions, measure_campaign
 from avis.identification.campaign_io import load_campaign, save_campaign
 from avis.identification.fit import identify
 from avis.identification.table1 import IDENTIFIED_PARAMETERS

@@ -28,8 +28,9 @@ import pytest
 from scipy import signal
 from scipy.linalg import expm
 
-from avis.harness.identification_tests import (GroundNoise, MeasureError, MeasureOptions,
-                                               measure_campaign, measure_main)
+from avis.cli import main as avis_main
+from avis.errors import MeasureError
+from avis.harness.measure import GroundNoise, MeasureOptions, measure_campaign
 from avis.identification.campaign_io import load_campaign, save_campaign
 from avis.identification.table1 import TABLE1_TESTS, DriveTest
 from avis.physics import Response, TableModel, reference_table
@@ -176,7 +177,7 @@ def test_unmeasurable_tests_are_named(plant_fmu):
 
 def test_cli_writes_a_uff_campaign(plant_fmu, tmp_path, capsys):
     out = tmp_path / "cli"
-    code = measure_main(["--fmu", str(plant_fmu), "--tests", "1,12", "--duration", "8",
+    code = avis_main(["measure", "--fmu", str(plant_fmu), "--tests", "1,12", "--duration", "8",
                          "--segment", "4", "--uff", "--ground-noise", "5e-5", str(out)])
     assert code == 0
     assert "test 12 (2/2)" in capsys.readouterr().err
@@ -184,4 +185,4 @@ def test_cli_writes_a_uff_campaign(plant_fmu, tmp_path, capsys):
     assert [t.id for t in campaign.tests] == ["1", "12"]
     assert (out / "test_1.uff").is_file()
     assert campaign.extra["measurement"]["ground_noise"]["rms_m"] == 5e-5
-    assert measure_main(["--fmu", str(plant_fmu), "--tests", "13", str(out)]) == 2
+    assert avis_main(["measure", "--fmu", str(plant_fmu), "--tests", "13", str(out)]) == 2

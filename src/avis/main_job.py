@@ -38,7 +38,7 @@ def _db(x: np.ndarray) -> np.ndarray:
 def _identification(plant_fmu: Path, out: Path, quick: bool) -> dict:
     """Measure the Table 1 campaign by co-simulation (ground and sensor noise, as on a
     real floor), fit the paper's unknowns from starts 30 % off, write Table 1 and Figs 4-7."""
-    from avis.harness.identification_tests import GroundNoise, MeasureOptions, measure_campaign
+    from avis.harness.measure import GroundNoise, MeasureOptions, measure_campaign
     from avis.identification.campaign_io import save_campaign
     from avis.identification.figures import write_figures
     from avis.identification.fit import identify
@@ -72,9 +72,9 @@ def _identification(plant_fmu: Path, out: Path, quick: bool) -> dict:
 def _hidden_effect_demo(out: Path, effect: str = "reaction_mass", seed: int = 1) -> dict:
     """Measure a campaign on a plant FMU built with a hidden effect (magnitude drawn from
     its realistic range), then compare, diagnose, add the effect found, rebuild the FMU."""
-    from avis.diagnosis.cli_diagnose import write_diagnosis_report
+    from avis.diagnosis.report import write_diagnosis_report
     from avis.diagnosis.diagnose import diagnose
-    from avis.diagnosis.hidden_effect import HiddenEffectOptions, hidden_effect_campaign
+    from avis.harness.hidden_effect import HiddenEffectOptions, hidden_effect_campaign
     from avis.diagnosis.refit import add_effects
     from avis.identification.campaign_io import save_campaign
 

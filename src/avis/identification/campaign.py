@@ -13,22 +13,11 @@ from typing import Any, Literal, Mapping
 import numpy as np
 
 from ..physics import Response, TableDescription
+from ..errors import CampaignError
 
 __all__ = ["CampaignError", "FrfTest", "Campaign"]
 
 Quantity = Literal["displacement", "velocity", "acceleration"]
-
-
-class CampaignError(ValueError):
-    """A malformed campaign. ``problems`` lists ``(where, message)``; ``where`` names the
-    file and field or line."""
-
-    def __init__(self, problems, source: str = "<campaign>"):
-        self.problems = list(problems)
-        self.source = source
-        lines = [f"{source}: {len(self.problems)} problem(s) in the campaign:"]
-        lines += [f"  - {where}: {msg}" for where, msg in self.problems]
-        super().__init__("\n".join(lines))
 
 
 @dataclass(frozen=True)

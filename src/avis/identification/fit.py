@@ -36,6 +36,7 @@ from .campaign import Campaign, FrfTest
 from .residuals import (MeasurementWeights, ModelFactory, ResidualFunction,
                         residual_function, table_model_factory)
 from .table1 import IDENTIFIED_PARAMETERS, PAPER_VALUES, TABLE1_GROUPS, TABLE1_TESTS, DriveTest
+from ..errors import IdentificationError
 
 __all__ = [
     "IdentificationError", "IdentifiabilityCriteria", "IdentifiabilityWarning", "TestFit",
@@ -46,10 +47,6 @@ __all__ = [
 BOUND_FACTOR = 10.0
 #: Spread (in ln p) of the perturbed starts of a multi-start fit.
 START_SPREAD = 0.3
-
-
-class IdentificationError(ValueError):
-    """The identification cannot be set up (unknown parameter, no test for a group...)."""
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+from .errors import TableError
 
 __all__ = [
     "TableError",
@@ -69,17 +70,6 @@ PARAMETER_DESCRIPTIONS: dict[str, str] = {
     "d5": "damping of phi_y",
     "d6": "damping of phi_z",
 }
-
-
-class TableError(ValueError):
-    """A table description is invalid. ``problems`` lists ``(field, message)``."""
-
-    def __init__(self, problems: Sequence[tuple[str, str]], source: str = "<table>"):
-        self.problems = list(problems)
-        self.source = source
-        lines = [f"{source}: {len(self.problems)} problem(s) in the table description:"]
-        lines += [f"  - {fld}: {msg}" for fld, msg in self.problems]
-        super().__init__("\n".join(lines))
 
 
 # --------------------------------------------------------------------------- expressions

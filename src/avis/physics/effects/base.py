@@ -23,6 +23,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, Mapping
+from ..errors import EffectError
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..table import TableDescription
@@ -30,17 +31,6 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["EffectError", "ParameterSpec", "OptionSpec", "Effect", "Stage", "register_effect",
            "get_effect", "available_effects", "load_effect", "resolve_effect"]
-
-
-class EffectError(ValueError):
-    """An effect or its values are invalid. ``problems`` lists ``(field, message)``."""
-
-    def __init__(self, problems, source: str = "<effect>"):
-        self.problems = list(problems)
-        self.source = source
-        lines = [f"{source}: {len(self.problems)} problem(s):"]
-        lines += [f"  - {fld}: {msg}" for fld, msg in self.problems]
-        super().__init__("\n".join(lines))
 
 
 class Stage:

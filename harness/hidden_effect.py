@@ -1,15 +1,15 @@
-""""Measured" campaigns with a hidden effect: ground truth for :mod:`.diagnose`.
+""""Measured" campaigns with a hidden effect: ground truth for :mod:`avis.diagnosis.diagnose`.
 
 A truth model is the reference table plus one catalog effect at a random magnitude
 drawn from a realistic range (:data:`REALISTIC_RANGES`). The plant FMU is built from a
 temporary table file carrying that ``[[effect]]`` entry and the Table 1 tests are
-measured on it by co-simulation (:func:`avis.harness.identification_tests.measure_campaign`):
+measured on it by co-simulation (:func:`avis.harness.measure.measure_campaign`):
 band-limited random drive over 0.5-100 Hz, accelerometer noise, optional ground
 motion, H1 by Welch averaging. A few tests are repeated at a lower drive level so that
 amplitude-dependent effects (friction) can be told from linear ones.
 
 The truth is recorded in ``campaign.extra["truth"]`` (effect id, values, options,
-range) for the tests to score a diagnosis; :func:`.diagnose.diagnose` never reads it.
+range) for the tests to score a diagnosis; :func:`avis.diagnosis.diagnose` never reads it.
 
 Ranges: magnitudes an engineer would meet on a table like the paper's (19.3 kg plate,
 suspension modes 3-40 Hz), chosen so that each effect is visible in 0.5-100 Hz:
@@ -126,7 +126,7 @@ class HiddenEffectOptions:
     ``level_v`` is the drive rms of the twelve Table 1 tests; ``repeated`` lists the
     tests measured again at each of ``repeat_levels_v`` (ids ``"8@0.3V"``), so that
     amplitude-dependent effects show. ``sensor_noise`` is white accelerometer noise
-    (m/s^2 rms); ``ground_noise`` a :class:`~avis.harness.identification_tests.GroundNoise`
+    (m/s^2 rms); ``ground_noise`` a :class:`~avis.harness.measure.GroundNoise`
     or None.
     """
 
@@ -144,7 +144,7 @@ class HiddenEffectOptions:
 
 def repeated_tests(ids: Sequence[str], level_v: float):
     """Table 1 tests ``ids`` renamed ``"<id>@<level>V"`` (drive, point, axis unchanged)."""
-    from ..identification.table1 import TABLE1_TESTS
+    from avis.identification.table1 import TABLE1_TESTS
 
     known = {t.id: t for t in TABLE1_TESTS}
     return tuple(replace(known[i], id=f"{i}@{level_v:g}V") for i in ids)
@@ -179,12 +179,12 @@ def hidden_effect_campaign(effect: str | None, seed: int,
     ``extra["truth"]``.
     """
     from avis.build_scripts.build_plant import build_plant_fmu
-    from avis.harness.identification_tests import MeasureOptions, measure_campaign
+    from avis.harness.measure import MeasureOptions, measure_campaign
 
-    from ..identification.campaign import Campaign
-    from ..identification.table1 import TABLE1_TESTS
-    from ..physics import reference_table, save_table
-    from ..physics.effects import effects_to_table
+    from avis.identification.campaign import Campaign
+    from avis.identification.table1 import TABLE1_TESTS
+    from avis.physics import reference_table, save_table
+    from avis.physics.effects import effects_to_table
 
     truth = dict(truth) if truth is not None else draw_truth(effect, seed)
     base = reference_table() if table is None else table
@@ -224,8 +224,8 @@ def hidden_effect_campaign(effect: str | None, seed: int,
 
 def truth_model(campaign):
     """The model the campaign was measured on (for scoring only: the noise floor)."""
-    from ..physics.effects import ExtendedModel
-    from .effect_fit import FrfModel
+    from avis.physics.effects import ExtendedModel
+    from avis.diagnosis.effect_fit import FrfModel
 
     truth = campaign.extra["truth"]
     entries = [] if truth["effect"] is None else [
@@ -242,9 +242,9 @@ def run_case(effect: str | None, seed: int, options: HiddenEffectOptions = Hidde
     with the hidden effect added."""
     import time
 
-    from .diagnose import diagnose
-    from .effect_fit import CampaignData
-    from .refit import add_effects
+    from avis.diagnosis.diagnose import diagnose
+    from avis.diagnosis.effect_fit import CampaignData
+    from avis.diagnosis.refit import add_effects
 
     t0 = time.perf_counter()
     campaign = hidden_effect_campaign(effect, seed, options)

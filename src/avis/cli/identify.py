@@ -1,13 +1,4 @@
-"""``avis identify CAMPAIGN``: the command-line hook over :func:`.fit.identify`.
-
-The lead's ``avis.cli`` registers it with::
-
-    p = sub.add_parser("identify", help="identify table parameters from a campaign")
-    add_identify_arguments(p)
-    p.set_defaults(func=run_identify)
-
-Heavy imports happen inside :func:`run_identify` so ``avis --help`` stays fast.
-"""
+"""``avis identify CAMPAIGN``: fit the paper's unknowns to a campaign (Table 1, Figs 4-7)."""
 
 from __future__ import annotations
 
@@ -16,11 +7,11 @@ import json
 import sys
 from pathlib import Path
 
-__all__ = ["add_identify_arguments", "run_identify"]
+NAME = "identify"
+HELP = "fit the paper's unknowns to a campaign (Table 1, Figs 4-7)"
 
 
-def add_identify_arguments(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``avis identify``."""
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("campaign", type=Path, help="campaign folder or its campaign.toml")
     parser.add_argument("--method", choices=["joint", "paper"], default="joint",
                         help="joint weighted least squares (default) or the paper's group-wise Eq. 4")
@@ -38,7 +29,7 @@ def add_identify_arguments(parser: argparse.ArgumentParser) -> None:
                              "'none' for no figures)")
 
 
-def run_identify(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
     """Load, fit, print the report (or JSON), write the table and figures. Returns 0."""
     from avis.identification.campaign_io import load_campaign
     from avis.identification.fit import identify
