@@ -77,7 +77,7 @@ def build_plant_fmu(table_path: str | Path | None = None,
     """
 
     from avis import physics
-    from avis.fmu_src.isolation_table import plant_variables
+    from avis.physics.plant_interface import plant_variables
 
     from .model_description import finalize_model_description
     from .pythonfmu_build import build_with_pythonfmu
@@ -88,8 +88,8 @@ def build_plant_fmu(table_path: str | Path | None = None,
     else:
         table = physics.load_table(table_path)
         table_text = Path(table_path).read_text(encoding="utf-8")
-    from avis.physics.effects import ExtendedModel
-    ExtendedModel.from_table(table)  # every [[effect]] problem, before building
+    from avis.physics import TableModel
+    TableModel(table)  # every [[effect]] problem, before building
     dest = Path(dest)
     if dest.suffix != ".fmu":
         raise ValueError(f"dest must be a .fmu file path, got {str(dest)!r}")

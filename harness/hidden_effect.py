@@ -224,14 +224,14 @@ def hidden_effect_campaign(effect: str | None, seed: int,
 
 def truth_model(campaign):
     """The model the campaign was measured on (for scoring only: the noise floor)."""
-    from avis.physics.effects import ExtendedModel
+    from avis.physics import TableModel
     from avis.diagnosis.effect_fit import FrfModel
 
     truth = campaign.extra["truth"]
     entries = [] if truth["effect"] is None else [
         (truth["effect"], {**truth["values"], **truth["options"]})]
     band = tuple(campaign.extra.get("measurement", {}).get("band", (0.5, 100.0)))
-    return FrfModel(ExtendedModel(campaign.table, entries), band)
+    return FrfModel(TableModel(campaign.table, entries), band)
 
 
 def run_case(effect: str | None, seed: int, options: HiddenEffectOptions = HiddenEffectOptions(),

@@ -1,4 +1,4 @@
-"""Diagnose and --add on analytic campaigns (ExtendedModel FRFs with H1-like random
+"""Diagnose and --add on analytic campaigns (TableModel FRFs with H1-like random
 error): fast checks of the ranking, verdicts, the refit flow, JSON and the CLI.
 
 The campaigns are exact model FRFs at 120 frequencies in 0.5-100 Hz with a relative
@@ -19,7 +19,7 @@ from avis.diagnosis.refit import add_effects, parse_effect_spec
 from avis.identification.campaign import Campaign, FrfTest
 from avis.identification.table1 import TABLE1_TESTS
 from avis.physics import Response, load_table, reference_table
-from avis.physics.effects import ExtendedModel
+from avis.physics import TableModel
 
 FREQS = np.geomspace(0.5, 100.0, 120)
 AVERAGES = 5
@@ -28,7 +28,7 @@ COHERENCE = 1.0 / (1.0 + 2 * AVERAGES * 0.002 ** 2)  # eps = 0.2 %
 
 def analytic_campaign(effects=(), seed=0, levels=(1.0,), table=None, tests=TABLE1_TESTS):
     table = reference_table() if table is None else table
-    model = FrfModel(ExtendedModel(table, list(effects)), (0.5, 100.0))
+    model = FrfModel(TableModel(table, list(effects)), (0.5, 100.0))
     rng = np.random.default_rng(seed)
     measured = []
     for level in levels:
@@ -41,7 +41,7 @@ def analytic_campaign(effects=(), seed=0, levels=(1.0,), table=None, tests=TABLE
             Hm = H + s * (rng.standard_normal(H.shape) + 1j * rng.standard_normal(H.shape))
             measured.append(FrfTest(tid, dict(t.drive), t.point, t.direction, "displacement", FREQS, Hm,
                                  g2, AVERAGES, level))
-    return Campaign("analytic", "ExtendedModel FRFs with random error", table, tuple(measured), None,
+    return Campaign("analytic", "TableModel FRFs with random error", table, tuple(measured), None,
                     {"measurement": {"band": [0.5, 100.0]}})
 
 
@@ -95,7 +95,7 @@ def test_add_effects_shows_the_error_falling_and_writes_the_table(tmp_path):
     assert back.extra["effect"][0]["id"] == "reaction_mass"
     assert abs(back.extra["effect"][0]["m_a"] - 0.4) < 0.01
     # the model.with_effect(...) entry point: its effects and values start the refit
-    model = ExtendedModel(reference_table()).with_effect("reaction_mass", m_a=0.3, k_a=2e4, d_a=5.0)
+    model = TableModel(reference_table()).with_effect("reaction_mass", m_a=0.3, k_a=2e4, d_a=5.0)
     again = add_effects(campaign, model=model)
     assert again.final.chi2_per_point < 1.3
 
@@ -119,7 +119,7 @@ def test_json_has_ranking_verdict_and_errors():
 def test_random_drive_linearisation_of_friction_is_its_fixed_point():
     """c = F_c E[|v| tanh(|v|/v_s)] / E|v|^2 at the solution: recompute it from the
     sliding velocity of the solved model by brute-force sampling of the Gaussian."""
-    model = ExtendedModel(reference_table(), [("friction", {"F_c": 0.5, "v_s": 1e-4})])
+    model = TableModel(reference_table(), [("friction", {"F_c": 0.5, "v_s": 1e-4})])
     band, level = (0.5, 100.0), 1.0
     f = np.geomspace(*band, 2000)
     model.frequency_response([10.0], {"A5": 1}, Response("M1", "x"), level=level,

@@ -4,7 +4,7 @@ Ground truth is never the effect's own code path: hand-derived single-degree-of-
 formulas, analytic factors (high-pass, lag, delay), the nominal TableModel of a table
 edited by hand, closed-form limits (rigid or free reaction mass, stiff floor), the
 describing-function equation of a sliding mass solved as a quadratic, and for the FMU
-the continuous ExtendedModel frequency response seen through the zero-order hold.
+the continuous TableModel frequency response seen through the zero-order hold.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from avis.physics import Response, TableModel, reference_table, table_from_dict, table_to_toml
-from avis.physics.effects import (Effect, EffectError, ExtendedModel, ParameterSpec,
+from avis.physics.effects import (Effect, EffectError, ParameterSpec,
                                   available_effects, effects_to_table, load_effect)
 from avis.physics.rigid_body import point_jacobian
 
@@ -85,7 +85,7 @@ def test_catalog_has_the_issue_ids_with_documented_parameters():
 
 @pytest.mark.parametrize("effect_id", sorted(ON_VALUES))
 def test_off_values_equal_the_nominal_model_exactly(effect_id, table, nominal):
-    model = ExtendedModel(table, [(effect_id, {})])
+    model = TableModel(table, [(effect_id, {})])
     np.testing.assert_array_equal(model.A, nominal.A)
     np.testing.assert_array_equal(model.B, nominal.B)
     # Same matrices bit for bit; the responses differ only by the order of the
@@ -103,52 +103,52 @@ def test_off_values_equal_the_nominal_model_exactly(effect_id, table, nominal):
 
 def test_values_are_checked_and_every_problem_listed(table):
     with pytest.raises(EffectError) as err:
-        ExtendedModel(table, [("time_delay", {"tau": -1.0, "tua": 1.0}),
+        TableModel(table, [("time_delay", {"tau": -1.0, "tua": 1.0}),
                               ("misalignment", {"target": "A9"}), ("no_such_effect", {})])
     text = str(err.value)
     for needle in ("tau", "tua", "no_such_effect"):
         assert needle in text
     with pytest.raises(EffectError, match="A9"):
-        ExtendedModel(table, [("misalignment", {"target": "A9", "tilt_a": 0.01})])
+        TableModel(table, [("misalignment", {"target": "A9", "tilt_a": 0.01})])
 
 
 def test_with_effect_and_table_round_trip(table, tmp_path):
-    model = ExtendedModel(table).with_effect("reaction_mass", m_a=0.3, k_a=2000.0) \
+    model = TableModel(table).with_effect("reaction_mass", m_a=0.3, k_a=2000.0) \
         .with_effect("time_delay", tau=1e-3)
     described = effects_to_table(table, model.effects)
     path = tmp_path / "t.toml"
     path.write_text(table_to_toml(described), encoding="utf-8")
     from avis.physics import load_table
-    back = ExtendedModel.from_table(load_table(path))
+    back = TableModel(load_table(path))
     assert [e.id for e, _ in back.effects] == ["reaction_mass", "time_delay"]
     r = Response("M1", "z")
     np.testing.assert_array_equal(back.frequency_response(FREQS, {"A1": 1}, r),
                                   model.frequency_response(FREQS, {"A1": 1}, r))
     # TableModel.with_effect gives the same model
     via_table_model = TableModel(table).with_effect("reaction_mass", m_a=0.3, k_a=2000.0)
-    np.testing.assert_array_equal(via_table_model.A, ExtendedModel(
+    np.testing.assert_array_equal(via_table_model.A, TableModel(
         table, [("reaction_mass", {"m_a": 0.3, "k_a": 2000.0})]).A)
 
 
 # --------------------------------------------------------------------------- analytic factors
 def test_sensor_highpass_is_the_analytic_factor(table, nominal):
     f_hp, zeta = 1.5, 0.6
-    model = ExtendedModel(table, [("sensor_highpass", {"f_hp": f_hp, "zeta_hp": zeta})])
+    model = TableModel(table, [("sensor_highpass", {"f_hp": f_hp, "zeta_hp": zeta})])
     s, w = 2j * np.pi * FREQS, 2 * np.pi * f_hp
     factor = s ** 2 / (s ** 2 + 2 * zeta * w * s + w ** 2)
     for r in RESPONSES:
         np.testing.assert_allclose(model.frequency_response(FREQS, {"A2": 1}, r),
                                    nominal.frequency_response(FREQS, {"A2": 1}, r) * factor,
                                    rtol=1e-12)
-    only_built_in = ExtendedModel(table, [("sensor_highpass", {"f_hp": f_hp, "sensors": "built_in"})])
+    only_built_in = TableModel(table, [("sensor_highpass", {"f_hp": f_hp, "sensors": "built_in"})])
     np.testing.assert_array_equal(only_built_in.frequency_response(FREQS, {"A2": 1}, RESPONSES[0]),
                                   nominal.frequency_response(FREQS, {"A2": 1}, RESPONSES[0]))
 
 
 def test_time_delay_and_actuator_lag_are_analytic_factors(table, nominal):
     s = 2j * np.pi * FREQS
-    delayed = ExtendedModel(table, [("time_delay", {"tau": 1.3e-3})])
-    lagged = ExtendedModel(table, [("actuator_lag", {"tau": 2e-3})])
+    delayed = TableModel(table, [("time_delay", {"tau": 1.3e-3})])
+    lagged = TableModel(table, [("actuator_lag", {"tau": 2e-3})])
     for r in RESPONSES:
         h0 = nominal.frequency_response(FREQS, {"A6": 1}, r)
         np.testing.assert_allclose(delayed.frequency_response(FREQS, {"A6": 1}, r),
@@ -177,7 +177,7 @@ def test_cm_offset_equals_the_table_with_every_point_moved(table):
             item["position"] = moved(item["position"])
     hand = TableModel(table_from_dict(data))
     assert lengths  # positions above were expressions of the lengths
-    model = ExtendedModel(table, [("cm_offset", {"dx": dx, "dy": dy})])
+    model = TableModel(table, [("cm_offset", {"dx": dx, "dy": dy})])
     for drive in DRIVES:
         for r in RESPONSES:
             h = hand.frequency_response(FREQS, drive, r)
@@ -194,12 +194,12 @@ def test_misalignment_tilts_an_actuator_or_a_sensor(table, nominal):
     data["accelerometer"][4] = {"name": "acc5", "position": data["actuator"][4]["position"],
                                 "direction": [1.0, 0.0, 0.0]}
     hand = TableModel(table_from_dict(data))
-    model = ExtendedModel(table, [("misalignment", {"target": "A5", "tilt_a": theta})])
+    model = TableModel(table, [("misalignment", {"target": "A5", "tilt_a": theta})])
     for r in RESPONSES:
         np.testing.assert_allclose(model.frequency_response(FREQS, {"A5": 1}, r),
                                    hand.frequency_response(FREQS, {"A5": 1}, r), rtol=1e-12)
     # acc1 reads z; tilt_a turns it about x: it reads along (0, -sin t, cos t).
-    sensor = ExtendedModel(table, [("misalignment", {"target": "acc1", "tilt_a": theta})])
+    sensor = TableModel(table, [("misalignment", {"target": "acc1", "tilt_a": theta})])
     tilted = Response("acc1", (0.0, -math.sin(theta), math.cos(theta)), "acceleration")
     np.testing.assert_allclose(
         sensor.frequency_response(FREQS, {"A5": 1}, Response("acc1", None, "acceleration")),
@@ -210,7 +210,7 @@ def test_misalignment_tilts_an_actuator_or_a_sensor(table, nominal):
 def test_mount_damping_single_dof_in_a_symmetric_table():
     t = symmetric_table()
     c_s, c_t, c_r = 50.0, 120.0, 3.0
-    model = ExtendedModel(t, [("mount_damping", {"c_s": c_s, "c_t": c_t, "c_r": c_r})])
+    model = TableModel(t, [("mount_damping", {"c_s": c_s, "c_t": c_t, "c_r": c_r})])
     s = 2j * np.pi * FREQS
     m, ks, kt, e = 20.0, 10000.0, 30000.0, 5.0
     four = {"A1": 1, "A2": 1, "A3": 1, "A4": 1}
@@ -231,7 +231,7 @@ def test_mount_damping_single_dof_in_a_symmetric_table():
 def test_back_emf_adds_e_squared_r_per_actuator():
     t = symmetric_table()
     R = 3.0
-    model = ExtendedModel(t, [("back_emf", {"resistance": R})])
+    model = TableModel(t, [("back_emf", {"resistance": R})])
     s = 2j * np.pi * FREQS
     m, ks, d3, e = 20.0, 10000.0, 200.0, 5.0
     four = {"A1": 1, "A2": 1, "A3": 1, "A4": 1}
@@ -246,7 +246,7 @@ def test_friction_describing_function_of_a_sliding_mass():
     quadratic in the amplitude X."""
     t = symmetric_table()
     F_c, level = 0.8, 1.0
-    model = ExtendedModel(t, [("friction", {"F_c": F_c})])
+    model = TableModel(t, [("friction", {"F_c": F_c})])
     f = np.array([2.0, 5.0, 6.1, 8.0, 15.0])
     w = 2 * np.pi * f
     m, kt, d1, e = 20.0, 30000.0, 100.0, 5.0
@@ -260,7 +260,7 @@ def test_friction_describing_function_of_a_sliding_mass():
 
 
 def test_friction_matters_less_at_higher_drive_level(table, nominal):
-    model = ExtendedModel(table, [("friction", {"F_c": 0.5})])
+    model = TableModel(table, [("friction", {"F_c": 0.5})])
     r = Response("M1", "x")
     h0 = nominal.frequency_response(FREQS, {"A5": 1}, r)
     errors = [np.max(np.abs(model.frequency_response(FREQS, {"A5": 1}, r, level=lv) / h0 - 1))
@@ -278,7 +278,7 @@ def test_plate_mode_adds_the_decoupled_twist_mode(table, nominal):
     nominal one plus one modal term: e psi(A1) psi(M1) / (w_m^2 - w^2 + 2 j zeta_p w_p w),
     w_m^2 = w_p^2 + 4 ks psi(corner)^2 = w_p^2 + 36 ks / m."""
     f_p, zeta = 80.0, 0.03
-    model = ExtendedModel(table, [("plate_mode", {"f_p": f_p, "zeta_p": zeta})])
+    model = TableModel(table, [("plate_mode", {"f_p": f_p, "zeta_p": zeta})])
     L1, L2, L6, m, ks = 0.348, 0.300, 0.054, 19.3, 11300.0
     kappa = 12 / (L1 * L2 * math.sqrt(m))
     psi_a1 = kappa * (L1 / 2) * (L2 / 2)
@@ -301,7 +301,7 @@ def test_plate_mode_adds_the_decoupled_twist_mode(table, nominal):
 
 def test_reaction_mass_free_and_rigid_limits(table, nominal):
     m_a = 0.4
-    free = ExtendedModel(table, [("reaction_mass", {"m_a": m_a, "k_a": 0.0, "d_a": 0.0})])
+    free = TableModel(table, [("reaction_mass", {"m_a": m_a, "k_a": 0.0, "d_a": 0.0})])
     for drive in DRIVES:
         for r in RESPONSES:
             np.testing.assert_allclose(free.frequency_response(FREQS, drive, r),
@@ -309,7 +309,7 @@ def test_reaction_mass_free_and_rigid_limits(table, nominal):
     # A stiff k_a locks each mass to the plate: M' = M + m_a sum T^T n n^T T, and the
     # actuator pushes only itself (the force e v m_a s^2 / (m_a s^2 + k_a) -> 0).
     # k_a = 1e10 N/m: the mass lags the plate by m_a w^2 / k_a = 1.6e-5 at 100 Hz.
-    rigid = ExtendedModel(table, [("reaction_mass", {"m_a": m_a, "k_a": 1e10, "d_a": 0.0})])
+    rigid = TableModel(table, [("reaction_mass", {"m_a": m_a, "k_a": 1e10, "d_a": 0.0})])
     Mp = nominal.M.copy()
     for a in table.actuators:
         c = point_jacobian(table.position(a.position)).T @ np.asarray(a.direction)
@@ -326,7 +326,7 @@ def test_reaction_mass_free_and_rigid_limits(table, nominal):
 
 
 def test_base_compliance_with_a_stiff_floor_is_nominal(table, nominal):
-    stiff = ExtendedModel(table, [("base_compliance", {"m_b": 50.0, "k_f": 1e12, "c_f": 0.0})])
+    stiff = TableModel(table, [("base_compliance", {"m_b": 50.0, "k_f": 1e12, "c_f": 0.0})])
     # The base follows the floor to m_b w^2 / k_f = 2e-5 at 100 Hz: rtol 1e-4.
     for r in RESPONSES:
         h0 = nominal.frequency_response(FREQS, {"A3": 1}, r)
@@ -334,7 +334,7 @@ def test_base_compliance_with_a_stiff_floor_is_nominal(table, nominal):
                                    rtol=1e-4, atol=1e-6 * np.max(np.abs(h0)))
     np.testing.assert_allclose(stiff.transmissibility(FREQS), nominal.transmissibility(FREQS),
                                rtol=1e-4)
-    soft = ExtendedModel(table, [("base_compliance", ON_VALUES["base_compliance"])])
+    soft = TableModel(table, [("base_compliance", ON_VALUES["base_compliance"])])
     h = soft.frequency_response(FREQS, {"A3": 1}, RESPONSES[0])
     assert np.max(np.abs(h / nominal.frequency_response(FREQS, {"A3": 1}, RESPONSES[0]) - 1)) > 0.01
 
@@ -346,7 +346,7 @@ def test_base_compliance_floating_base_two_body_formula():
     and the plate moves z = r m_b / (m + m_b)."""
     t = symmetric_table(horizontal_at_g=False)
     m, m_b, ks, d3, e = 20.0, 60.0, 10000.0, 200.0, 5.0
-    model = ExtendedModel(t, [("base_compliance", {"m_b": m_b, "k_f": 1e3, "c_f": 0.0})])
+    model = TableModel(t, [("base_compliance", {"m_b": m_b, "k_f": 1e3, "c_f": 0.0})])
     # The floor mode (k_f = 1e3 N/m) lies near 0.6 Hz; at 10 Hz and above its stiffness
     # changes the answer by k_f / (m_b w^2) < 0.5 %.
     f = np.array([10.0, 20.0, 50.0, 100.0])
@@ -362,22 +362,22 @@ def test_base_compliance_floating_base_two_body_formula():
 def test_effects_combine_in_either_order(table):
     r = Response("M1", "z")
     s = 2j * np.pi * FREQS
-    rm = ExtendedModel(table, [("reaction_mass", ON_VALUES["reaction_mass"])])
-    pair = ExtendedModel(table, [("time_delay", {"tau": 1e-3}),
+    rm = TableModel(table, [("reaction_mass", ON_VALUES["reaction_mass"])])
+    pair = TableModel(table, [("time_delay", {"tau": 1e-3}),
                                  ("reaction_mass", ON_VALUES["reaction_mass"])])
     np.testing.assert_allclose(pair.frequency_response(FREQS, {"A1": 1}, r),
                                rm.frequency_response(FREQS, {"A1": 1}, r) * np.exp(-s * 1e-3),
                                rtol=1e-12)
-    a = ExtendedModel(table, [("base_compliance", ON_VALUES["base_compliance"]),
+    a = TableModel(table, [("base_compliance", ON_VALUES["base_compliance"]),
                               ("back_emf", ON_VALUES["back_emf"]),
                               ("reaction_mass", ON_VALUES["reaction_mass"])])
-    b = ExtendedModel(table, [("reaction_mass", ON_VALUES["reaction_mass"]),
+    b = TableModel(table, [("reaction_mass", ON_VALUES["reaction_mass"]),
                               ("back_emf", ON_VALUES["back_emf"]),
                               ("base_compliance", ON_VALUES["base_compliance"])])
     np.testing.assert_array_equal(a.A, b.A)
-    hp = ExtendedModel(table, [("sensor_highpass", ON_VALUES["sensor_highpass"]),
+    hp = TableModel(table, [("sensor_highpass", ON_VALUES["sensor_highpass"]),
                                ("base_compliance", ON_VALUES["base_compliance"])])
-    base = ExtendedModel(table, [("base_compliance", ON_VALUES["base_compliance"])])
+    base = TableModel(table, [("base_compliance", ON_VALUES["base_compliance"])])
     w = 2 * np.pi * 2.0
     factor = s ** 2 / (s ** 2 + 2 * 0.7 * w * s + w ** 2)
     np.testing.assert_allclose(hp.transmissibility(FREQS), base.transmissibility(FREQS) * factor,
@@ -409,12 +409,12 @@ def test_user_effect_loaded_by_path(tmp_path, table, nominal):
     path.write_text(USER_EFFECT, encoding="utf-8")
     eff = load_effect(f"{path}:GainError")
     assert isinstance(eff, Effect) and eff.id == "gain_error"
-    model = ExtendedModel(table, [(eff, {"g": 0.1})])
+    model = TableModel(table, [(eff, {"g": 0.1})])
     for r in RESPONSES:
         h = 1.1 * nominal.frequency_response(FREQS, {"A1": 1}, r)
         np.testing.assert_allclose(model.frequency_response(FREQS, {"A1": 1}, r), h,
                                    rtol=1e-12, atol=1e-12 * np.max(np.abs(h)))
-    via_spec = ExtendedModel(table, [(f"{path}:GainError", {"g": 0.1})])
+    via_spec = TableModel(table, [(f"{path}:GainError", {"g": 0.1})])
     np.testing.assert_array_equal(via_spec.A, model.A)
     with pytest.raises(EffectError, match="NoSuchClass"):
         load_effect(f"{path}:NoSuchClass")
@@ -506,7 +506,7 @@ def _dwell(fmu: Path, drive, output: str, f: float, amplitude: float, settle: fl
     return complex(2.0 / n_window * np.sum(y * np.exp(-1j * w * t))) / amplitude
 
 
-def _held(model: ExtendedModel, drive, response, f: float, level=None, images: int = 20) -> complex:
+def _held(model: TableModel, drive, response, f: float, level=None, images: int = 20) -> complex:
     """The continuous response seen through the zero-order hold and sampling:
     sum_n H(j w_n) (1 - e^{-j w_n h}) / (j w_n h), w_n = w + 2 pi n / h (exact for a
     linear model; for friction only n = 0, the describing function).
@@ -526,7 +526,7 @@ def _held(model: ExtendedModel, drive, response, f: float, level=None, images: i
     return complex(np.sum(h * Z)) + feedthrough * np.exp(-2j * np.pi * f * H)
 
 
-def _settle_time(model: ExtendedModel) -> float:
+def _settle_time(model: TableModel) -> float:
     decay = -np.real(model.poles())
     decay = decay[decay > 1e-6]
     return float(min(8.0, max(2.0, 14.0 / decay.min())))
@@ -535,7 +535,7 @@ def _settle_time(model: ExtendedModel) -> float:
 @pytest.mark.parametrize("case", sorted(FMU_CASES))
 def test_plant_fmu_with_effect_matches_the_model(case, effect_fmus):
     effects, drive, output, response, freqs = FMU_CASES[case]
-    model = ExtendedModel(reference_table(), effects)
+    model = TableModel(reference_table(), effects)
     fmu = effect_fmus(case)
     friction = case == "friction"
     level = FRICTION_LEVEL if friction else None
@@ -559,7 +559,7 @@ def test_plant_fmu_exposes_effect_parameters(effect_fmus):
     assert params["reaction_mass_k_a"].unit == "N/m"
     assert params["time_delay_tau"].unit == "s"
     # Setting an effect parameter changes the model the FMU runs.
-    model = ExtendedModel(reference_table(), [("reaction_mass", dict(ON_VALUES["reaction_mass"],
+    model = TableModel(reference_table(), [("reaction_mass", dict(ON_VALUES["reaction_mass"],
                                                                      k_a=4000.0)),
                                               ("time_delay", ON_VALUES["time_delay"])])
     f = 10.0
@@ -573,9 +573,10 @@ def test_docstring_examples_run():
     import doctest
 
     import avis.physics.effects as package
-    from avis.physics.effects import model as model_module
+    from avis.physics import model as model_module
+    from avis.physics import stepper as stepper_module
 
-    for module in (package, model_module):
+    for module in (package, model_module, stepper_module):
         result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
         assert result.failed == 0 and result.attempted > 0, module.__name__
 

@@ -26,19 +26,14 @@ import numpy as np
 
 from ..identification.campaign import Campaign, FrfTest
 from ..identification.residuals import MeasurementWeights, measurement_sigma
+from ..physics import TableModel
 
 __all__ = ["TestComparison", "Region", "Comparison", "compare_campaign", "model_for_table"]
 
 
-def model_for_table(table):
+def model_for_table(table) -> TableModel:
     """The model of a table description: the rigid-body model, plus its ``[[effect]]``
     entries when it has any."""
-    if table.extra.get("effect"):
-        from ..physics.effects import ExtendedModel
-
-        return ExtendedModel.from_table(table)
-    from ..physics import TableModel
-
     return TableModel(table)
 
 

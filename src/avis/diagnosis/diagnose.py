@@ -178,7 +178,7 @@ class CandidateResult:
 
     @property
     def effect_entries(self) -> list[tuple[str, dict[str, Any]]]:
-        """``[(effect_id, {param: value, option: value})]`` for ExtendedModel/effects_to_table."""
+        """``[(effect_id, {param: value, option: value})]`` for TableModel/effects_to_table."""
         out = []
         for eid, opts in zip(self.effects, self.options):
             values = {p.name: p.value for p in self.parameters if p.effect == eid}

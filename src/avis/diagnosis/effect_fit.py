@@ -12,7 +12,7 @@ The engine behind :func:`.diagnose.diagnose` and :func:`.refit.add_effects`:
   ``theta``: ``ln(p / p_ref)`` for positive quantities, ``(p - p_ref) / scale`` for
   signed ones (a centre-of-mass offset, a tilt), within the effect's bounds;
 * :class:`FrfModel` -- the model a fit evaluates: an
-  :class:`~avis.physics.effects.ExtendedModel` whose friction, if any, is linearised for
+  :class:`~avis.physics.effects.TableModel` whose friction, if any, is linearised for
   the campaign's random drive (``excitation="random"`` over the drive band).
 
 With the measurement weighting the cost is a chi-square: ``chi2 = sum r^2`` over the
@@ -32,8 +32,8 @@ from scipy.optimize import least_squares
 
 from ..identification.campaign import Campaign, FrfTest
 from ..identification.residuals import MeasurementWeights, measurement_sigma
-from ..physics import TableDescription
-from ..physics.effects import Effect, ExtendedModel, resolve_effect
+from ..physics import TableDescription, TableModel
+from ..physics.effects import Effect, resolve_effect
 
 __all__ = ["CampaignData", "Candidate", "ParameterSpace", "FrfModel", "FitOutcome",
            "fit_parameters", "candidate_label"]
@@ -114,11 +114,11 @@ def _thin(f: np.ndarray, spacing: float, dense_below: float) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- models
 class FrfModel:
-    """An ExtendedModel evaluated as a campaign's analyser sees it: friction (if any) is
+    """An TableModel evaluated as a campaign's analyser sees it: friction (if any) is
     linearised for the random drive of rms ``level`` over ``drive_band`` (see
-    :meth:`ExtendedModel.frequency_response`, ``excitation="random"``)."""
+    :meth:`TableModel.frequency_response`, ``excitation="random"``)."""
 
-    def __init__(self, model: ExtendedModel, drive_band: tuple[float, float],
+    def __init__(self, model: TableModel, drive_band: tuple[float, float],
                  warm_start: dict | None = None):
         self.model = model
         self.drive_band = drive_band
@@ -276,7 +276,7 @@ class ParameterSpace:
         nominal, effects = self.split(theta)
         table = self.table.with_parameters(nominal) if nominal else self.table
         entries = [(eff, values) for (eff, _), values in zip(self.candidate.entries, effects)]
-        return FrfModel(ExtendedModel(table, entries), drive_band, self._warm)
+        return FrfModel(TableModel(table, entries), drive_band, self._warm)
 
 
 def _effect_param(entry: int, spec) -> _Param:

@@ -133,7 +133,7 @@ def add_effects(campaign: Campaign, effects: Sequence[Any] = (), *, model=None,
                 weights: MeasurementWeights = MeasurementWeights()) -> Refit:
     """Refit ``campaign`` with ``effects`` added one by one (ids, ``"id[option=value]"``,
     ``path.py:Class`` specs or ``(id, {options})``), or with the effects of ``model``
-    (an :class:`~avis.physics.effects.ExtendedModel`, e.g. from ``TableModel.with_effect``,
+    (an :class:`~avis.physics.effects.TableModel`, e.g. from ``TableModel.with_effect``,
     whose values start the fit). Returns a :class:`Refit`."""
     with single_threaded_blas():
         return _add_effects(campaign, effects, model, table, band, parameters, options, weights)

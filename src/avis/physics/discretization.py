@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-__all__ = ["StepMatrices", "ramp_hold_step", "StepCache"]
+__all__ = ["StepMatrices", "held_input_step", "ramp_hold_step"]
 
 
 @dataclass(frozen=True)
@@ -41,38 +41,28 @@ class StepMatrices:
         return np.hstack([self.G_voltage, self.G_base, self.G_base_rate])
 
 
+def held_input_step(A: np.ndarray, B: np.ndarray, rate_map: np.ndarray | None,
+                    h: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Phi, G) with x_{k+1} = Phi x_k + G u_k, exact for x' = A x + B u when every input
+    is held over the step except those that ``rate_map`` ramps: d u / dt = rate_map u
+    (``rate_map[p, r] = 1`` makes input p a ramp with the rate held in input r).
+    One matrix exponential of the augmented system [[A, B], [0, rate_map]] h."""
+    if not (np.isfinite(h) and h > 0.0):
+        raise ValueError(f"step size must be positive and finite, got {h!r}")
+    n, m = A.shape[0], B.shape[1]
+    F = np.zeros((n + m, n + m))
+    F[:n, :n], F[:n, n:] = A, B
+    if rate_map is not None:
+        F[n:, n:] = rate_map
+    E = expm(F * h)
+    return E[:n, :n], E[:n, n:]
+
+
 def ramp_hold_step(A: np.ndarray, B_voltage: np.ndarray, B_base: np.ndarray,
                    B_base_rate: np.ndarray, h: float) -> StepMatrices:
     """Exact step matrices for the holds described in the module docstring."""
-    if not (np.isfinite(h) and h > 0.0):
-        raise ValueError(f"step size must be positive and finite, got {h!r}")
-    n, nv, nb = A.shape[0], B_voltage.shape[1], B_base.shape[1]
-    size = n + nv + 2 * nb
-    F = np.zeros((size, size))
-    F[:n, :n] = A
-    F[:n, n:n + nv] = B_voltage
-    F[:n, n + nv:n + nv + nb] = B_base
-    F[:n, n + nv + nb:] = B_base_rate
-    F[n + nv:n + nv + nb, n + nv + nb:] = np.eye(nb)  # d wd / dt = wd'
-    E = expm(F * h)
-    return StepMatrices(h, E[:n, :n], E[:n, n:n + nv], E[:n, n + nv:n + nv + nb],
-                        E[:n, n + nv + nb:])
-
-
-class StepCache:
-    """Step matrices cached per step size, so a variable communication step stays cheap."""
-
-    def __init__(self, A: np.ndarray, B_voltage: np.ndarray, B_base: np.ndarray,
-                 B_base_rate: np.ndarray, max_entries: int = 64):
-        self._args = (A, B_voltage, B_base, B_base_rate)
-        self._cache: dict[float, StepMatrices] = {}
-        self._max = max_entries
-
-    def get(self, h: float) -> StepMatrices:
-        key = float(h)
-        hit = self._cache.get(key)
-        if hit is None:
-            if len(self._cache) >= self._max:
-                self._cache.pop(next(iter(self._cache)))
-            hit = self._cache[key] = ramp_hold_step(*self._args, key)
-        return hit
+    nv, nb = B_voltage.shape[1], B_base.shape[1]
+    rate = np.zeros((nv + 2 * nb, nv + 2 * nb))
+    rate[nv:nv + nb, nv + nb:] = np.eye(nb)  # d wd / dt = wd'
+    Phi, G = held_input_step(A, np.hstack([B_voltage, B_base, B_base_rate]), rate, h)
+    return StepMatrices(h, Phi, G[:, :nv], G[:, nv:nv + nb], G[:, nv + nb:])

@@ -4,12 +4,11 @@ Each effect is a physical mechanism the seed paper's model leaves out (its secti
 2.2 names the actuator's reaction mass and the friction at the contacts, section 3.2
 ground motion and the accelerometer's low-frequency response). An effect has an
 ``id``, an ``explanation``, parameters with units, bounds and off values, and changes
-an :class:`ExtendedSystem`; :class:`ExtendedModel` turns the result into frequency
-responses (for fitting) and a time-domain realisation (for the plant FMU).
+an :class:`ExtendedSystem`; :class:`avis.physics.TableModel` turns the result into
+frequency responses (for fitting) and a time-domain model (for the plant FMU).
 
->>> from avis.physics import reference_table
->>> from avis.physics.effects import ExtendedModel
->>> model = ExtendedModel(reference_table()).with_effect("reaction_mass", m_a=0.3, k_a=2000.0)
+>>> from avis.physics import TableModel, reference_table
+>>> model = TableModel(reference_table()).with_effect("reaction_mass", m_a=0.3, k_a=2000.0)
 >>> model.system.coordinates[6:8]
 ('reaction_A1', 'reaction_A2')
 
@@ -24,8 +23,8 @@ from . import signal_path, geometry, structure, damping, base_compliance  # noqa
 from .base_compliance import BaseCompliance
 from .damping import BackEmf, Friction, MountDamping, spring_damping_matrix
 from .geometry import CmOffset, Misalignment, shifted_table, tilt_rotation
-from .model import (ContactRealisation, ExtendedModel, Realisation, effect_parameter_names,
-                    effects_to_table, parse_effects)
+from .entries import (EffectEntry, effect_parameter_names, effects_to_table, parse_effects,
+                      table_effects)
 from .signal_path import ActuatorLag, SensorHighpass, TimeDelay, highpass_realisation
 from .structure import PlateMode, ReactionMass, twist_shape
 
@@ -34,8 +33,7 @@ __all__ = [
     "get_effect", "load_effect", "register_effect", "resolve_effect",
     "ExtendedSystem", "FlexibleShape", "FrictionContact", "OutputFilter", "SensorRotation",
     "nominal_system",
-    "ExtendedModel", "Realisation", "ContactRealisation", "effect_parameter_names",
-    "effects_to_table", "parse_effects",
+    "EffectEntry", "effect_parameter_names", "effects_to_table", "parse_effects", "table_effects",
     "BaseCompliance", "BackEmf", "Friction", "MountDamping", "spring_damping_matrix",
     "CmOffset", "Misalignment", "shifted_table", "tilt_rotation",
     "ActuatorLag", "SensorHighpass", "TimeDelay", "highpass_realisation",

@@ -1,123 +1,39 @@
-"""ExtendedModel: the table model with effects, a drop-in for TableModel.
+"""TableModel: the linear model of a table, with or without effects (the one model class).
 
-State x = [q, q', z] (coordinates, their rates, drive-path states); inputs
-u = [v, wd, wd'] exactly as :class:`avis.physics.TableModel`. With no effect, A and
-B equal TableModel's. Frequency responses are solved for all frequencies at once
-(one stacked ``np.linalg.solve``) and the resolvent of the voltage inputs is cached
-per frequency grid, so twelve tests on one grid cost one solve.
+State x = [q, q', z] (coordinates, their rates, drive-path states: the six rigid-body
+coordinates of the upper plate first, then whatever effects add); inputs
+u = [v (one voltage per actuator, V), wd (6 base coordinates, m and rad), wd' (their
+rates)]:
+
+    x' = A x + B u,   for the rigid table (no effect)
+    A = [[0, I], [-M^-1 K, -M^-1 D]],  B = [[0, 0, 0], [M^-1 E, M^-1 K, M^-1 D]]
+
+(the paper's Eq. 3). Responses are absolute (inertial) motions of body points along a
+direction. Frequency responses are solved for all frequencies at once (one stacked
+``np.linalg.solve``) and the resolvent of the voltage inputs is cached per frequency
+grid, so twelve tests on one grid cost one solve. The time-domain model a plant FMU
+steps is :meth:`TableModel.descriptor` (see :mod:`.descriptor` and :mod:`.stepper`).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from ..rigid_body import COORDINATES
-from ..state_space import Response, base_pattern, direction_vector, drive_weights
-from ..table import TableDescription
-from .base import Effect, EffectError, resolve_effect
-from .system import ExtendedSystem, FrictionContact, nominal_system
+from .descriptor import Descriptor, Realisation
+from .effects.base import Effect
+from .effects.entries import EffectEntry, effect_parameter_names, parse_effects, table_effects
+from .effects.system import ExtendedSystem, nominal_system
+from .errors import EffectError, ModelError
+from .responses import Modes, Response, base_pattern, direction_vector, drive_weights
+from .rigid_body import COORDINATES
+from .table import TableDescription
 
-__all__ = ["ExtendedModel", "Realisation", "ContactRealisation", "EffectEntry",
-           "parse_effects", "effects_to_table", "effect_parameter_names"]
+__all__ = ["TableModel"]
 
-EffectEntry = tuple[Effect, dict[str, Any]]
 _MAX_CONTACT_DAMPING = 1e9  # N s/m: a contact whose sliding amplitude vanishes sticks
-
-
-def parse_effects(effects: Iterable[Any] | None, source: str = "effects") -> list[EffectEntry]:
-    """Normalise effect specifications: ``(id_or_Effect, {param: value})``,
-    ``{"id": ..., param: value}`` (the TOML form), an id string or an Effect. Every
-    problem of every entry is reported in one :class:`EffectError`."""
-    out: list[EffectEntry] = []
-    problems: list[tuple[str, str]] = []
-    for i, entry in enumerate(effects or ()):
-        where = f"{source}[{i}]"
-        try:
-            if isinstance(entry, Mapping):
-                values = dict(entry)
-                if "id" not in values:
-                    raise EffectError([(where, "missing id")])
-                eff = resolve_effect(values.pop("id"))
-            elif isinstance(entry, (tuple, list)) and len(entry) == 2:
-                eff, values = resolve_effect(entry[0]), dict(entry[1] or {})
-            else:
-                eff, values = resolve_effect(entry), {}
-            out.append((eff, eff.resolve(values, source=f"{where} ({eff.id})")))
-        except EffectError as exc:
-            problems += [(f if f.startswith(source) else f"{where}.{f}", m) for f, m in exc.problems]
-    if problems:
-        raise EffectError(problems, source=source)
-    return out
-
-
-def effects_to_table(table: TableDescription, effects: Iterable[Any]) -> TableDescription:
-    """A copy of ``table`` whose ``[[effect]]`` entries are ``effects`` (values as
-    resolved, defaults included), ready for :func:`avis.physics.save_table`."""
-    entries = [{"id": e.id, **v} for e, v in parse_effects(effects)]
-    extra = {k: v for k, v in table.extra.items() if k != "effect"}
-    if entries:
-        extra["effect"] = entries
-    return replace(table, extra=extra)
-
-
-def effect_parameter_names(effects: Sequence[EffectEntry]) -> list[tuple[str, int, str]]:
-    """FMU parameter names ``<effect>_<param>`` for every numeric parameter, as
-    ``(name, entry index, parameter)``; a repeated effect id gets a number
-    (``misalignment2_tilt_a``)."""
-    seen: dict[str, int] = {}
-    out = []
-    for i, (eff, _) in enumerate(effects):
-        seen[eff.id] = seen.get(eff.id, 0) + 1
-        prefix = eff.id if seen[eff.id] == 1 else f"{eff.id}{seen[eff.id]}"
-        out += [(f"{prefix}_{p.name}", i, p.name) for p in eff.parameters]
-    return out
-
-
-@dataclass(frozen=True)
-class ContactRealisation:
-    """A friction contact in state-space terms: sliding velocity v = J x + W wd' (2),
-    force on the system through the two columns of ``Realisation.B_friction`` assigned
-    to it."""
-
-    contact: FrictionContact
-    J: np.ndarray  # (2, n_states)
-    W: np.ndarray  # (2, 6)
-
-    def force(self, x: np.ndarray, base_rate: np.ndarray) -> np.ndarray:
-        """Smoothed Coulomb force (N, 2 components) on the plate at the contact."""
-        v = self.J @ x + self.W @ base_rate
-        speed = float(np.hypot(v[0], v[1]))
-        if speed == 0.0:
-            return np.zeros(2)
-        c = self.contact
-        return -c.force * np.tanh(speed / c.velocity_scale) / speed * v
-
-
-@dataclass(frozen=True)
-class Realisation:
-    """Time-domain model for a set of outputs: y = C x + D u + D_friction f,
-    x' = A x + B u + B_friction f, u = [v(t - voltage_delay), wd, wd'], f the
-    friction forces (2 per contact, from ``contacts``). Sensor filters are states."""
-
-    A: np.ndarray
-    B_voltage: np.ndarray
-    B_base: np.ndarray
-    B_base_rate: np.ndarray
-    B_friction: np.ndarray
-    C: np.ndarray
-    D: np.ndarray
-    D_friction: np.ndarray
-    state_names: tuple[str, ...]
-    voltage_delay: float
-    contacts: tuple[ContactRealisation, ...]
-
-    @property
-    def n_states(self) -> int:
-        return self.A.shape[0]
 
 
 def _ellipse_mean_speed(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -138,23 +54,25 @@ def _ellipse_mean_speed(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return 2.0 * a / np.pi * ellipe(np.clip(m, 0.0, 1.0)), gpp + gqq
 
 
-class ExtendedModel:
-    """The linear model of a table plus effects, with TableModel's interface.
+class TableModel:
+    """The linear model of a table and its effects. All matrices in SI units.
 
     Parameters
     ----------
     table : TableDescription
-    effects : iterable
+    effects : iterable, optional
         ``[(effect_id or Effect, {param: value}), ...]`` or TOML-style dicts
-        ``{"id": ..., param: value}``. Applied in the order of their stage, then of
-        the list.
+        ``{"id": ..., param: value}``, applied in the order of their stage, then of the
+        list. ``None`` (default): the table's own ``[[effect]]`` entries (none for the
+        reference table); ``()``: the rigid-body model even if the table lists effects.
 
     Examples
     --------
     >>> from avis.physics import TableModel, reference_table, Response
-    >>> model = ExtendedModel(reference_table(), [("time_delay", {"tau": 1e-3})])
+    >>> rigid = TableModel(reference_table())
+    >>> model = rigid.with_effect("time_delay", tau=1e-3)
     >>> r = Response("M1", "z")
-    >>> h0 = TableModel(reference_table()).frequency_response([10.0], {"A1": 1}, r)
+    >>> h0 = rigid.frequency_response([10.0], {"A1": 1}, r)
     >>> h1 = model.frequency_response([10.0], {"A1": 1}, r)
     >>> bool(abs(h1[0] / h0[0] - np.exp(-2j * np.pi * 10.0 * 1e-3)) < 1e-12)
     True
@@ -162,7 +80,8 @@ class ExtendedModel:
 
     def __init__(self, table: TableDescription, effects: Iterable[Any] | None = None):
         self.table = table
-        self.effects: tuple[EffectEntry, ...] = tuple(parse_effects(effects))
+        self.effects: tuple[EffectEntry, ...] = tuple(
+            table_effects(table) if effects is None else parse_effects(effects))
         problems: list[tuple[str, str]] = []
         system = nominal_system(table)
         order = sorted(range(len(self.effects)), key=lambda i: self.effects[i][0].stage)
@@ -184,19 +103,16 @@ class ExtendedModel:
         self._cache: dict[bytes, np.ndarray] = {}
 
     @classmethod
-    def from_table(cls, table: TableDescription) -> "ExtendedModel":
-        """The model with the table's own ``[[effect]]`` entries (``table.extra["effect"]``)."""
-        entries = table.extra.get("effect", [])
-        if isinstance(entries, Mapping):
-            entries = [entries]
-        return cls(table, parse_effects(entries, source=f"{table.name}: effect"))
+    def from_table(cls, table: TableDescription) -> "TableModel":
+        """The model with the table's own ``[[effect]]`` entries (the default)."""
+        return cls(table)
 
-    def with_effect(self, effect: str | Effect, **values: Any) -> "ExtendedModel":
+    def with_effect(self, effect: str | Effect, **values: Any) -> "TableModel":
         """A new model with one more effect (``model.with_effect("time_delay", tau=1e-3)``)."""
-        return ExtendedModel(self.table, list(self.effects) + [(effect, values)])
+        return TableModel(self.table, list(self.effects) + [(effect, values)])
 
     def with_parameters(self, table_values: Mapping[str, float] | None = None,
-                        effect_values: Mapping[str, float] | None = None) -> "ExtendedModel":
+                        effect_values: Mapping[str, float] | None = None) -> "TableModel":
         """A new model with table parameters (Table 1 names) and/or effect parameters
         (FMU names ``<effect>_<param>``) changed."""
         table = self.table.with_parameters(table_values) if table_values else self.table
@@ -210,7 +126,7 @@ class ExtendedModel:
             for k, v in effect_values.items():
                 i, p = names[k]
                 entries[i][1][p] = v
-        return ExtendedModel(table, entries)
+        return TableModel(table, entries)
 
     # -- first-order form ------------------------------------------------------------------
     def _first_order(self) -> None:
@@ -246,6 +162,27 @@ class ExtendedModel:
             J = c.directions @ (s.point_jacobian(c.position) - s.base_point_jacobian(c.position)[0])
             G = c.directions @ s.base_point_jacobian(c.position)[1]
             self._contacts.append((c, J, G))
+
+    # -- matrices of Eq. 3 (extended by the effects) ----------------------------------------
+    @property
+    def M(self) -> np.ndarray:
+        """Mass matrix over the coordinates (kg, kg m^2)."""
+        return self.system.M
+
+    @property
+    def K(self) -> np.ndarray:
+        """Stiffness matrix over the coordinates."""
+        return self.system.K
+
+    @property
+    def D(self) -> np.ndarray:
+        """Damping matrix over the coordinates."""
+        return self.system.D
+
+    @property
+    def E(self) -> np.ndarray:
+        """Actuator matrix (coordinates x actuators, N/V and N m/V): P diag(e)."""
+        return self.system.actuator_plate * self.system.actuator_gain
 
     # -- names -----------------------------------------------------------------------------
     @property
@@ -574,79 +511,146 @@ class ExtendedModel:
         return solve(Zs, c, len(s))
 
     # -- time domain -----------------------------------------------------------------------
-    def realisation(self, outputs: Sequence[Response | int]) -> Realisation:
-        """The time-domain model for ``outputs`` (Responses, or an int: that state),
-        with each sensor filter realised as extra states of its output."""
-        nq = self._nq
-        A, Bv, Bb, Br = self.A, self.B_voltage, self.B_base, self.B_base_rate
-        n0 = A.shape[0]
+    def descriptor(self, outputs: Sequence[Response | int],
+                   output_names: Sequence[str] | None = None) -> Descriptor:
+        """The time-domain model of ``outputs`` (Responses, or an int: that state) in the
+        descriptor form of :mod:`.descriptor`: states [q, q', z, sensor-filter states],
+        algebraic variables [accelerations q'', actuator forces, sensor signals before
+        their filters], inputs [v, wd, wd'], friction force rows 2 per contact. Each
+        block holds one kind of physical quantity, so each entry is affine in each
+        parameter that builds it."""
+        s = self.system
+        nq, nz, nv = s.n_coordinates, s.n_drive_states, s.n_actuators
+        chains = [[] if isinstance(o, (int, np.integer)) else self.output_filters(o)
+                  for o in outputs]
+        nf = sum(f.a.shape[0] for chain in chains for f in chain)
+        n0 = 2 * nq + nz
+        n = n0 + nf
+        n_sig = sum(len(chain) for chain in chains)
+        m = nq + nv + n_sig
+        p = nv + 12
         nc = len(self._contacts)
-        Bf = np.zeros((n0, 2 * nc))
-        for k, (_, J, _) in enumerate(self._contacts):
-            Bf[nq:2 * nq, 2 * k:2 * k + 2] = self.Minv @ J.T
-        rows_C, rows_D, rows_Df = [], [], []
-        blocks = []  # (a, b_from_y, ...) filter states appended
-        names = list(self.state_names)
-        extra_A, extra_BC = [], []
-        for out in outputs:
+        k = 2 * nc
+        q_out = len(outputs)
+        Q, V, Z = slice(0, nq), slice(nq, 2 * nq), slice(2 * nq, n0)
+        ACC, FORCE = slice(0, nq), slice(nq, nq + nv)
+        VOLT, BASE, RATE = slice(0, nv), slice(nv, nv + 6), slice(nv + 6, nv + 12)
+        A_xx, A_xa = np.zeros((n, n)), np.zeros((n, m))
+        A_ax, A_aa = np.zeros((m, n)), np.zeros((m, m))
+        B_x, B_a = np.zeros((n, p)), np.zeros((m, p))
+        F_x, F_a = np.zeros((n, k)), np.zeros((m, k))
+        C_x, C_a = np.zeros((q_out, n)), np.zeros((q_out, m))
+        D, F_y = np.zeros((q_out, p)), np.zeros((q_out, k))
+        # kinematics q' = q', (q')' = q''; the drive path
+        A_xx[Q, V] = np.eye(nq)
+        A_xa[V, ACC] = np.eye(nq)
+        A_xx[Z, Z] = s.drive_A
+        B_x[Z, VOLT] = s.drive_B
+        # equation of motion: 0 = -M q'' - D q' - K q + K_g wd + D_g wd' + P F + J^T f
+        A_aa[ACC, ACC] = -s.M
+        A_ax[ACC, V] = -s.D
+        A_ax[ACC, Q] = -s.K
+        B_a[ACC, BASE] = s.K_ground
+        B_a[ACC, RATE] = s.D_ground
+        A_aa[ACC, FORCE] = s.actuator_plate
+        # actuator forces: 0 = -F + diag(e) (C_c z + D_c v)
+        A_aa[FORCE, FORCE] = -np.eye(nv)
+        A_ax[FORCE, Z] = s.actuator_gain[:, None] * s.drive_C
+        B_a[FORCE, VOLT] = s.actuator_gain[:, None] * s.drive_D
+        J_x, J_u = np.zeros((k, n)), np.zeros((k, p))
+        for c, (_, J, G) in enumerate(self._contacts):
+            F_a[ACC, 2 * c:2 * c + 2] = J.T
+            J_x[2 * c:2 * c + 2, V] = J
+            J_u[2 * c:2 * c + 2, RATE] = -G
+        state_names = list(self.state_names)
+        algebraic = ([f"{c}_ddot" for c in s.coordinates]
+                     + [f"force_{a}" for a in self.table.actuator_names])
+        z_at, a_at = n0, nq + nv
+        for i, (out, chain) in enumerate(zip(outputs, chains)):
             if isinstance(out, (int, np.integer)):
-                c = np.zeros(n0)
-                c[int(out)] = 1.0
-                rows_C.append(c)
-                rows_D.append(np.zeros(self.B.shape[1]))
-                rows_Df.append(np.zeros(2 * nc))
-                blocks.append([])
+                C_x[i, int(out)] = 1.0
                 continue
-            c, d = self.response_row(out)
-            df = np.zeros(2 * nc)
-            if out.quantity == "acceleration":
-                r, n = self._point_and_direction(out)
-                df = (n @ self.system.point_jacobian(r)) @ Bf[nq:2 * nq]
-            rows_C.append(c)
-            rows_D.append(d)
-            rows_Df.append(df)
-            blocks.append(self.output_filters(out))
-        # Assemble: filter chains per output; the filter input is the previous signal.
-        n_f = sum(f.a.shape[0] for chain in blocks for f in chain)
-        n = n0 + n_f
-        A_full = np.zeros((n, n))
-        A_full[:n0, :n0] = A
-        B_full = np.zeros((n, self.B.shape[1]))
-        B_full[:n0] = self.B
-        Bf_full = np.zeros((n, 2 * nc))
-        Bf_full[:n0] = Bf
-        C_out = np.zeros((len(outputs), n))
-        D_out = np.array(rows_D).reshape(len(outputs), self.B.shape[1])
-        Df_out = np.array(rows_Df).reshape(len(outputs), 2 * nc)
-        offset = n0
-        for i, chain in enumerate(blocks):
-            c_sig = np.zeros(n)
-            c_sig[:n0] = rows_C[i]
-            d_sig, df_sig = D_out[i].copy(), Df_out[i].copy()
-            for f in chain:
-                k = f.a.shape[0]
-                sl = slice(offset, offset + k)
-                A_full[sl, sl] = f.a
-                A_full[sl] += np.outer(f.b, c_sig)
-                B_full[sl] += np.outer(f.b, d_sig)
-                Bf_full[sl] += np.outer(f.b, df_sig)
-                new_c = f.d * c_sig
-                new_c[sl] += f.c
-                c_sig, d_sig, df_sig = new_c, f.d * d_sig, f.d * df_sig
-                label = outputs[i].point if isinstance(outputs[i].point, str) else "point"
-                names += [f"{f.name}_{label}_{i}_{j}" for j in range(k)]
-                offset += k
-            C_out[i] = c_sig
-            D_out[i], Df_out[i] = d_sig, df_sig
-        contacts = []
-        for k, (contact, J, G) in enumerate(self._contacts):
-            Jx = np.zeros((2, n))
-            Jx[:, nq:2 * nq] = J
-            contacts.append(ContactRealisation(contact, Jx, -G))
-        nv = self.n_actuators
-        return Realisation(A_full, B_full[:, :nv], B_full[:, nv:nv + 6], B_full[:, nv + 6:],
-                           Bf_full, C_out, D_out, Df_out, tuple(names),
-                           float(self.system.voltage_delay), tuple(contacts))
+            _, direction = self._point_and_direction(out)
+            row = direction @ self.system.point_jacobian(self._point_and_direction(out)[0])
+            target = {"displacement": (A_ax, Q), "velocity": (A_ax, V),
+                      "acceleration": (A_aa, ACC)}.get(out.quantity)
+            if target is None:
+                raise ValueError(f"unknown quantity {out.quantity!r} "
+                                 "(displacement, velocity or acceleration)")
+            if not chain:
+                (C_x if target[0] is A_ax else C_a)[i, target[1]] = row
+                continue
+            label = out.point if isinstance(out.point, str) else "point"
+            # sensor signal s0 = row . (q | q' | q''), then each filter stage
+            target[0][a_at, target[1]] = row
+            A_aa[a_at, a_at] = -1.0
+            algebraic.append(f"signal_{label}_{i}")
+            for j, f in enumerate(chain):
+                kf = f.a.shape[0]
+                zs = slice(z_at, z_at + kf)
+                A_xx[zs, zs] = f.a
+                A_xa[zs, a_at] = f.b
+                state_names += [f"{f.name}_{label}_{i}_{r}" for r in range(kf)]
+                if j + 1 < len(chain):  # the stage's output is the next stage's input
+                    A_ax[a_at + 1, zs] = f.c
+                    A_aa[a_at + 1, a_at] = f.d
+                    A_aa[a_at + 1, a_at + 1] = -1.0
+                    algebraic.append(f"signal_{label}_{i}_{j + 1}")
+                else:
+                    C_x[i, zs] = f.c
+                    C_a[i, a_at] = f.d
+                a_at += 1
+                z_at += kf
+        names = tuple(output_names) if output_names is not None else tuple(
+            f"state_{o}" if isinstance(o, (int, np.integer)) else
+            f"{o.quantity}_{o.point}_{o.direction}" for o in outputs)
+        contact_force = np.array([c.force for c, _, _ in self._contacts], dtype=float)
+        contact_scale = np.array([c.velocity_scale for c, _, _ in self._contacts], dtype=float)
+        return Descriptor(
+            E=np.eye(n), A_xx=A_xx, A_xa=A_xa, A_ax=A_ax, A_aa=A_aa, B_x=B_x, B_a=B_a,
+            F_x=F_x, F_a=F_a, C_x=C_x, C_a=C_a, D=D, F_y=F_y, J_x=J_x, J_u=J_u,
+            contact_force=contact_force, contact_scale=contact_scale,
+            delay=np.array([float(s.voltage_delay)]), contact_dims=(2,) * nc,
+            delayed_inputs=tuple(range(nv)) if s.voltage_delay else (),
+            ramps=tuple((nv + i, nv + 6 + i) for i in range(6)),
+            state_names=tuple(state_names), algebraic_names=tuple(algebraic),
+            input_names=tuple(self.input_names), output_names=names,
+            contact_names=tuple(c.name for c, _, _ in self._contacts))
+
+    def realisation(self, outputs: Sequence[Response | int],
+                    output_names: Sequence[str] | None = None) -> Realisation:
+        """The state-space model of ``outputs`` a stepper advances
+        (:meth:`descriptor` turned into x' = A x + B u + B_f f, y = C x + D u + D_f f)."""
+        return self.descriptor(outputs, output_names).to_state_space()
+
+    # -- modes -----------------------------------------------------------------------------
+    def modes(self) -> Modes:
+        """Undamped modes from (K, M) and damped frequencies and ratios from A (one per
+        conjugate pair of poles, sorted by |pole|; real poles are left out)."""
+        M, K = self.system.M, self.system.K
+        diag = np.diag(M)
+        if np.array_equal(M, np.diag(diag)):
+            m_half = np.diag(1.0 / np.sqrt(diag))
+            lam, vec = np.linalg.eigh(m_half @ K @ m_half)
+            order = np.argsort(lam)
+            lam, shapes = lam[order], m_half @ vec[:, order]
+        else:
+            from scipy.linalg import eigh  # generalised problem for a coupled mass matrix
+
+            lam, shapes = eigh(K, M)
+        undamped = np.sqrt(np.clip(lam, 0.0, None)) / (2 * np.pi)
+        poles = np.linalg.eigvals(self.A)
+        upper = poles[poles.imag > 0]
+        upper = upper[np.argsort(np.abs(upper))]
+        wn = np.abs(upper)
+        modes = Modes(undamped, shapes, wn / (2 * np.pi), upper.imag / (2 * np.pi), -upper.real / wn)
+        bad = [(f"mode {i + 1}", f"undamped frequency {v!r} Hz is not finite")
+               for i, v in enumerate(modes.undamped_hz) if not np.isfinite(v)]
+        bad += [(f"mode {i + 1}", f"damping ratio {v!r} is not finite")
+                for i, v in enumerate(modes.damping_ratios) if not np.isfinite(v)]
+        if bad:
+            raise ModelError(bad, source=self.table.name)
+        return modes
 
     # -- poles -----------------------------------------------------------------------------
     def poles(self) -> np.ndarray:
@@ -655,4 +659,4 @@ class ExtendedModel:
 
     def __repr__(self) -> str:
         ids = ", ".join(e.id for e, v in self.effects) or "no effects"
-        return f"ExtendedModel({self.table.name!r}: {ids})"
+        return f"TableModel({self.table.name!r}: {ids})"
