@@ -62,7 +62,7 @@ def test_error_measures_by_hand(noisy):
     # A 10 % gain error on the only driven actuator: the misfit is a magnitude error.
     result = compare_campaign(noisy, model, band=(5.0, 20.0))
     assert {r.kind for r in result.regions if r.test == "1"} == {"magnitude"}
-    assert all(r.sign == "model too high" for r in result.regions if r.test == "1")
+    assert all(r.sign.startswith("model too high (x1.1") for r in result.regions if r.test == "1")
 
 
 def test_report_files_and_cli(noisy, tmp_path, capsys):
@@ -76,3 +76,35 @@ def test_report_files_and_cli(noisy, tmp_path, capsys):
     assert report["fails"] and any(r["test"] == "8" for r in report["regions"])
     html = (tmp_path / "out" / "compare.html").read_text()
     assert html.count("data:image/png;base64,") == 2 and "Where the model fails" in html
+
+
+class _ScaledModel:
+    """The reference model times a complex factor: a misfit of known ratio and phase."""
+
+    def __init__(self, factor):
+        self.factor = factor
+        self.model = TableModel(reference_table())
+
+    def frequency_response(self, f, drive, response):
+        return self.factor * self.model.frequency_response(f, drive, response)
+
+
+@pytest.mark.parametrize("factor, words", [
+    (-3.0, ("model too high (x", " deg")),     # 3 times too high, antiphase
+    (-125.0, ("model too high (x", " deg")),
+    (0.5, ("model too low (x",)),
+    (np.exp(0.3j), ("model leads by 17 deg",)),
+])
+def test_direction_words_are_true_for_large_errors(noisy, factor, words):
+    """Issue 8: the words come from |model| / |measured| and arg(model / measured), so a
+    model 3-125 times too high in antiphase is never called too low."""
+    result = compare_campaign(noisy, _ScaledModel(factor), band=(5.0, 20.0))
+    assert result.regions
+    for r in result.regions:
+        for w in words:
+            assert w in r.sign, (r.sign, factor)
+        assert "too low" not in r.sign or abs(factor) < 1
+    ratio = np.median([r.magnitude_ratio for r in result.regions])
+    assert ratio == pytest.approx(abs(factor), rel=0.05)
+    phase = np.median([abs(r.phase_deg) for r in result.regions])
+    assert phase == pytest.approx(abs(np.degrees(np.angle(factor))), abs=3.0)

@@ -15,7 +15,7 @@ import math
 import numpy as np
 import pytest
 
-from avis.identification.fit import IdentificationError, identify
+from avis.identification.fit import IdentificationError, fit_set, identify
 from avis.identification.figures import PAPER_FIGURE_TESTS, write_figures
 from avis.identification.residuals import measurement_sigma, table_model_factory
 from avis.identification.synthetic import SyntheticNoise, analytic_campaign
@@ -229,3 +229,39 @@ def test_cli_hook_writes_table_and_prints_json(noisy_campaign, tmp_path, capsys)
     assert reloaded.parameters()["ks"] == pytest.approx(values["ks"], rel=1e-12)
     assert (out / "figures" / "test_5.png").stat().st_size > 20_000
     assert not (out / "figures" / "test_1.png").exists()
+
+
+# --------------------------------------------------------------------------- the fit set
+def test_d2_is_tied_to_d1_by_default_and_a_3_percent_off_table_is_recovered():
+    """Issue 8: a table 3 % off Table 1 in every unknown, with d2 = d1 as the paper
+    assumes, measured without noise, started from Table 1: every parameter comes back
+    within 0.5 % (with d2 held at 279 instead it cannot: the misfit is misread)."""
+    rng = np.random.default_rng(11)
+    signs = rng.choice([-1.0, 1.0], len(IDENTIFIED_PARAMETERS))
+    truth = {n: TRUE[n] * (1 + 0.03 * s) for n, s in zip(IDENTIFIED_PARAMETERS, signs)}
+    truth["d2"] = truth["d1"]
+    # the engineer starts from Table 1: the campaign's table is the reference table
+    campaign = analytic_campaign(reference_table().with_parameters(truth),
+                                 start_table=reference_table())
+    result = identify(campaign, starts=1)
+    assert result.ties == {"d2": "d1"}
+    assert "d2" not in result.fixed and "L1" in result.fixed
+    errors = {n: result.values[n] / truth[n] - 1 for n in result.parameter_names}
+    assert max(abs(e) for e in errors.values()) < 0.005, errors
+    assert result.table.parameters()["d2"] == result.values["d1"]
+    assert "tied: d2 = d1" in result.report()
+    untied = identify(campaign, starts=1, ties={})
+    assert untied.fixed["d2"] == TRUE["d2"]
+    assert untied.reduced_chi2 > 100 * max(result.reduced_chi2, 1e-12)
+
+
+def test_free_and_fix_change_the_fit_set():
+    table = reference_table()
+    names, ties = fit_set(table, free=["d2"], fix=["L6"])
+    assert "d2" in names and "L6" not in names and ties == {}
+    names, ties = fit_set(table, fix=["d1"])
+    assert "d1" not in names and ties == {}  # a tie whose source is held goes with it
+    with pytest.raises(IdentificationError, match="unknown parameter"):
+        fit_set(table, free=["dd"])
+    with pytest.raises(IdentificationError, match="both free and fixed"):
+        fit_set(table, free=["m"], fix=["m"])

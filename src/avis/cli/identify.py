@@ -24,9 +24,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="fitting band in Hz (default 2.5 20, the paper's)")
     parser.add_argument("--parameters", default=None,
                         help="comma-separated parameters to fit (default: the paper's 20 unknowns)")
+    parser.add_argument("--free", default="",
+                        help="comma-separated parameters to fit as well (e.g. m, or d2 to untie it "
+                             "from d1)")
+    parser.add_argument("--fix", default="",
+                        help="comma-separated parameters to hold at the table's value")
+    parser.add_argument("--no-ties", action="store_true",
+                        help="do not tie d2 to d1 (the paper's assumption): hold d2 at its value")
     parser.add_argument("--figures", default="1,5,8,12",
                         help="tests to draw as in the paper's Figures 4-7 (comma-separated ids; "
                              "'none' for no figures)")
+
+
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(n.strip() for n in text.split(",") if n.strip())
 
 
 def run(args: argparse.Namespace) -> int:
@@ -40,6 +51,8 @@ def run(args: argparse.Namespace) -> int:
     parameters = (tuple(p.strip() for p in args.parameters.split(",") if p.strip())
                   if args.parameters else IDENTIFIED_PARAMETERS)
     result = identify(campaign, method=args.method, parameters=parameters,
+                      free=_names(args.free), fix=_names(args.fix),
+                      ties={} if args.no_ties else None,
                       band=tuple(args.band), starts=args.starts, seed=args.seed)
     written: dict[str, str] = {}
     if args.out is not None:

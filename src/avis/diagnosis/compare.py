@@ -7,9 +7,11 @@ units of that standard deviation, so that noise reads near 1 and a missing effec
 stands out:
 
 * ``z`` per point: the RMS over real and imaginary parts of (model - measured) / sigma;
-* ``z_magnitude`` and ``z_phase``: the relative error (model / measured - 1) split into
-  its in-phase part (a magnitude error) and quadrature part (a phase error, rad),
-  each divided by the relative standard deviation.
+* ``z_magnitude`` and ``z_phase``: the magnitude ratio |model| / |measured| - 1 and the
+  phase difference arg(model / measured) (rad, in (-pi, pi]), each divided by the relative
+  standard deviation sigma / |measured| (which is the standard deviation of both for a
+  small error). Ratio and angle stay true for large errors: a model 3 times too high in
+  antiphase is "too high" and "lags" or "leads" by about 180 degrees, never "too low".
 
 Per test: the normalised RMS error in dB (20 log10 of ||model - measured|| /
 ||measured||), the fit % (100 (1 - ||model - measured|| / ||measured||)) and the
@@ -37,6 +39,11 @@ def model_for_table(table) -> TableModel:
     return TableModel(table)
 
 
+def _magnitude_words(ratio: float) -> str:
+    """'model too high (x3.1)' or 'model too low (x0.42)' from |model| / |measured|."""
+    return f"model too {'high' if ratio > 1 else 'low'} (x{ratio:.3g})"
+
+
 def _model_frf(model, test: FrfTest) -> np.ndarray:
     try:
         return model.frequency_response(test.frequency_hz, dict(test.drive), test.response,
@@ -54,7 +61,9 @@ class Region:
     f_hi: float
     kind: str  # "magnitude", "phase" or "magnitude and phase"
     max_z: float
-    sign: str  # "model too high", "model too low", "model leads", "model lags"
+    sign: str  # "model too high", "model too low", "model leads", "model lags", or both
+    magnitude_ratio: float = 1.0  # median |model| / |measured| over the region
+    phase_deg: float = 0.0        # mean arg(model / measured) over the region (circular), deg
 
     def sentence(self) -> str:
         return (f"test {self.test}: {self.f_lo:.3g}-{self.f_hi:.3g} Hz, {self.kind} "
@@ -83,14 +92,23 @@ class TestComparison:
         return self.model / self.measured - 1.0
 
     @property
+    def magnitude_ratio(self) -> np.ndarray:
+        return np.abs(self.model) / np.abs(self.measured)
+
+    @property
+    def phase_difference(self) -> np.ndarray:
+        """arg(model / measured), rad, in (-pi, pi]."""
+        return np.angle(self.model / self.measured)
+
+    @property
     def z_magnitude(self) -> np.ndarray:
         eps = self.sigma / np.abs(self.measured)
-        return self.relative_error.real / eps
+        return (self.magnitude_ratio - 1.0) / eps
 
     @property
     def z_phase(self) -> np.ndarray:
         eps = self.sigma / np.abs(self.measured)
-        return self.relative_error.imag / eps
+        return self.phase_difference / eps
 
     @property
     def nrmse_db(self) -> float:
@@ -225,14 +243,17 @@ def compare_campaign(campaign: Campaign, model=None, *, band: tuple[float, float
                 kind = "phase"
             else:
                 kind = "magnitude and phase"
-            if kind == "phase":
-                lead = np.mean(tc.z_phase[a:b]) > 0
-                sign = "model leads" if lead else "model lags"
-            else:
-                high = np.mean(tc.z_magnitude[a:b]) > 0
-                sign = "model too high" if high else "model too low"
+            ratio = float(np.median(tc.magnitude_ratio[a:b]))
+            # circular mean: phases near +-180 deg must not average to 0
+            phase = float(np.degrees(np.angle(np.sum(np.exp(1j * tc.phase_difference[a:b])))))
+            words = []
+            # the dominant kind always, the other when it is large in itself
+            if kind != "phase" or abs(np.log(ratio)) > np.log(1.25):
+                words.append(_magnitude_words(ratio))
+            if kind != "magnitude" or abs(phase) > 30.0:
+                words.append(f"model {'leads' if phase > 0 else 'lags'} by {abs(phase):.0f} deg")
             regions.append(Region(t.id, float(f[a]), float(f[b - 1]), kind,
-                                  float(tc.z[a:b].max()), sign))
+                                  float(tc.z[a:b].max()), ", ".join(words), ratio, phase))
     if not tests:
         raise ValueError(f"campaign {campaign.name!r}: no test has frequencies in the band {band}")
     return Comparison(campaign.name, tests, regions, unreliable, threshold, coherence_floor)

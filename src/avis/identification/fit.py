@@ -35,12 +35,14 @@ from ..physics import TableDescription
 from .campaign import Campaign, FrfTest
 from .residuals import (MeasurementWeights, ModelFactory, ResidualFunction,
                         residual_function, table_model_factory)
-from .table1 import IDENTIFIED_PARAMETERS, PAPER_VALUES, TABLE1_GROUPS, TABLE1_TESTS, DriveTest
 from ..errors import IdentificationError
+from .table1 import (IDENTIFIED_PARAMETERS, PAPER_TIES, PAPER_VALUES, TABLE1_GROUPS, TABLE1_TESTS,
+                     DriveTest)
 
 __all__ = [
     "IdentificationError", "IdentifiabilityCriteria", "IdentifiabilityWarning", "TestFit",
     "StartRecord", "IdentificationResult", "identify", "table1_test_of", "BOUND_FACTOR",
+    "fit_set",
 ]
 
 #: Default bounds: a parameter may move by this factor either way from its start.
@@ -135,6 +137,10 @@ class IdentificationResult:
     elapsed_s: float
     table: TableDescription
     model: Any = field(default=None, repr=False, compare=False)
+    #: tied parameters ``{tied: source}``: each took its source's fitted value
+    ties: Mapping[str, str] = field(default_factory=dict)
+    #: parameters held at their start (the table's value): neither fitted nor tied
+    fixed: Mapping[str, float] = field(default_factory=dict)
 
     # -- views -----------------------------------------------------------------------------
     def relative_standard_error(self, name: str) -> float:
@@ -184,6 +190,8 @@ class IdentificationResult:
             "starts": [{"cost": num(s.cost), "n_evaluations": s.n_evaluations, "success": s.success}
                        for s in self.starts],
             "singular_values": [float(v) for v in self.singular_values],
+            "ties": dict(self.ties),
+            "fixed": {k: float(v) for k, v in self.fixed.items()},
         }
 
     def to_json(self, **kwargs: Any) -> str:
@@ -220,6 +228,12 @@ class IdentificationResult:
         if self.warnings:
             messages = dict.fromkeys(w.message for w in self.warnings)  # one line per null direction
             lines += ["", "identifiability warnings:"] + [f"  - {m}" for m in messages]
+        if self.ties:
+            lines += ["", "tied: " + ", ".join(f"{k} = {v} ({self.table.parameters()[k]:.6g})"
+                                                for k, v in self.ties.items())]
+        if self.fixed:
+            lines += ["held at the table's values (not fitted): "
+                      + ", ".join(f"{k} = {v:.6g}" for k, v in self.fixed.items())]
         if self.notes:
             lines += ["", "notes:"] + [f"  - {n}" for n in self.notes]
         return "\n".join(lines)
@@ -484,9 +498,48 @@ def _identifiability(names: Sequence[str], values: np.ndarray, se: np.ndarray,
     return out
 
 
+# ------------------------------------------------------------------------------ fit set
+def fit_set(table: TableDescription, parameters: Sequence[str] = IDENTIFIED_PARAMETERS,
+            *, free: Sequence[str] = (), fix: Sequence[str] = (),
+            ties: Mapping[str, str] | None = None) -> tuple[tuple[str, ...], dict[str, str]]:
+    """The parameters to fit and the ties ``{tied: source}``, from a base set.
+
+    ``free`` adds parameters to the fit (a tied parameter named here is untied and fitted
+    on its own); ``fix`` holds parameters at the table's value (a tie whose source is held
+    is dropped: the tied parameter is held too). ``ties`` default to the paper's
+    (:data:`~.table1.PAPER_TIES`: d2 = d1). Unknown names raise IdentificationError.
+    """
+    known = table.parameters()
+    ties = dict(PAPER_TIES if ties is None else ties)
+    bad = [n for n in (*parameters, *free, *fix, *ties, *ties.values()) if n not in known]
+    if bad:
+        raise IdentificationError(f"unknown parameter(s) {', '.join(dict.fromkeys(bad))} "
+                                  f"(known: {', '.join(known)})")
+    clash = sorted(set(free) & set(fix))
+    if clash:
+        raise IdentificationError(f"{', '.join(clash)} cannot be both free and fixed")
+    names = [n for n in parameters if n not in fix]
+    names += [n for n in free if n not in names]
+    for n in free:
+        ties.pop(n, None)
+    ties = {k: v for k, v in ties.items() if v in names and k not in names}
+    return tuple(names), ties
+
+
+def _tied(factory: ModelFactory, ties: Mapping[str, str]) -> ModelFactory:
+    if not ties:
+        return factory
+
+    def tied_factory(values):
+        return factory({**values, **{k: values[v] for k, v in ties.items()}})
+    return tied_factory
+
+
 # ------------------------------------------------------------------------------ entry point
 def identify(campaign: Campaign, *, method: str = "joint",
              parameters: Sequence[str] = IDENTIFIED_PARAMETERS,
+             free: Sequence[str] = (), fix: Sequence[str] = (),
+             ties: Mapping[str, str] | None = None,
              band: tuple[float, float] = (2.5, 20.0),
              start: Mapping[str, float] | None = None,
              starts: int | Sequence[Mapping[str, float]] = 4,
@@ -505,7 +558,12 @@ def identify(campaign: Campaign, *, method: str = "joint",
     campaign : the measured tests and the table (known geometry, default starts).
     method : ``"joint"`` (weighted least squares over all tests) or ``"paper"``
         (Eq. 4 group by group in Table 1 order).
-    parameters : flat parameter names (``TableDescription.parameters()``).
+    parameters : flat parameter names (``TableDescription.parameters()``) to fit; the
+        default is the paper's 20 unknowns.
+    free, fix, ties : change the fit set (:func:`fit_set`): ``free`` adds parameters,
+        ``fix`` holds them at the table's value, ``ties`` ``{tied: source}`` make a
+        parameter take another's value (default: the paper's d2 = d1). The result
+        lists what was tied and what was held.
     band : frequency band (Hz) of the fit; the paper's is 2.5-20 Hz.
     start : start values by name; missing ones come from ``campaign.table``.
     starts : number of starts (the start, then ``ln p`` perturbed by N(0, 0.3) with
@@ -532,12 +590,14 @@ def identify(campaign: Campaign, *, method: str = "joint",
         raise IdentificationError(f"unknown method {method!r} (use 'joint' or 'paper')")
     if covariance not in ("auto", "absolute", "scaled"):
         raise IdentificationError(f"unknown covariance {covariance!r} (use auto, absolute or scaled)")
-    names = tuple(parameters)
-    if len(set(names)) != len(names) or not names:
-        raise IdentificationError("parameters must be distinct and at least one")
+    if len(set(parameters)) != len(tuple(parameters)):
+        raise IdentificationError("parameters must be distinct")
+    names, tie_map = fit_set(campaign.table, parameters, free=free, fix=fix, ties=ties)
+    if not names:
+        raise IdentificationError("no parameter left to fit")
     base = _start_values(campaign, names, start)
     box = _bounds(base, bounds)
-    factory = model_factory or table_model_factory(campaign.table)
+    factory = _tied(model_factory or table_model_factory(campaign.table), tie_map)
     ref = np.array([base[n] for n in names])
     lo = np.array([box[n][0] for n in names])
     hi = np.array([box[n][1] for n in names])
@@ -631,7 +691,9 @@ def identify(campaign: Campaign, *, method: str = "joint",
                             float(np.linalg.norm(d) / np.linalg.norm(t.H)),
                             float(np.sum(np.abs(d) ** 2))))
     values = {n: float(v) for n, v in zip(names, p)}
-    table = replace(campaign.table.with_parameters(values),
+    all_values = {**values, **{k: values[v] for k, v in tie_map.items()}}
+    fixed = {k: float(v) for k, v in campaign.table.parameters().items() if k not in all_values}
+    table = replace(campaign.table.with_parameters(all_values),
                     name=f"{campaign.table.name}-identified",
                     description=f"{campaign.table.description} -- parameters identified from "
                                 f"campaign {campaign.name!r} ({method} method, avis identify)")
@@ -643,4 +705,4 @@ def identify(campaign: Campaign, *, method: str = "joint",
         eq4_error=float(sum(f.eq4_error for f in fits)), n_points=N // 2, tests=tuple(fits),
         warnings=tuple(warns), notes=tuple(dict.fromkeys(notes)), starts=tuple(records),
         singular_values=sv, elapsed_s=time.perf_counter() - t0, table=table,
-        model=factory(values))
+        model=factory(values), ties=tie_map, fixed=fixed)

@@ -12,7 +12,8 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Mapping
 
-__all__ = ["DriveTest", "TABLE1_TESTS", "TABLE1_GROUPS", "PAPER_VALUES", "IDENTIFIED_PARAMETERS"]
+__all__ = ["DriveTest", "TABLE1_TESTS", "TABLE1_GROUPS", "PAPER_VALUES", "IDENTIFIED_PARAMETERS",
+           "PAPER_TIES"]
 
 
 @dataclass(frozen=True)
@@ -61,3 +62,7 @@ PAPER_VALUES: Mapping[str, float] = MappingProxyType({
     "Izz": 0.500, "kr": 1590.0, "d6": 9.32,
 })
 IDENTIFIED_PARAMETERS: tuple[str, ...] = tuple(PAPER_VALUES)
+#: Parameters the paper does not identify but ties to one it does: the y damping d2 is
+#: assumed equal to the x damping d1 (its damping matrix is diagonal and only d1 is
+#: identified, from the x tests 8-11).
+PAPER_TIES: Mapping[str, str] = MappingProxyType({"d2": "d1"})
