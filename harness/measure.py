@@ -44,8 +44,7 @@ from typing import Callable, Sequence
 import numpy as np
 from avis.errors import MeasureError
 
-__all__ = ["GroundNoise", "MeasureOptions", "MeasureError", "measure_campaign",
-           "add_measure_arguments", "run_measure", "measure_main"]
+__all__ = ["GroundNoise", "MeasureOptions", "MeasureError", "measure_campaign"]
 
 _AXES = ("x", "y", "z")
 _COORDINATES = ("x", "y", "z", "phi_x", "phi_y", "phi_z")

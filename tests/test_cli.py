@@ -3,7 +3,6 @@
 import json
 
 import numpy as np
-import pytest
 
 from avis.cli import main
 from avis.physics import Response, TableModel, reference_table

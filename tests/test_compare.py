@@ -7,7 +7,6 @@ import pytest
 
 from avis.cli import main
 from avis.diagnosis.compare import compare_campaign
-from avis.diagnosis.compare_report import write_comparison
 from avis.identification.campaign_io import save_campaign
 from avis.identification.synthetic import SyntheticNoise, analytic_campaign
 from avis.physics import TableModel, reference_table

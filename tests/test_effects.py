@@ -16,8 +16,7 @@ import numpy as np
 import pytest
 
 from avis.physics import Response, TableModel, reference_table, table_from_dict, table_to_toml
-from avis.physics.effects import (Effect, EffectError, ParameterSpec,
-                                  available_effects, effects_to_table, load_effect)
+from avis.physics.effects import (Effect, EffectError, available_effects, effects_to_table, load_effect)
 from avis.physics.rigid_body import point_jacobian
 
 FREQS = np.array([0.5, 2.5, 5.0, 7.0, 10.0, 14.0, 20.0, 50.0, 100.0])  # Hz

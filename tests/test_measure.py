@@ -31,7 +31,7 @@ from scipy.linalg import expm
 from avis.cli import main as avis_main
 from avis.errors import MeasureError
 from avis.harness.measure import GroundNoise, MeasureOptions, measure_campaign
-from avis.identification.campaign_io import load_campaign, save_campaign
+from avis.identification.campaign_io import load_campaign
 from avis.identification.table1 import TABLE1_TESTS, DriveTest
 from avis.physics import Response, TableModel, reference_table
 

@@ -72,6 +72,7 @@ def _identification(plant_fmu: Path, out: Path, quick: bool) -> dict:
 def _hidden_effect_demo(out: Path, effect: str = "reaction_mass", seed: int = 1) -> dict:
     """Measure a campaign on a plant FMU built with a hidden effect (magnitude drawn from
     its realistic range), then compare, diagnose, add the effect found, rebuild the FMU."""
+    from avis.build_scripts.build_plant import build_plant_fmu
     from avis.diagnosis.report import write_diagnosis_report
     from avis.diagnosis.diagnose import diagnose
     from avis.harness.hidden_effect import HiddenEffectOptions, hidden_effect_campaign
@@ -92,7 +93,7 @@ def _hidden_effect_demo(out: Path, effect: str = "reaction_mass", seed: int = 1)
     if diagnosis.best is not None and diagnosis.verdict.kind.startswith("missing"):
         refit = add_effects(campaign, diagnosis.best.label.split(" + "))
         table_path = refit.write_table(out / "table_with_effects.toml")
-        fmu = refit.build_fmu(table_path, out / "IsolationTable_with_effects.fmu")
+        fmu = build_plant_fmu(table_path, out / "IsolationTable_with_effects.fmu")
         result.update({"chi2_after": refit.final.chi2_per_point, "error_fall": refit.error_fall,
                        "fitted": [p.text() for p in refit.final.parameters],
                        "table": str(table_path), "fmu": str(fmu)})

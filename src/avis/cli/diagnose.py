@@ -42,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
     from avis.physics.effects import available_effects, load_effect
     from avis.diagnosis.diagnose import diagnose
     from avis.diagnosis.refit import add_effects
+    from avis.build_scripts.build_plant import build_plant_fmu
     from avis.diagnosis.report import write_diagnosis_report
 
     campaign = load_campaign(args.campaign)
@@ -56,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
         table_path = refit.write_table(out / "table_with_effects.toml")
         extra["table"] = str(table_path)
         if all(e in available_effects() for e in refit.final.effects):
-            fmu = refit.build_fmu(table_path, out / "IsolationTable_with_effects.fmu")
+            fmu = build_plant_fmu(table_path, out / "IsolationTable_with_effects.fmu")
             extra["fmu"] = str(fmu)
         else:
             extra["fmu"] = "not built: user effects cannot be built into the plant FMU yet"

@@ -22,7 +22,7 @@ as unreliable data, never as a model failure.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 

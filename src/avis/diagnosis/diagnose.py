@@ -300,7 +300,7 @@ def _num(x):
 
 
 # ----------------------------------------------------------------------------- engine
-class _Engine:
+class RefitEngine:
     def __init__(self, data: CampaignData, table: TableDescription, nominal: Sequence[str],
                  options: DiagnoseOptions):
         self.data, self.table, self.nominal_names, self.options = data, table, tuple(nominal), options
@@ -365,7 +365,7 @@ class _Engine:
             out.n_parameters = nominal_k + int(free.sum())
             return out
 
-        for start in starts or _candidate_starts(candidate):
+        for start in starts or candidate_starts(candidate):
             out = run(nominal_values, start)
             if out is not None and (best is None or out.chi2 < best.chi2):
                 best, best_start = out, start
@@ -401,7 +401,7 @@ class _Engine:
         return out
 
 
-def _candidate_starts(candidate: Candidate) -> list[list[dict[str, float]]]:
+def candidate_starts(candidate: Candidate) -> list[list[dict[str, float]]]:
     """Start values per entry: the effect's START_VALUES, else its typical values;
     for a pair the product of the two lists, capped."""
     per_entry = []
@@ -478,7 +478,7 @@ def _diagnose(campaign, table, effects, candidates, pairs, band, criterion, para
         measured = campaign.extra.get("measurement", {}) if isinstance(campaign.extra, Mapping) else {}
         band = tuple(measured.get("band", (0.5, 100.0))) if isinstance(measured, Mapping) else (0.5, 100.0)
     data = CampaignData(campaign, band, weights)
-    engine = _Engine(data, table, parameters, options)
+    engine = RefitEngine(data, table, parameters, options)
     notes: list[str] = []
 
     # 1. nominal

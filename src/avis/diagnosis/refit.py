@@ -28,7 +28,7 @@ from ..physics import TableDescription
 from ..physics.effects import effects_to_table, resolve_effect
 from .blas_threads import single_threaded_blas
 from .compare import Comparison, compare_campaign
-from .diagnose import CandidateResult, DiagnoseOptions, _candidate_starts, _Engine
+from .diagnose import CandidateResult, DiagnoseOptions, candidate_starts, RefitEngine
 from .effect_fit import Candidate, CampaignData
 
 __all__ = ["Refit", "RefitStep", "add_effects", "parse_effect_spec"]
@@ -119,13 +119,6 @@ class Refit:
 
         return save_table(self.table, path)
 
-    def build_fmu(self, table_path: str | Path, dest: str | Path) -> Path:
-        """Rebuild the plant FMU from the written table (with its ``[[effect]]`` entries)."""
-        from avis.build_scripts.build_plant import build_plant_fmu
-
-        return build_plant_fmu(table_path, dest)
-
-
 def add_effects(campaign: Campaign, effects: Sequence[Any] = (), *, model=None,
                 table: TableDescription | None = None, band: tuple[float, float] | None = None,
                 parameters: Sequence[str] = IDENTIFIED_PARAMETERS,
@@ -162,7 +155,7 @@ def _add_effects(campaign, effects, model, table, band, parameters, options, wei
         measured = campaign.extra.get("measurement", {}) if isinstance(campaign.extra, Mapping) else {}
         band = tuple(measured.get("band", (0.5, 100.0))) if isinstance(measured, Mapping) else (0.5, 100.0)
     data = CampaignData(campaign, band, weights)
-    engine = _Engine(data, table, parameters, options)
+    engine = RefitEngine(data, table, parameters, options)
     start = {n: table.parameters()[n] for n in parameters}
     nominal_fit = engine.fit_nominal(start)
     nominal = engine.result(nominal_fit, None)
@@ -178,7 +171,7 @@ def _add_effects(campaign, effects, model, table, band, parameters, options, wei
         cand = Candidate(tuple(entries))
         # starts: the previous step's fitted effects, then this effect's starts
         prev_values = previous.space.split(previous.theta)[1] if steps else []
-        own = [{**combo[0], **given} for combo in _candidate_starts(Candidate(((eff, opts),)))]
+        own = [{**combo[0], **given} for combo in candidate_starts(Candidate(((eff, opts),)))]
         if given and not any(own_s == given for own_s in own):
             own = [{**own[0], **given}] + own
         starts = [list(prev_values) + [s] for s in own]

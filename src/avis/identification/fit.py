@@ -639,7 +639,6 @@ def identify(campaign: Campaign, *, method: str = "joint",
         notes.append(f"at a bound: {', '.join(p_on_bound)} (widen `bounds` or suspect the data)")
 
     rw = weighted(p)
-    ru = unweighted(p)
     N, P = len(rw), len(names)
     dof = max(N - P, 1)
     chi2 = float(rw @ rw)

@@ -7,9 +7,12 @@ The displacement of a body point r is u(r) = [x, y, z] + phi x r = T(r) w.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from .table import TableDescription
+if TYPE_CHECKING:  # the table module imports this one for its stiffness check
+    from .table import TableDescription
 
 __all__ = [
     "COORDINATES",

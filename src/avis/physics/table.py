@@ -24,7 +24,9 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+
 from .errors import TableError
+from .rigid_body import stiffness_matrix
 
 __all__ = [
     "TableError",
@@ -522,8 +524,6 @@ def _check_values(table: TableDescription) -> list[tuple[str, str]]:
     if problems:
         return problems
     # Singular stiffness: a rigid-body motion that no spring resists.
-    from .rigid_body import stiffness_matrix  # local import: rigid_body imports this module
-
     K = stiffness_matrix(table)
     eig = np.linalg.eigvalsh(0.5 * (K + K.T))
     if eig.min() <= 1e-9 * max(eig.max(), 1.0):

@@ -6,7 +6,7 @@ import numpy as np
 
 from ..rigid_body import damping_matrix, point_jacobian
 from .base import Effect, OptionSpec, ParameterSpec, Stage, register_effect
-from .structure import _check_actuator_spec, selected_actuators
+from .structure import check_actuator_spec, selected_actuators
 from .system import FrictionContact
 
 __all__ = ["MountDamping", "BackEmf", "Friction", "spring_damping_matrix"]
@@ -102,7 +102,7 @@ class BackEmf(Effect):
                           "or names separated by commas"),)
 
     def check_table(self, table, values):
-        return _check_actuator_spec(table, values["actuators"])
+        return check_actuator_spec(table, values["actuators"])
 
     def apply(self, system, table, values):
         D, Dg, Dgg = system.D.copy(), system.D_ground.copy(), system.D_ground_self.copy()
@@ -153,7 +153,7 @@ class Friction(Effect):
                    "step inside doStep (sub-step chosen for stability of the tanh slope)")
 
     def check_table(self, table, values):
-        return _check_actuator_spec(table, values["actuators"])
+        return check_actuator_spec(table, values["actuators"])
 
     def apply(self, system, table, values):
         plane = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])

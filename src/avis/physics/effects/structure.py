@@ -10,7 +10,7 @@ from ..rigid_body import point_jacobian
 from .base import Effect, OptionSpec, ParameterSpec, Stage, register_effect
 from .system import FlexibleShape
 
-__all__ = ["PlateMode", "ReactionMass", "twist_shape", "selected_actuators"]
+__all__ = ["PlateMode", "ReactionMass", "twist_shape", "selected_actuators", "check_actuator_spec"]
 
 
 def twist_shape(table):
@@ -95,7 +95,7 @@ def selected_actuators(table, spec: str) -> list[int]:
     return [table.actuator_names.index(n) for n in names]
 
 
-def _check_actuator_spec(table, spec: str):
+def check_actuator_spec(table, spec: str):
     if spec in ("all", "vertical", "horizontal"):
         return []
     unknown = [n.strip() for n in spec.split(",") if n.strip() not in table.actuator_names]
@@ -142,7 +142,7 @@ class ReactionMass(Effect):
         return values["m_a"] == 0.0
 
     def check_table(self, table, values):
-        return _check_actuator_spec(table, values["actuators"])
+        return check_actuator_spec(table, values["actuators"])
 
     def apply(self, system, table, values):
         idx = selected_actuators(table, values["actuators"])

@@ -1,0 +1,173 @@
+"""The layer rule of docs/architecture.md, checked on the source (not by importing it).
+
+Every module of the avis namespace is parsed; each ``import`` / ``from ... import``
+of an avis module (also inside functions, but not under ``if TYPE_CHECKING:``) is an
+edge. The test fails on an edge that points up the layers, on an import circle, and on
+a private name (``_x``) imported from another module.
+"""
+
+from __future__ import annotations
+
+import ast
+from collections import defaultdict
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = {"avis": "src/avis", "avis.harness": "harness", "avis.controllers": "controllers",
+            "avis.fmu_src": "fmu_src", "avis.build_scripts": "build_scripts"}
+
+#: (module prefix, layer): a module may import only from its own layer or a lower one.
+#: The longest matching prefix decides.
+LAYERS = (
+    ("avis.physics", 0),
+    ("avis", 1),  # the package itself re-exports the core
+    ("avis.errors", 1), ("avis.spectra", 1), ("avis.plots", 1),
+    ("avis.identification", 2),
+    ("avis.diagnosis", 3),
+    ("avis.fmu_src", 4), ("avis.build_scripts", 4),
+    ("avis.controllers", 5),
+    ("avis.harness", 6),
+    ("avis.paper_figures", 7), ("avis.main_job", 7), ("avis.sweep", 7),
+    ("avis.cli", 8),
+)
+
+
+def layer_of(module: str) -> int:
+    best, level = "", None
+    for prefix, n in LAYERS:
+        if (module == prefix or module.startswith(prefix + ".")) and len(prefix) > len(best):
+            best, level = prefix, n
+    if level is None:
+        raise AssertionError(f"module {module} has no layer: add it to LAYERS and to "
+                             "docs/architecture.md")
+    return level
+
+
+def modules() -> dict[str, Path]:
+    out = {}
+    for package, folder in PACKAGES.items():
+        for path in (ROOT / folder).rglob("*.py"):
+            parts = [p for p in path.relative_to(ROOT / folder).with_suffix("").parts
+                     if p != "__init__"]
+            out[".".join([package, *parts])] = path
+    return out
+
+
+def _type_checking_nodes(tree: ast.AST) -> set[int]:
+    skip: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            for child in node.body:
+                skip.update(id(n) for n in ast.walk(child))
+    return skip
+
+
+def import_graph():
+    mods = modules()
+    edges: dict[str, set[str]] = defaultdict(set)
+    private: list[str] = []
+    for name, path in mods.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        skip = _type_checking_nodes(tree)
+        is_package = path.name == "__init__.py"
+        for node in ast.walk(tree):
+            if id(node) in skip:
+                continue
+            if isinstance(node, ast.Import):
+                for alias in node.names:
+                    if alias.name in mods:
+                        edges[name].add(alias.name)
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = name.split(".") if is_package else name.split(".")[:-1]
+                    base = base[:len(base) - node.level + 1]
+                    target = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    target = node.module or ""
+                if not target.startswith("avis"):
+                    continue
+                for alias in node.names:
+                    sub = f"{target}.{alias.name}"
+                    if sub in mods:  # "from pkg import submodule"
+                        edges[name].add(sub)
+                        continue
+                    if target in mods and target != name:
+                        edges[name].add(target)
+                    if alias.name.startswith("_") and not alias.name.startswith("__"):
+                        private.append(f"{name}: from {target} import {alias.name}")
+    return mods, edges, private
+
+
+def _cycles(edges: dict[str, set[str]], nodes) -> list[list[str]]:
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+    counter = [0]
+
+    def visit(v):
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in edges.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in nodes:
+        if v not in index:
+            visit(v)
+    return out
+
+
+@pytest.fixture(scope="module")
+def graph():
+    return import_graph()
+
+
+def test_every_module_has_a_layer(graph):
+    mods, _, _ = graph
+    for m in mods:
+        layer_of(m)
+
+
+def test_no_import_points_up_the_layers(graph):
+    _, edges, _ = graph
+    bad = sorted(f"{a} (layer {layer_of(a)}) imports {b} (layer {layer_of(b)})"
+                 for a, targets in edges.items() for b in targets if layer_of(b) > layer_of(a))
+    assert not bad, "imports against the layers:\n" + "\n".join(bad)
+
+
+def test_no_import_circles(graph):
+    mods, edges, _ = graph
+    cycles = _cycles(edges, mods)
+    assert not cycles, "import circles:\n" + "\n".join(" <-> ".join(c) for c in cycles)
+
+
+def test_no_private_names_cross_modules(graph):
+    _, _, private = graph
+    assert not private, "private names imported from another module:\n" + "\n".join(private)
+
+
+def test_the_rule_catches_a_bad_edge():
+    """The checker itself: a physics module importing the harness is caught."""
+    edges = {"avis.physics.table": {"avis.harness.master"}}
+    assert layer_of("avis.harness.master") > layer_of("avis.physics.table")
+    assert _cycles({"a": {"b"}, "b": {"a"}}, ["a", "b"]) == [["a", "b"]]
+    assert edges  # the edge above would be reported by test_no_import_points_up_the_layers
