@@ -88,8 +88,8 @@ def build_plant_fmu(table_path: str | Path | None = None,
     else:
         table = physics.load_table(table_path)
         table_text = Path(table_path).read_text(encoding="utf-8")
-    from avis.physics import TableModel
-    TableModel(table)  # every [[effect]] problem, before building
+    from avis.physics.plant_interface import PlantInterface
+    PlantInterface(table).model()  # every [[effect]] and model problem, before building
     dest = Path(dest)
     if dest.suffix != ".fmu":
         raise ValueError(f"dest must be a .fmu file path, got {str(dest)!r}")

@@ -153,10 +153,14 @@ def test_common_scale_is_flagged_as_unidentifiable(noisy_campaign):
 
 
 def test_mass_with_d2_held_is_flagged_by_correlation(noisy_campaign):
-    # d2 held at its true value breaks the common scale only weakly
-    result = identify(noisy_campaign, parameters=IDENTIFIED_PARAMETERS + ("m",), starts=1)
+    # d2 held at its true value (no tie) breaks the common scale only weakly
+    result = identify(noisy_campaign, parameters=IDENTIFIED_PARAMETERS + ("m",), starts=1,
+                      ties={})
     warned = result.warnings_for("m")
     assert any(w.reason == "correlation" and w.partner is not None for w in warned)
+    # with d2 tied to d1 (the default) the common scale is exact again: m is singular
+    tied = identify(noisy_campaign, parameters=IDENTIFIED_PARAMETERS + ("m",), starts=1)
+    assert any(w.reason == "singular" for w in tied.warnings_for("m"))
 
 
 def test_parameter_no_test_depends_on_is_flagged():

@@ -74,6 +74,11 @@ def run(args: argparse.Namespace) -> int:
         print(result.report())
         for key, path in written.items():
             print(f"wrote {path}", file=sys.stderr)
-        if "table" in written:
+        if "table" in written and result.trustworthy:
             print(f"build a plant FMU from it: avis build --table {written['table']}", file=sys.stderr)
+    if not result.trustworthy:
+        print("avis identify: the fit is not a valid identification: "
+              + "; ".join(result.problems) + " (the files are written for inspection; "
+              "check the campaign's units and tests, or widen the bounds)", file=sys.stderr)
+        return 1
     return 0

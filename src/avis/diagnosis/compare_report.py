@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ..physics.files import atomic_write_text, json_safe, write_json
 from .compare import Comparison, compare_campaign, model_for_table
 from .figures import overlay_figure, residual_map_figure
 from .html_report import Section, write_html_report
@@ -23,8 +24,8 @@ def write_comparison(comparison: Comparison, out: Path, *, title: str, stem: str
         "residual_map": residual_map_figure(comparison, out / f"{stem}_residual_map.png",
                                             title=f"{title}: misfit in standard deviations"),
     }
-    (out / f"{stem}_summary.txt").write_text(comparison.summary() + "\n")
-    (out / f"{stem}.json").write_text(json.dumps(comparison.to_dict(), indent=2))
+    atomic_write_text(out / f"{stem}_summary.txt", comparison.summary() + "\n")
+    write_json(out / f"{stem}.json", comparison.to_dict())
     files["html"] = write_html_report(out / f"{stem}.html", title, [
         Section("Where the model fails", comparison.summary(), preformatted=True),
         Section("Error per test", "nrmse_db: 20 log10(||model - measured|| / ||measured||); "
@@ -47,8 +48,9 @@ def run_compare(campaign_path: Path, table_path: Path | None, out: Path, as_json
     comparison = compare_campaign(campaign, model_for_table(table), band=band)
     files = write_comparison(comparison, out, title=f"{campaign.name} vs {table.name}")
     if as_json:
-        print(json.dumps({**comparison.to_dict(), "files": {k: str(v) for k, v in files.items()}},
-                         indent=2))
+        print(json.dumps(json_safe({**comparison.to_dict(),
+                                    "files": {k: str(v) for k, v in files.items()}}),
+                         indent=2, allow_nan=False))
     else:
         print(comparison.summary())
         print(f"report: {files['html']}")

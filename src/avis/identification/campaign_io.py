@@ -35,6 +35,7 @@ from typing import Any, Literal, Mapping, Sequence
 import numpy as np
 
 from ..physics import TableDescription, TableError, load_table, reference_table, save_table
+from ..physics.files import atomic_folder
 from ..spectra import FrfEstimate, h1_estimate, zero_order_hold_response
 from .campaign import Campaign, CampaignError, FrfTest
 
@@ -160,6 +161,10 @@ def _read_csv(path: Path, label: str, required: Sequence[str], optional: Sequenc
         lines = path.read_text(encoding="utf-8-sig").splitlines()
     except OSError as exc:
         problems.add(label, f"cannot read file ({exc.strerror or exc})")
+        return None
+    except UnicodeDecodeError as exc:
+        problems.add(label, f"not a text (UTF-8) file: byte 0x{exc.object[exc.start]:02x} at "
+                            f"offset {exc.start} (a binary file given as CSV?)")
         return None
     header_at = next((i for i, s in enumerate(lines) if s.strip() and not s.lstrip().startswith("#")),
                      None)
@@ -348,9 +353,70 @@ def _fix_uff_byte_counts(path: Path) -> None:
     path.write_bytes(bytes(raw))
 
 
+def _uff_unfinished_dataset(path: Path) -> tuple[str, int] | None:
+    """(type, byte offset) of a dataset the file ends inside, or None when every dataset
+    is complete. UFF delimits each dataset by a line "    -1" before and after it; the
+    line after the opening one holds the type. A binary dataset ("58b") declares on that
+    line how many ASCII lines and how many bytes of data follow, so a file cut inside
+    its data is caught too."""
+    try:
+        raw = path.read_bytes()
+    except OSError:
+        return None  # reported by the reader
+
+    def next_line(pos: int) -> int:
+        end = raw.find(b"\n", pos)
+        return len(raw) if end < 0 else end + 1
+
+    pos = 0
+    while pos < len(raw):
+        end = next_line(pos)
+        if raw[pos:end].strip() != b"-1":
+            pos = end
+            continue
+        start = pos
+        header_end = next_line(end)
+        header = raw[end:header_end].split()
+        if not header:
+            return ("?", start)
+        kind = header[0].decode("ascii", "replace")
+        if kind.endswith("b") and len(header) >= 5:  # binary: ASCII lines, then bytes
+            try:
+                n_lines, n_bytes = int(header[3]), int(header[4])
+            except ValueError:
+                return (kind, start)
+            pos = header_end
+            for _ in range(n_lines):
+                pos = next_line(pos)
+            pos += n_bytes
+            if pos > len(raw):
+                return (kind, start)
+            close = raw.find(b"-1", pos)
+            if close < 0 or raw[pos:close].strip():
+                return (kind, start)
+            pos = next_line(close)
+            continue
+        pos = header_end
+        while pos < len(raw):  # ASCII: up to the closing -1 line
+            end = next_line(pos)
+            if raw[pos:end].strip() == b"-1":
+                break
+            pos = end
+        else:
+            return (kind, start)
+        pos = end
+    return None
+
+
 def _read_frf_uff(path: Path, label: str, quantity: str | None, problems: _Problems):
     import pyuff
 
+    unfinished = _uff_unfinished_dataset(path)
+    if unfinished is not None:
+        kind, offset = unfinished
+        problems.add(label, f"the file ends inside the dataset {kind} that starts at byte "
+                            f"{offset}: the file is cut short (truncated copy?)")
+        return None
     try:
         sets = pyuff.UFF(str(path)).read_sets()
     except Exception as exc:  # pyuff raises bare Exception for malformed files
@@ -442,7 +508,12 @@ def read_timeseries_csv(path: str | Path, drive: Mapping[str, float], *,
             ts = TimeSeries(t, {a: cols[f"v_{a}"] for a in driven}, cols["response"],
                             recorded, segment_s, overlap, band_hz, drive_hold_s)
             _, residual = ts.drive_signal(drive)
-            if residual > _PATTERN_TOLERANCE:
+            if not any(np.any(v) for v in ts.voltages.values()):
+                problems.add(label, "the drive voltages "
+                                    f"({', '.join(f'v_{a}' for a in driven)}) are zero on every "
+                                    "sample: no frequency response can be estimated")
+                ts = None
+            elif residual > _PATTERN_TOLERANCE:
                 problems.add(label, f"the voltage columns are not one signal times the drive "
                                     f"weights {dict(drive)} (relative residual {residual:.3g}); "
                                     "check the signs and weights in campaign.toml")
@@ -637,12 +708,32 @@ def _load_test(raw: Any, k: int, folder: Path, toml_label: str, table: TableDesc
         problems.add(f"{where}.data", f"{name!r}: unknown data file type (use .csv or "
                                       f"{', '.join(_UFF_SUFFIXES)})")
         return None
+    if len(problems.items) == n0:  # values already reported line by line are not repeated
+        _check_frf_values(np.asarray(f, dtype=float), np.asarray(H), label, problems)
     if len(problems.items) > n0:
         return None
     extra = {key_: v for key_, v in raw.items() if key_ not in _TEST_FIELDS}
     point, direction = response
     return FrfTest(test_id, drive, point, direction, quantity, f, H, coherence, averages,
                    level, extra)
+
+
+def _check_frf_values(f: np.ndarray, H: np.ndarray, label: str, problems: _Problems) -> None:
+    """An FRF a model can be compared with: finite, and non-zero at every frequency (an
+    analyser never reads exactly zero; zeros are a broken channel or an empty file)."""
+    if H.size == 0:
+        problems.add(label, "no frequencies")
+        return
+    bad = np.flatnonzero(~np.isfinite(H))
+    if bad.size:
+        problems.add(label, f"the FRF is NaN or infinite at {bad.size} of {H.size} frequencies "
+                            f"(first at {f[bad[0]]:.6g} Hz)")
+    zero = np.flatnonzero(H == 0)
+    if zero.size == H.size:
+        problems.add(label, "the FRF is zero at every frequency (no response recorded?)")
+    elif zero.size:
+        problems.add(label, f"the FRF is exactly zero at {zero.size} of {H.size} frequencies "
+                            f"(first at {f[zero[0]]:.6g} Hz): a broken channel?")
 
 
 def load_campaign(folder_or_toml: str | Path) -> Campaign:
@@ -661,6 +752,11 @@ def load_campaign(folder_or_toml: str | Path) -> Campaign:
     except FileNotFoundError:
         raise CampaignError([(label, "missing file (a campaign is a folder with campaign.toml)")],
                             label) from None
+    except UnicodeDecodeError as exc:
+        raise CampaignError([(label, f"not a text (UTF-8) file: byte 0x{exc.object[exc.start]:02x} "
+                                     f"at offset {exc.start}")], label) from None
+    except OSError as exc:
+        raise CampaignError([(label, f"cannot read ({exc.strerror or exc})")], label) from None
     except tomllib.TOMLDecodeError as exc:
         raise CampaignError([(label, f"not valid TOML: {exc}")], label) from None
     fmt = data.get("format")
@@ -774,7 +870,11 @@ def _write_frf_csv(path: Path, test: FrfTest) -> None:
 def save_campaign(campaign: Campaign, folder: str | Path, *,
                   data_format: Literal["csv", "uff"] = "csv",
                   timeseries: Mapping[str, TimeSeries] | None = None) -> Path:
-    """Write ``campaign`` to ``folder`` (created if needed); returns campaign.toml's path.
+    """Write ``campaign`` to ``folder``, whole or not at all; returns campaign.toml's path.
+
+    The files are written into a temporary folder beside ``folder`` that then replaces
+    it (an existing campaign there is replaced; a non-empty folder that is not a campaign
+    is refused), so an error or Ctrl-C never leaves a mixed campaign.
 
     Each test's FRF goes to ``test_<id>.csv`` or ``test_<id>.uff`` (``data_format``); a
     test with an entry in ``timeseries`` is written as ``test_<id>_timeseries.csv``
@@ -793,8 +893,18 @@ def save_campaign(campaign: Campaign, folder: str | Path, *,
     unknown = [k for k in timeseries if k not in {t.id for t in campaign.tests}]
     if unknown:
         raise ValueError(f"time series for unknown test id(s) {', '.join(map(repr, unknown))}")
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
+    dest = Path(folder)
+    if dest.is_dir() and any(dest.iterdir()) and not (dest / "campaign.toml").is_file():
+        raise CampaignError([(str(dest), "exists, is not empty and holds no campaign.toml: "
+                                         "refusing to replace it (choose a new or empty folder)")],
+                            str(dest))
+    with atomic_folder(dest) as folder:
+        _write_campaign_files(campaign, folder, data_format, timeseries)
+    return dest / "campaign.toml"
+
+
+def _write_campaign_files(campaign: Campaign, folder: Path, data_format: str,
+                          timeseries: Mapping[str, TimeSeries]) -> None:
     lines = [f"format = {_toml_value(FORMAT)}", f"name = {_toml_value(campaign.name)}",
              f"description = {_toml_value(campaign.description)}"]
     if campaign.table != reference_table():
@@ -841,6 +951,4 @@ def save_campaign(campaign: Campaign, folder: str | Path, *,
             _write_uff(folder / name, test, campaign.table)
             lines.append(f"data = {_toml_value(name)}")
         lines += [f"{_toml_key(str(k))} = {_toml_value(v)}" for k, v in test.extra.items()]
-    path = folder / "campaign.toml"
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return path
+    (folder / "campaign.toml").write_text("\n".join(lines) + "\n", encoding="utf-8")

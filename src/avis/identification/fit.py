@@ -49,6 +49,10 @@ __all__ = [
 BOUND_FACTOR = 10.0
 #: Spread (in ln p) of the perturbed starts of a multi-start fit.
 START_SPREAD = 0.3
+#: Evaluation limit of one start: this many per fitted parameter (plus one). Fits of
+#: the reference campaigns need 23-218 evaluations for 20 parameters (measured); data the
+#: model cannot explain runs into the limit, which the result reports as not converged.
+MAX_EVALUATIONS_PER_PARAMETER = 40
 
 
 @dataclass(frozen=True)
@@ -141,6 +145,25 @@ class IdentificationResult:
     ties: Mapping[str, str] = field(default_factory=dict)
     #: parameters held at their start (the table's value): neither fitted nor tied
     fixed: Mapping[str, float] = field(default_factory=dict)
+    #: fitted parameters that ended on a bound of their search box
+    at_bounds: tuple[str, ...] = ()
+    #: whether the best start's optimiser converged (not stopped by its evaluation limit)
+    converged: bool = True
+
+    @property
+    def trustworthy(self) -> bool:
+        """False when the fit ended at a bound or did not converge: its values are not
+        an identification of the table (``problems`` says why)."""
+        return self.converged and not self.at_bounds
+
+    @property
+    def problems(self) -> list[str]:
+        out = []
+        if not self.converged:
+            out.append("the optimiser stopped at its evaluation limit without converging")
+        if self.at_bounds:
+            out.append(f"parameters ended on their bounds: {', '.join(self.at_bounds)}")
+        return out
 
     # -- views -----------------------------------------------------------------------------
     def relative_standard_error(self, name: str) -> float:
@@ -190,6 +213,10 @@ class IdentificationResult:
             "starts": [{"cost": num(s.cost), "n_evaluations": s.n_evaluations, "success": s.success}
                        for s in self.starts],
             "singular_values": [float(v) for v in self.singular_values],
+            "trustworthy": self.trustworthy,
+            "converged": self.converged,
+            "at_bounds": list(self.at_bounds),
+            "problems": self.problems,
             "ties": dict(self.ties),
             "fixed": {k: float(v) for k, v in self.fixed.items()},
         }
@@ -199,7 +226,8 @@ class IdentificationResult:
 
     def report(self) -> str:
         """A text report: identified values beside the paper's Table 1."""
-        lines = [
+        lines = [f"WARNING: NOT A VALID IDENTIFICATION: {p}" for p in self.problems]
+        lines += [
             f"Identification of campaign {self.campaign_name!r}: method {self.method}, "
             f"{len(self.tests)} tests, {self.n_points} points in {self.band_hz[0]:g}-{self.band_hz[1]:g} Hz, "
             f"{len(self.starts)} start(s), {self.elapsed_s:.2f} s",
@@ -319,7 +347,7 @@ def _least_squares(fun: ResidualFunction, p0: np.ndarray, ref: np.ndarray,
     # path fails for one parameter, where the SVD is trivial anyway.
     res = least_squares(lambda th: fun(ref * np.exp(th)), theta0, bounds=(theta_lo, theta_hi),
                         method="trf", tr_solver="lsmr" if len(p0) > 1 else "exact", x_scale=1.0, ftol=1e-12, xtol=1e-12, gtol=1e-12,
-                        max_nfev=100 * (len(p0) + 1))
+                        max_nfev=MAX_EVALUATIONS_PER_PARAMETER * (len(p0) + 1))
     p = ref * np.exp(res.x)
     return p, float(2 * res.cost), int(res.nfev), bool(res.success)
 
@@ -619,6 +647,7 @@ def identify(campaign: Campaign, *, method: str = "joint",
 
     records: list[StartRecord] = []
     best: tuple[float, np.ndarray] | None = None
+    best_ok = True
     for s in _start_list(base, starts, box, seed):
         if method == "joint":
             p, cost, nfev, ok = _fit_joint(weighted, s, ref, lo, hi)
@@ -631,7 +660,7 @@ def identify(campaign: Campaign, *, method: str = "joint",
             cost *= float(unweighted.sigma[0][0]) ** 2
         records.append(StartRecord(s, cost, nfev, ok))
         if best is None or cost < best[0]:
-            best = (cost, p)
+            best, best_ok = (cost, p), ok
     assert best is not None
     cost, p = best
     p_on_bound = [n for n, v, a, b in zip(names, p, lo, hi) if v <= a * (1 + 1e-6) or v >= b * (1 - 1e-6)]
@@ -704,4 +733,5 @@ def identify(campaign: Campaign, *, method: str = "joint",
         eq4_error=float(sum(f.eq4_error for f in fits)), n_points=N // 2, tests=tuple(fits),
         warnings=tuple(warns), notes=tuple(dict.fromkeys(notes)), starts=tuple(records),
         singular_values=sv, elapsed_s=time.perf_counter() - t0, table=table,
-        model=factory(values), ties=tie_map, fixed=fixed)
+        model=factory(values), ties=tie_map, fixed=fixed, at_bounds=tuple(p_on_bound),
+        converged=bool(best_ok))

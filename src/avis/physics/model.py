@@ -623,10 +623,58 @@ class TableModel:
         (:meth:`descriptor` turned into x' = A x + B u + B_f f, y = C x + D u + D_f f)."""
         return self.descriptor(outputs, output_names).to_state_space()
 
+    # -- validity --------------------------------------------------------------------------
+    #: Poles outside this range (rad/s) are not an isolation table a step of 1e-6-1 s can
+    #: follow: they come from values in the wrong unit (a mass of 1e-300 kg)
+    POLE_RANGE = (1e-6, 1e9)
+
+    def check(self) -> "TableModel":
+        """Raise :class:`~avis.errors.ModelError` when the model is not physical: a
+        non-finite matrix, a mass matrix that is not positive definite, non-finite poles
+        or poles outside :attr:`POLE_RANGE` (zero poles of free bodies are allowed).
+        Returns the model, so ``TableModel(t).check()`` chains."""
+        problems: list[tuple[str, str]] = []
+        for name in ("A", "B"):
+            X = getattr(self, name)
+            if not np.all(np.isfinite(X)):
+                problems.append((name, "has non-finite entries (overflow from a parameter far "
+                                       "out of range?)"))
+        M = self.system.M
+        if np.all(np.isfinite(M)):
+            low = float(np.linalg.eigvalsh(0.5 * (M + M.T)).min())
+            if not low > 0.0:
+                problems.append(("mass matrix", f"is not positive definite (smallest "
+                                                f"eigenvalue {low:.3g}): check the masses, "
+                                                "inertias and offsets"))
+        if not problems:
+            poles = np.linalg.eigvals(self.A)
+            mag = np.abs(poles)
+            if not np.all(np.isfinite(poles)):
+                problems.append(("poles", "are not finite"))
+            else:
+                lo, hi = self.POLE_RANGE
+                fast, slow = mag > hi, (mag > 0) & (mag < lo)
+                if fast.any():
+                    problems.append(("poles", f"{fast.sum()} pole(s) faster than {hi:.0e} rad/s "
+                                              f"(up to {mag.max():.3g} rad/s): a mass or inertia "
+                                              "far too small for its stiffness or damping (units?)"))
+                if slow.any():
+                    problems.append(("poles", f"{slow.sum()} pole(s) slower than {lo:.0e} rad/s "
+                                              f"(down to {mag[mag > 0].min():.3g} rad/s): a mass or "
+                                              "inertia far too large (units?)"))
+        if problems:
+            params = self.table.parameters()
+            problems.append(("parameters", "m = {m:.6g} kg, Ixx = {Ixx:.6g}, Iyy = {Iyy:.6g}, "
+                                           "Izz = {Izz:.6g} kg m^2, ks = {ks:.6g} N/m".format(**params)))
+            raise ModelError(problems, source=self.table.name)
+        return self
+
     # -- modes -----------------------------------------------------------------------------
     def modes(self) -> Modes:
         """Undamped modes from (K, M) and damped frequencies and ratios from A (one per
-        conjugate pair of poles, sorted by |pole|; real poles are left out)."""
+        conjugate pair of poles, sorted by |pole|; real poles are left out). The model is
+        checked first (:meth:`check`)."""
+        self.check()
         M, K = self.system.M, self.system.K
         diag = np.diag(M)
         if np.array_equal(M, np.diag(diag)):

@@ -168,7 +168,7 @@ class PlantInterface:
         for name, i, p in self._effect_parameters:
             if name in values:
                 entries[i][1][p] = float(values[name])
-        return TableModel(table, entries)
+        return TableModel(table, entries).check()
 
     def _parameter_error(self, exc: TableError, values: Mapping[str, float]) -> ParameterError:
         problems = []

@@ -26,6 +26,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .errors import TableError
+from .files import atomic_write_text
 from .rigid_body import stiffness_matrix
 
 __all__ = [
@@ -547,6 +548,10 @@ def load_table(path: str | Path | None = None) -> TableDescription:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise TableError([("<file>", f"cannot read: {exc.strerror}")], str(path)) from None
+    except UnicodeDecodeError as exc:
+        raise TableError([("<file>", f"not a text (UTF-8) file: byte 0x{exc.object[exc.start]:02x} "
+                                     f"at offset {exc.start} (a binary file given as a table?)")],
+                         str(path)) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -600,8 +605,5 @@ def table_to_toml(table: TableDescription) -> str:
 
 
 def save_table(table: TableDescription, path: str | Path) -> Path:
-    """Write the description to a TOML file and return its path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(table_to_toml(table), encoding="utf-8")
-    return path
+    """Write the description to a TOML file (atomically) and return its path."""
+    return atomic_write_text(path, table_to_toml(table))
