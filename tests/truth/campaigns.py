@@ -246,7 +246,7 @@ class MeasuredTest:
     averages: int
 
 
-def test_list(repeats: bool) -> list[tuple[str, dict, str, str, float]]:
+def campaign_tests(repeats: bool) -> list[tuple[str, dict, str, str, float]]:
     tests = [(tid, d, pt, ax, 1.0) for tid, d, pt, ax in TABLE1_TESTS]
     if repeats:
         tests += [(f"{tid}_{LOW_LEVEL_V:g}V", d, pt, ax, LOW_LEVEL_V)
@@ -258,7 +258,7 @@ def measure(truth: Truth, td_spec: TimeDomainSpec | None = None, progress=None):
     """Measure the campaign's tests on the truth; returns (tests, info)."""
     rng = _campaign_rng(truth.seed, truth.cls + "/measure", truth.case)
     model = truth.model()
-    tests = test_list(truth.repeats)
+    tests = campaign_tests(truth.repeats)
     f = frequency_grid()
     out, info = [], {}
     if truth.time_domain:

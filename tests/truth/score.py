@@ -85,9 +85,12 @@ def named_labels(result: dict) -> tuple[str, set[str]]:
 
 
 def judge(truth: dict, result: dict) -> tuple[str, str]:
-    """("right" | "partial" | "wrong", what avis said in a few words)."""
+    """("right" | "partial" | "wrong", what avis said in a few words).
+
+    right: exactly the accepted answer (a pair: both members, nothing else);
+    partial: one pair member, or the right effect beside a wrong one."""
     kind, labels = named_labels(result)
-    said = ", ".join(sorted(labels))
+    said = ", ".join(sorted(labels)).replace("<no missing effect>", "no missing effect")
     verdict = result.get("verdict") or {}
     if kind.startswith("missing") and verdict.get("label"):
         said = verdict["label"]
@@ -101,7 +104,10 @@ def judge(truth: dict, result: dict) -> tuple[str, str]:
             return "right", said
         return ("partial" if hits else "wrong"), said
     accepted = RIGHT_ANSWERS[cls][0]
-    return ("right" if labels and labels <= accepted else "wrong"), said
+    if labels and labels <= accepted:
+        return "right", said
+    # the right effect named beside a wrong one: partly right, not counted as right
+    return ("partial" if labels & accepted else "wrong"), said
 
 
 def run_case(cls: str, case: int, seed: int, out: Path, avis: str) -> dict:
@@ -125,13 +131,30 @@ def run_case(cls: str, case: int, seed: int, out: Path, avis: str) -> dict:
     if proc.returncode != 0:
         row.update(outcome="error", said=(proc.stderr.strip().splitlines() or ["?"])[-1])
         return row
-    result = json.loads(proc.stdout)
+    row.update(judged(truth_json, json.loads(proc.stdout)))
+    return row
+
+
+def judged(truth_json: dict, result: dict) -> dict:
     outcome, said = judge(truth_json, result)
     nominal = (result.get("error_before") or {}).get("chi2_per_point")
     after = (result.get("error_after") or {}).get("chi2_per_point")
-    row.update(outcome=outcome, said=said, verdict_kind=result["verdict"]["kind"],
-               verdict_text=result["verdict"]["text"], chi2_nominal=nominal, chi2_after=after)
-    return row
+    return dict(outcome=outcome, said=said, verdict_kind=result["verdict"]["kind"],
+                verdict_text=result["verdict"]["text"], chi2_nominal=nominal, chi2_after=after)
+
+
+def rejudge(out: Path) -> list[dict]:
+    """Judge the diagnoses already in out/diagnose again (after a change of
+    RIGHT_ANSWERS), keeping each row's timings."""
+    old = {r["campaign"]: r for r in json.loads((out / "score.json").read_text())}
+    rows = []
+    for name, row in sorted(old.items()):
+        diag = out / "diagnose" / name / "diagnosis.json"
+        truth_json = json.loads((out / "campaigns" / name / "truth.json").read_text())
+        if diag.exists() and row.get("outcome") != "error":
+            row = {**row, **judged(truth_json, json.loads(diag.read_text()))}
+        rows.append(row)
+    return rows
 
 
 def table_markdown(rows: list[dict], classes) -> str:
@@ -163,12 +186,25 @@ def main(argv=None) -> int:
     ap.add_argument("--classes", default=",".join(CLASSES))
     ap.add_argument("--jobs", type=int, default=2, choices=[1, 2])
     ap.add_argument("--avis", default=str(REPO / ".venv" / "bin" / "avis"))
+    ap.add_argument("--rejudge", action="store_true",
+                    help="judge the diagnoses already in --out again; run nothing")
     args = ap.parse_args(argv)
     classes = [c for c in args.classes.split(",") if c]
     bad = [c for c in classes if c not in CLASSES]
     if bad:
         print(f"unknown class(es): {', '.join(bad)} (known: {', '.join(CLASSES)})", file=sys.stderr)
         return 2
+    if args.rejudge:
+        if not (args.out / "score.json").exists():
+            print(f"--rejudge: {args.out / 'score.json'} not found", file=sys.stderr)
+            return 2
+        rows = rejudge(args.out)
+        md = (args.out / "score.md").read_text().split("\n\n")
+        text = "\n\n".join(md[:2]) + "\n\n" + table_markdown(rows, classes)
+        (args.out / "score.md").write_text(text)
+        (args.out / "score.json").write_text(json.dumps(rows, indent=2) + "\n")
+        print(text)
+        return 0
     if not Path(args.avis).exists():
         print(f"--avis {args.avis}: not found", file=sys.stderr)
         return 2
