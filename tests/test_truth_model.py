@@ -54,7 +54,7 @@ def test_single_dof_limits_by_hand():
 def test_cross_check_against_avis():
     """Two independent implementations of the paper's model: the truth model and
     avis.physics.TableModel agree on every Table 1 test (clean, nominal)."""
-    avis = pytest.importorskip("avis")
+    pytest.importorskip("avis")
     from avis import Response, TableModel, reference_table
 
     theirs = TableModel(reference_table())

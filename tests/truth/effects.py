@@ -33,7 +33,7 @@ sensor's axis, nonlinear contacts). One line of physics per effect:
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 

@@ -21,7 +21,7 @@ n_s the sensor's true axis).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

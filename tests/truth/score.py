@@ -34,14 +34,16 @@ RIGHT_ANSWERS: dict[str, tuple[frozenset, str]] = {
     "clean": (frozenset({"<no missing effect>"}),
               "only a perturbed table: claiming any effect is a false positive"),
     "sensor_highpass": (frozenset({"sensor_highpass"}),
-                        "the conditioner's high-pass on the external accelerometer"),
+                        "the conditioner's high-pass on the external accelerometer (a "
+                        "first-order one equals a spring-less reaction mass on every "
+                        "actuator in these tests: named so, it is still the wrong physics)"),
     "reaction_mass": (frozenset({"reaction_mass"}), "an actuator's moving mass on its own spring"),
     "actuator_lag": (frozenset({"actuator_lag"}),
                      "coil inductance is a first-order lag; a delay is another physics"),
     "time_delay": (frozenset({"time_delay"}), "a pure delay of the digital drive"),
     "cm_offset": (frozenset({"cm_offset"}), "G away from the geometric centre"),
     "misalignment": (frozenset({"misalignment[target=external]"}),
-                     "the EXTERNAL accelerometer is tilted; a built-in sensor's tilt "
+                     "the EXTERNAL accelerometer is tilted; a tilt at an actuator "
                      "(target=A1..A8) is not what happened"),
     "compliant_base": (frozenset({"base_compliance"}),
                        "the lower frame's own mass on a compliant floor"),
