@@ -30,7 +30,7 @@ EXIT_OK, EXIT_FAILED, EXIT_INPUT, EXIT_BUG, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 #: command modules of this package, in help order
 COMMANDS = ("build", "modes", "frf", "build_controller", "check_controller", "measure",
-            "identify", "compare", "diagnose", "main_job")
+            "identify", "compare", "diagnose", "main_job", "sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:
