@@ -94,8 +94,7 @@ def _heat_maps(rows, grid, outputs, folder: Path) -> list[Path]:
                 if vals:
                     cells[i, j] = float(np.mean(vals))
         fig, ax = plt.subplots(figsize=(6.5, 5))
-        cmap = plt.get_cmap("viridis").copy()
-        cmap.set_bad("#bbbbbb")
+        cmap = plt.get_cmap("viridis").with_extremes(bad="#bbbbbb")
         image = ax.imshow(np.ma.masked_invalid(cells), origin="lower", cmap=cmap, aspect="auto")
         ax.set_xticks(range(len(xv)), [f"{v:g}" for v in xv])
         ax.set_yticks(range(len(yv)), [f"{v:g}" for v in yv])
@@ -138,12 +137,16 @@ def _line_plots(rows, axis, outputs, folder: Path) -> list[Path]:
     return paths
 
 
-def _distributions(rows, outputs, folder: Path) -> list[Path]:
+def _distributions(rows, outputs, folder: Path) -> tuple[list[Path], list[dict]]:
+    """Histogram + CDF figures, and the outputs that do not vary (one value for all)."""
     plt = _pyplot()
-    paths = []
+    paths, constant = [], []
     for name in outputs:
         vals = np.array([v for v in (_value(r, name) for r in rows) if math.isfinite(v)])
         if vals.size == 0:
+            continue
+        if np.ptp(vals) <= 1e-12 * max(float(np.max(np.abs(vals))), 1e-300):
+            constant.append({"output": name, "value (every run)": float(vals[0])})
             continue
         fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.8))
         bins = min(30, max(5, int(np.sqrt(vals.size)) * 2))
@@ -161,7 +164,7 @@ def _distributions(rows, outputs, folder: Path) -> list[Path]:
             ax.grid(True, alpha=0.3)
         fig.tight_layout()
         paths.append(save_figure(fig, folder / f"distribution_{name}.png", dpi=110))
-    return paths
+    return paths, constant
 
 
 def _short(text: Any, n: int = 300) -> str:
@@ -217,12 +220,14 @@ def write_report(out: str | Path) -> Path:
         sections.append(Section("Grid", "Each output against the grid axis.",
                                 figures=list(figures)))
     if random:
-        dist = _distributions(ok, outputs, folder)
+        dist, constant = _distributions(ok, outputs, folder)
         figures += dist
         sections.append(Section(
             "Monte Carlo", f"{random['draws']} draws (seed {random['seed']}) of "
             f"{', '.join(random['variables'])}: histogram and empirical CDF of each output "
-            "over the runs that completed.", figures=dist))
+            "over the runs that completed" + ("; the outputs in the table are the same in "
+                                               "every run." if constant else "."),
+            tables=[constant] if constant else [], figures=dist))
     failed = [r for r in rows if r.get("status") != "ok"]
     if failed:
         sections.append(Section(f"Failed runs ({len(failed)})", tables=[[

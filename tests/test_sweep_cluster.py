@@ -1,0 +1,334 @@
+"""Sweeps on real Dask clusters: a LocalCluster of 2 workers, a scheduler and two workers
+started here as separate processes (the ``--scheduler`` path), resume after a killed
+sweep, a failing run among good ones, and both example specs (shortened by overrides).
+
+Ground truth for the co-simulated numbers: the exact sampled closed loop of the plant and
+controller (:func:`avis.controllers.sampled_loop.sampled_transmissibility`), which the
+master's loop must reproduce; the runs' H1 estimates of a noise-free loop agree with it.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from avis.sweep import load_spec, read_results, run, spec_from_dict
+from avis.sweep.fmus import prepare_fmus
+from avis.sweep.store import Journal
+
+pytestmark = pytest.mark.slow
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "examples"
+#: short runs for CI: 8 s simulated (6 s analysed); third-octave bands from 4 Hz, whose
+#: resolution a 6 s record allows (the 1 Hz band needs 17 s)
+SHORT = {"cosim.duration_s": 8.0, "outputs.vc_bands_hz": [4.0, 80.0]}
+
+
+@pytest.fixture(scope="module")
+def client():
+    from avis.sweep import local_client
+
+    client, cluster = local_client(2)
+    yield client
+    client.close()
+    cluster.close()
+
+
+@pytest.fixture(scope="module")
+def siso_fmus(tmp_path_factory) -> Path:
+    """DIR/fmus of the SISO example, built once and copied into each test's DIR."""
+    folder = tmp_path_factory.mktemp("siso_fmus")
+    prepare_fmus(load_spec(EXAMPLES / "sweep-siso-gains.toml").setup, folder)
+    return folder
+
+
+def _seed_fmus(fmus: Path, out: Path) -> None:
+    shutil.copytree(fmus, out / "fmus")
+
+
+def _analytic_peak_db(table, design, step: float, f_hz: np.ndarray) -> float:
+    from avis.controllers.sampled_loop import sampled_transmissibility
+    from avis.physics import TableModel
+
+    H = sampled_transmissibility(TableModel(table), design, step, f_hz, ordering="jacobi",
+                                 base_rate="secant")
+    return float(20 * np.log10(np.max(np.abs(H))))
+
+
+def test_siso_example_on_a_local_cluster_and_its_resume(client, siso_fmus, tmp_path):
+    """The 16 runs of the example (8 s each): every peak transmissibility is the exact
+    sampled loop's within 0.5 dB (H1 of a noise-free loop; 0.25 Hz bins); rerunning
+    skips all 16 and changes no row."""
+    from avis.sweep.tasks import nominal_design
+    from avis.physics import reference_table
+
+    out = tmp_path / "siso"
+    _seed_fmus(siso_fmus, out)
+    outcome = run(EXAMPLES / "sweep-siso-gains.toml", client=client, out=out, overrides=SHORT,
+                  say=lambda _m: None)
+    assert (outcome.total, outcome.skipped, outcome.ran, outcome.ok) == (16, 0, 16, 16)
+    rows, description = read_results(out / "results.parquet")
+    assert len(rows) == 16 and {r["status"] for r in rows} == {"ok"}
+    assert [r["index"] for r in rows] == list(range(16))
+    assert description["name"] == "siso-gains-vc-c" and len(description["grid"]) == 2
+    f = np.arange(4, 201) * 0.25  # 1-50 Hz on the estimate's 0.25 Hz bins
+    table = reference_table()
+    text = load_spec(EXAMPLES / "sweep-siso-gains.toml").setup.table_text
+    for r in rows:
+        design = nominal_design(text, "siso", {
+            "leak_hz": 0.5, "stiffness_ratio": r["design.stiffness_ratio"],
+            "damping_ratio": r["design.damping_ratio"]})
+        want = _analytic_peak_db(table, design, 1e-3, f)
+        assert abs(r["peak_transmissibility_db"] - want) < 0.5, (r, want)
+        assert r["stable"] is True and r["spectral_radius"] < 1.0
+        assert r["rms_reduction_db"] > 0.0  # every design here isolates in 1-80 Hz
+    # more sky-hook stiffness and damping: a lower peak (ends of the grid)
+    by = {(r["design.stiffness_ratio"], r["design.damping_ratio"]): r for r in rows}
+    assert by[(2.0, 0.8)]["peak_transmissibility_db"] < by[(0.25, 0.2)]["peak_transmissibility_db"] - 10
+
+    html = (out / "report.html").read_text(encoding="utf-8")
+    assert html.count("data:image/png;base64,") >= 8
+    assert (out / "report" / "heatmap_peak_transmissibility_db.png").stat().st_size > 5000
+
+    again = run(EXAMPLES / "sweep-siso-gains.toml", client=client, out=out, overrides=SHORT,
+                say=lambda _m: None)
+    assert (again.skipped, again.ran) == (16, 0)
+    rows2, _ = read_results(out / "results.parquet")
+    assert [r["finished_utc"] for r in rows2] == [r["finished_utc"] for r in rows]
+    assert [r["key"] for r in rows2] == [r["key"] for r in rows]
+
+
+def test_one_failing_run_among_good_ones(client, siso_fmus, tmp_path):
+    """A run that diverges (negative sky-hook damping on A1: the analytic loop is unstable
+    too) and one with a non-physical table are recorded with their errors; the good runs
+    around them complete, and the CLI's exit status says some failed."""
+    spec = spec_from_dict({
+        "name": "failing", "kind": "cosim",
+        "cosim": {"controller": "siso", "duration_s": 6.0},
+        "outputs": {"metrics": ["transmissibility", "stability"]},
+        "case": [{"design.damping_ratio": 0.5}, {"controller.kd_A1": -400.0},
+                 {"table.ks": -1.0}, {"design.damping_ratio": 0.7}]},
+        source=str(tmp_path / "failing.toml"))
+    out = tmp_path / "failing"
+    _seed_fmus(siso_fmus, out)
+    outcome = run(spec, client=client, out=out, say=lambda _m: None)
+    rows, _ = read_results(out / "results.parquet")
+    assert [r["status"] for r in rows] == ["ok", "diverged", "error", "ok"]
+    assert outcome.ok == 2 and outcome.failed == 2
+    diverged, bad = rows[1], rows[2]
+    assert diverged["error_type"] == "DivergenceError" and "divergence at t =" in diverged["error"]
+    assert diverged["stable"] is False and diverged["spectral_radius"] > 1.0
+    assert diverged["peak_transmissibility_db"] is None
+    assert bad["error_type"] == "TableError" and "ks" in bad["error"]
+    assert rows[0]["stable"] is True and rows[0]["peak_transmissibility_db"] is not None
+
+    from avis.cli import main
+
+    assert main(["sweep", "--report", str(out)]) == 0
+    html = (out / "report.html").read_text(encoding="utf-8")
+    assert "Failed runs (2)" in html and "DivergenceError" in html and "TableError" in html
+
+
+def _processes_in_group(pgid: int) -> list[int]:
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            pids.append(int(entry.name))
+    return pids
+
+
+def test_resume_after_a_killed_sweep(client, siso_fmus, tmp_path):
+    """`avis sweep` is killed (SIGKILL to its process group: the CLI, its scheduler and
+    worker) after a few runs; the same sweep then runs only what is missing."""
+    out = tmp_path / "killed"
+    _seed_fmus(siso_fmus, out)
+    cmd = [sys.executable, "-m", "avis.cli", "sweep", str(EXAMPLES / "sweep-siso-gains.toml"),
+           "--out", str(out), "--workers", "1", "--no-report"]
+    cmd += [f"--set={k}={json.dumps(v)}" for k, v in SHORT.items()]
+    process = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                               start_new_session=True, cwd=tmp_path)
+    journal = Journal(out / "runs.jsonl")
+    deadline = time.monotonic() + 300
+    try:
+        while len(journal.load()) < 3:
+            assert process.poll() is None, process.stderr.read().decode()
+            assert time.monotonic() < deadline, "the sweep did not finish 3 runs in 300 s"
+            time.sleep(0.2)
+    finally:
+        os.killpg(process.pid, signal.SIGKILL)
+        process.wait(timeout=60)
+        process.stderr.close()
+    for _ in range(100):  # the group's processes are gone (none left running)
+        if not _processes_in_group(process.pid):
+            break
+        time.sleep(0.1)
+    assert not _processes_in_group(process.pid)
+    before = journal.load()
+    assert 3 <= len(before) < 16
+    assert not (out / "results.parquet").exists()
+
+    outcome = run(EXAMPLES / "sweep-siso-gains.toml", client=client, out=out, overrides=SHORT,
+                  report=False, say=lambda _m: None)
+    assert outcome.skipped == len(before) and outcome.ran == 16 - len(before)
+    rows, _ = read_results(out / "results.parquet")
+    assert len(rows) == 16 and {r["status"] for r in rows} == {"ok"}
+    for r in rows:  # the runs done before the kill were not run again
+        if r["key"] in before:
+            assert r["finished_utc"] == before[r["key"]]["finished_utc"]
+
+
+def _start(cmd: list[str], log: Path) -> subprocess.Popen:
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=open(log, "wb"),
+                            start_new_session=True)
+
+
+def _stop(processes: list[subprocess.Popen]) -> None:
+    for p in processes:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    for p in processes:
+        try:
+            p.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(timeout=30)
+
+
+def test_scheduler_path_with_a_scheduler_and_two_worker_processes(tmp_path):
+    """A scheduler and two workers (no nanny, one thread each) are started here on
+    127.0.0.1; `avis sweep --scheduler` runs the Monte Carlo example (4 draws, 6 s) on
+    them: every row names one of those two worker processes."""
+    scheduler_file = tmp_path / "scheduler.json"
+    processes = [_start([sys.executable, "-m", "distributed.cli.dask_scheduler",
+                         "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                         "--scheduler-file", str(scheduler_file)], tmp_path / "scheduler.log")]
+    try:
+        deadline = time.monotonic() + 120
+        while not scheduler_file.exists() or not scheduler_file.read_text():
+            assert processes[0].poll() is None, (tmp_path / "scheduler.log").read_text()
+            assert time.monotonic() < deadline, "the scheduler did not start in 120 s"
+            time.sleep(0.2)
+        address = json.loads(scheduler_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        for i in range(2):
+            processes.append(_start([sys.executable, "-m", "distributed.cli.dask_worker",
+                                     address, "--host", "127.0.0.1", "--nthreads", "1",
+                                     "--no-nanny", "--no-dashboard", "--name", f"w{i}"],
+                                    tmp_path / f"worker{i}.log"))
+        from distributed import Client
+
+        with Client(address, timeout=60) as probe:
+            probe.wait_for_workers(2, timeout=120)
+        out = tmp_path / "mc"
+        cli = subprocess.run(
+            [sys.executable, "-m", "avis.cli", "sweep", str(EXAMPLES / "montecarlo-mimo.toml"),
+             "--out", str(out), "--scheduler", address, "--set", "random.draws=4",
+             "--set", "cosim.duration_s=6", "--json"],
+            capture_output=True, text=True, timeout=600, cwd=tmp_path)
+        assert cli.returncode == 0, cli.stderr
+        summary = json.loads(cli.stdout)
+        assert (summary["total"], summary["ok"], summary["failed"]) == (4, 4, 0)
+        rows, _ = read_results(out / "results.parquet")
+        worker_pids = {p.pid for p in processes[1:]}
+        used = {int(r["worker"].rsplit(":", 1)[1]) for r in rows}
+        assert used and used <= worker_pids, (used, worker_pids)
+        assert all(r["stable"] for r in rows)
+    finally:
+        _stop(processes[1:])
+        _stop(processes[:1])
+    assert all(p.poll() is not None for p in processes)
+
+
+def test_montecarlo_example_against_the_sampled_loop(client, tmp_path):
+    """6 of the example's 64 draws (8 s runs): the plants are the identified covariance's
+    draws (every identified parameter varies), the MIMO loop designed on the nominal
+    table stays stable on each, and each co-simulated peak is the exact sampled loop's
+    of that drawn plant within 0.5 dB."""
+    from avis.physics import load_table
+    from avis.sweep.tasks import nominal_design
+
+    out = tmp_path / "mc"
+    overrides = {"random.draws": 6, "cosim.duration_s": 8.0}
+    outcome = run(EXAMPLES / "montecarlo-mimo.toml", client=client, out=out,
+                  overrides=overrides, say=lambda _m: None)
+    assert (outcome.total, outcome.ok) == (6, 6)
+    spec = load_spec(EXAMPLES / "montecarlo-mimo.toml", overrides)
+    rows, description = read_results(out / "results.parquet")
+    params = spec.random.covariance.parameters
+    assert len(params) == 20 and description["random"]["draws"] == 6
+    nominal = load_table(EXAMPLES / "identified-reference" / "identified_table.toml")
+    design = nominal_design(spec.setup.table_text, "mimo", {})
+    f = np.arange(4, 201) * 0.25
+    for r, draw in zip(rows, spec.assignments()):
+        assert [r[f"table.{p}"] for p in params] == [draw[f"table.{p}"] for p in params]
+        assert all(r[f"table.{p}"] != nominal.parameters()[p] for p in params)
+        assert r["stable"] is True and r["spectral_radius"] < 1.0
+        plant = nominal.with_parameters({p: r[f"table.{p}"] for p in params})
+        want = _analytic_peak_db(plant, design, 1e-3, f)
+        assert abs(r["peak_transmissibility_db"] - want) < 0.5, (r["index"], want)
+    html = (out / "report.html").read_text(encoding="utf-8")
+    assert "Monte Carlo" in html and (out / "report" /
+                                      "distribution_peak_transmissibility_db.png").is_file()
+
+
+def test_a_worker_that_aborts_at_exit_is_not_a_failed_run(siso_fmus, tmp_path):
+    """pythonfmu 0.7 FMUs can abort a process at interpreter exit. Here each worker is
+    made to abort (os.abort in atexit) after its runs: the nanny reports the signal when
+    the cluster closes, and the sweep's results, delivered before, are all ok."""
+    from avis.sweep import local_client
+
+    records: list[str] = []
+
+    class Collect(logging.Handler):
+        def emit(self, record):
+            records.append(record.getMessage())
+
+    handler = Collect(level=logging.INFO)
+    nanny_log = logging.getLogger("distributed.nanny")
+    client, cluster = local_client(2)
+    nanny_log.addHandler(handler)
+    old_level = nanny_log.level
+    nanny_log.setLevel(logging.INFO)
+    try:
+        spec = spec_from_dict({"name": "abort", "kind": "cosim",
+                               "cosim": {"controller": "siso", "duration_s": 6.0},
+                               "outputs": {"metrics": ["stability", "transmissibility"]},
+                               "case": [{"design.damping_ratio": 0.4},
+                                        {"design.damping_ratio": 0.6}]},
+                              source=str(tmp_path / "abort.toml"))
+        out = tmp_path / "abort"
+        _seed_fmus(siso_fmus, out)
+        outcome = run(spec, client=client, out=out, say=lambda _m: None)
+        assert client.run(_abort_at_exit)
+    finally:
+        client.close()
+        cluster.close()
+        nanny_log.removeHandler(handler)
+        nanny_log.setLevel(old_level)
+    assert any("killed by signal 6" in m for m in records), records
+    rows, _ = read_results(out / "results.parquet")
+    assert outcome.ok == 2 and [r["status"] for r in rows] == ["ok", "ok"]
+
+
+def _abort_at_exit() -> int:
+    import atexit
+
+    atexit.register(os.abort)
+    return os.getpid()
