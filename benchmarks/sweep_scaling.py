@@ -1,0 +1,215 @@
+"""Sweep scaling: 16 closed-loop runs of 20 s, serial in one process vs 2 Dask workers.
+
+What is timed (``--repeat`` times, best and worst kept):
+
+* **serial**: the 16 runs of examples/sweep-siso-gains.toml (SISO controller, VC-C floor,
+  20 s at 1 ms, the example's four metrics), each by :func:`avis.sweep.tasks.run_task` --
+  the very function a worker runs -- one after the other in this process. The FMUs are
+  built before timing starts (they are built once per sweep either way).
+* **2 workers**: ``avis.sweep.run`` of the same spec on a LocalCluster of 2 worker
+  processes (1 thread each) into a fresh folder whose FMUs are already built: planning,
+  scattering the FMU bytes, 16 tasks, the journal and results.parquet (no report). The
+  cluster's start (and the workers' first imports) is timed apart, as *cluster start*.
+* **per-task overhead** of the sweep: (2 x sweep wall time - sum of the 16 runs' own
+  times measured in the workers) / 16: the time per run a worker slot spends not
+  computing (scheduling, transfers, recording, the tail where one worker idles).
+* **Dask round trip**: 200 empty tasks submitted at once and gathered on the same
+  cluster, per task.
+
+Speed-up = serial wall time / 2-worker sweep wall time (cluster start excluded, and also
+shown included). The projection to 10,000 runs on 100 workers uses only these numbers.
+
+Usage: ``.venv/bin/python benchmarks/sweep_scaling.py --repeat 3 --write-doc docs/performance.md``
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import os
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from importlib import metadata
+from pathlib import Path
+from typing import Sequence
+
+ROOT = Path(__file__).resolve().parents[1]
+SPEC = ROOT / "examples" / "sweep-siso-gains.toml"
+SECTION = "## Sweeps on Dask (issue 12)"
+
+
+def load_average() -> str:
+    try:
+        return f"{os.getloadavg()[0]:.2f}"
+    except OSError:
+        return "unknown"
+
+
+def machine_info() -> dict[str, str]:
+    def version(dist: str) -> str:
+        try:
+            return metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            return "not installed"
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        lscpu = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
+        found = re.search(r"^Model name:\s*(.+)$", lscpu, re.MULTILINE)
+        cpu = found.group(1).strip() if found else cpu
+    except (OSError, subprocess.CalledProcessError):
+        pass
+    return {"cpu": cpu, "logical_cpus": str(os.cpu_count()),
+            "os": f"{platform.system()} {platform.release()}",
+            "python": platform.python_version(),
+            **{name: version(name) for name in ("numpy", "fmpy", "pythonfmu", "dask",
+                                                "distributed", "pyarrow")},
+            "date": _dt.date.today().isoformat()}
+
+
+def _noop(i: int) -> int:
+    return i
+
+
+def measure(repeat: int, log) -> dict:
+    from avis.sweep import load_spec, local_client, plan_tasks, run, run_task
+    from avis.sweep.fmus import prepare_fmus
+
+    spec = load_spec(SPEC)
+    work = Path(tempfile.mkdtemp(prefix="avis_sweep_bench_"))
+    try:
+        fmus = prepare_fmus(spec.setup, work / "fmus", log)
+        tasks = plan_tasks(spec, fmus.sha256)
+        run_task(tasks[0], fmus.plant, fmus.controller)  # imports, as a worker's warm-up does
+        serial, serial_runs, parallel, starts, overheads, run_sums, trips = [], [], [], [], [], [], []
+        for k in range(repeat):
+            log(f"repeat {k + 1}/{repeat}: serial, 16 runs")
+            t0 = time.perf_counter()
+            rows = [run_task(t, fmus.plant, fmus.controller) for t in tasks]
+            serial.append(time.perf_counter() - t0)
+            serial_runs.append(sum(r["elapsed_s"] for r in rows))
+            assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows]
+            log(f"  {serial[-1]:.2f} s; starting a LocalCluster of 2 workers")
+            t0 = time.perf_counter()
+            client, cluster = local_client(2)
+            try:
+                from avis.sweep.runner import _warm_up
+
+                client.run(_warm_up)
+                starts.append(time.perf_counter() - t0)
+                out = work / f"sweep{k}"
+                shutil.copytree(work / "fmus", out / "fmus")
+                t0 = time.perf_counter()
+                outcome = run(spec, client=client, out=out, report=False, say=lambda _m: None)
+                parallel.append(time.perf_counter() - t0)
+                assert outcome.ok == 16, outcome.summary()
+                run_sums.append(sum(r["elapsed_s"] for r in outcome.rows))
+                overheads.append((2 * parallel[-1] - run_sums[-1]) / 16)
+                t0 = time.perf_counter()
+                futures = client.map(_noop, range(200), pure=False)
+                client.gather(futures)
+                trips.append((time.perf_counter() - t0) / 200)
+            finally:
+                client.close()
+                cluster.close()
+            log(f"  2 workers: {parallel[-1]:.2f} s (cluster start {starts[-1]:.2f} s)")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return {"serial": serial, "serial_runs": serial_runs, "parallel": parallel,
+            "starts": starts, "overheads": overheads, "run_sums": run_sums, "trips": trips}
+
+
+def markdown_section(m: dict, machine: dict, command: str, load: tuple[str, str]) -> str:
+    best = {k: min(v) for k, v in m.items()}
+    worst = {k: max(v) for k, v in m.items()}
+    speedups = [s / p for s, p in zip(m["serial"], m["parallel"])]
+    with_start = [s / (p + c) for s, p, c in zip(m["serial"], m["parallel"], m["starts"])]
+    per_run = best["serial"] / 16
+    overhead = min(m["overheads"])
+    # 10,000 runs on 100 workers from these numbers: each worker does 100 runs, each
+    # costing a run's compute plus the measured per-task overhead; plus one cluster start
+    runs_per_worker = 10_000 / 100
+    projected = runs_per_worker * (per_run + overhead)
+    serial_10k = 10_000 * per_run
+    lines = [
+        SECTION, "",
+        "16 runs of examples/sweep-siso-gains.toml (20 s simulated at 1 ms each, SISO "
+        "controller, VC-C floor, metrics transmissibility, band_rms, vc, stability), serial "
+        "in one process against `avis.sweep.run` on a LocalCluster of 2 worker processes; "
+        f"best and worst of {len(m['serial'])} repeat(s). Written by "
+        "`benchmarks/sweep_scaling.py` (its docstring says exactly what is timed).", "",
+        f"Command: `{command}`", "",
+        f"Machine: {machine['cpu']}, {machine['logical_cpus']} logical CPUs, {machine['os']}; "
+        f"Python {machine['python']}, numpy {machine['numpy']}, fmpy {machine['fmpy']}, "
+        f"pythonfmu {machine['pythonfmu']}, dask {machine['dask']}, distributed "
+        f"{machine['distributed']}, pyarrow {machine['pyarrow']}; {machine['date']}; "
+        f"1-minute load average {load[0]} at start, {load[1]} at end (the machine is "
+        "shared: a load above 2 means other work competed for the two cores).", "",
+        "| quantity | best | worst |", "| --- | ---: | ---: |",
+        f"| serial, 16 runs (s) | {best['serial']:.2f} | {worst['serial']:.2f} |",
+        f"| serial, per run (s) | {best['serial'] / 16:.3f} | {worst['serial'] / 16:.3f} |",
+        f"| 2 workers, 16 runs (s) | {best['parallel']:.2f} | {worst['parallel']:.2f} |",
+        f"| cluster start, 2 workers (s) | {best['starts']:.2f} | {worst['starts']:.2f} |",
+        f"| **speed-up, 2 workers** | **{max(speedups):.2f}x** | {min(speedups):.2f}x |",
+        f"| speed-up with the cluster start counted | {max(with_start):.2f}x | {min(with_start):.2f}x |",
+        f"| sum of the 16 runs' own times in the workers (s) | {best['run_sums']:.2f} | {worst['run_sums']:.2f} |",
+        f"| per-task overhead of the sweep (s) | {overhead:.3f} | {max(m['overheads']):.3f} |",
+        f"| Dask round trip of an empty task (ms) | {1e3 * best['trips']:.2f} | {1e3 * worst['trips']:.2f} |",
+        "",
+        f"Goal of issue 12: speed-up >= 1.7x with 2 workers: "
+        f"{'met' if max(speedups) >= 1.7 else 'NOT met'} (best {max(speedups):.2f}x, "
+        f"worst {min(speedups):.2f}x).", "",
+        "On paper, from these numbers: 10,000 runs of 20 s on 100 workers (one core each) are "
+        f"100 runs per worker at {per_run:.3f} s (a run, best serial) + {overhead:.3f} s "
+        f"(per-task overhead) = {projected:.0f} s, about {projected / 60:.1f} min, plus one "
+        f"cluster start; serially on one core they are {serial_10k:.0f} s "
+        f"({serial_10k / 3600:.1f} h). Assumptions: the workers' cores are as fast as this "
+        "one; the scheduler keeps up (it handles some thousands of tasks per second, while "
+        f"here 100 workers finish about {100 / (per_run + overhead):.0f} runs per second); "
+        "the FMU bytes reach each worker once (scattered with broadcast) and results are "
+        "small rows. A 120 s run costs about 6 times a 20 s one.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def update_doc(path: Path, section: str) -> None:
+    """Replace this benchmark's section of ``path`` (up to the next ``## `` heading), or
+    append it; other sections are kept as they are."""
+    text = path.read_text() if path.exists() else "# Performance\n"
+    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.MULTILINE | re.DOTALL)
+    if pattern.search(text):
+        text = pattern.sub(lambda _: section.rstrip() + "\n\n", text, count=1).rstrip() + "\n"
+    else:
+        text = text.rstrip() + "\n\n" + section.rstrip() + "\n"
+    path.write_text(text)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--repeat", type=int, default=1, help="repeats (best and worst kept)")
+    parser.add_argument("--write-doc", type=Path, metavar="MD",
+                        help="replace (or append) the issue 12 section of this Markdown file")
+    args = parser.parse_args(argv)
+    command = ".venv/bin/python benchmarks/sweep_scaling.py " + " ".join(
+        sys.argv[1:] if argv is None else argv)
+
+    def log(message: str) -> None:
+        print(message, file=sys.stderr, flush=True)
+
+    load_start = load_average()
+    m = measure(args.repeat, log)
+    section = markdown_section(m, machine_info(), command.strip(), (load_start, load_average()))
+    print(section)
+    if args.write_doc:
+        update_doc(args.write_doc, section)
+        log(f"wrote the issue 12 section of {args.write_doc}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
