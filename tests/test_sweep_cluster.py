@@ -332,3 +332,62 @@ def _abort_at_exit() -> int:
 
     atexit.register(os.abort)
     return os.getpid()
+
+
+def test_identify_runs_recover_each_drawn_truth(client, tmp_path):
+    """kind = identify on analytic campaigns (the vertical group's six parameters fitted):
+    3 drawn values of ks x 2 noise seeds. Each
+    run's campaign is made from its own drawn table, so each fit recovers that run's ks
+    (within 5 standard errors), and the reported error is identified / drawn - 1."""
+    spec = spec_from_dict({
+        "name": "identify-mc", "kind": "identify",
+        "identify": {"campaign": "analytic", "table": "reference", "starts": 1,
+                     "noise": {"averages": 20},
+                     "parameters": ["e1", "e2", "e3", "e4", "ks", "d3"]},
+        "grid": [{"variable": "noise.seed", "values": [1, 2]}],
+        "random": {"draws": 3, "seed": 4,
+                   "variable": [{"variable": "table.ks", "normal": [11300.0, 500.0]}]}},
+        source=str(tmp_path / "identify.toml"))
+    outcome = run(spec, client=client, out=tmp_path / "identify", say=lambda _m: None)
+    assert (outcome.total, outcome.ok) == (6, 6)
+    rows, _ = read_results(tmp_path / "identify" / "results.parquet")
+    drawn = sorted({r["table.ks"] for r in rows})
+    assert len(drawn) == 3 and drawn[-1] - drawn[0] > 100.0
+    for r in rows:
+        assert abs(r["value.ks"] - r["table.ks"]) < 5 * r["standard_error.ks"], r
+        assert r["error.ks"] == pytest.approx(r["value.ks"] / r["table.ks"] - 1, rel=1e-9)
+        assert 0.0 <= r["coverage_2se"] <= 1.0 and r["reduced_chi2"] < 2.0
+    assert (tmp_path / "identify" / "report.html").is_file()
+
+
+def test_diagnose_runs_on_campaign_folders_and_a_hidden_effect(client, tmp_path):
+    """kind = diagnose: a campaign folder without any effect (its files travel with the
+    task) is diagnosed as missing nothing; an analytic campaign with a hidden time delay
+    of 1.7 ms is diagnosed as time_delay with its value."""
+    from avis.identification.campaign_io import save_campaign
+    from avis.identification.synthetic import SyntheticNoise, analytic_campaign
+    from avis.physics import reference_table
+
+    save_campaign(analytic_campaign(reference_table(), noise=SyntheticNoise(), seed=3),
+                  tmp_path / "clean")
+    few = ["time_delay", "actuator_lag", "sensor_highpass"]
+    folder = spec_from_dict({"name": "batch", "kind": "diagnose",
+                             "diagnose": {"effects": few, "pairs": False},
+                             "case": [{"campaign": "clean"}]},
+                            base_dir=tmp_path, source=str(tmp_path / "batch.toml"))
+    hidden = spec_from_dict({"name": "hidden", "kind": "diagnose",
+                             "diagnose": {"campaign": "analytic", "effects": few, "pairs": False,
+                                          "hidden": [{"id": "time_delay", "tau": 1e-3}]},
+                             "grid": [{"variable": "hidden.time_delay.tau", "values": [1.7e-3]}]},
+                            source=str(tmp_path / "hidden.toml"))
+    run(folder, client=client, out=tmp_path / "batch", say=lambda _m: None)
+    run(hidden, client=client, out=tmp_path / "hidden", say=lambda _m: None)
+    (clean,), _ = read_results(tmp_path / "batch" / "results.parquet")
+    assert clean["status"] == "ok", clean["error"]
+    assert clean["verdict"] == "no_missing_effect" and clean["campaign"] == "clean"
+    (found,), _ = read_results(tmp_path / "hidden" / "results.parquet")
+    assert found["status"] == "ok", found["error"]
+    assert found["verdict"] == "missing_effect" and found["effect"] == "time_delay"
+    assert found["found"] is True
+    assert found["estimate.time_delay.tau"] == pytest.approx(1.7e-3, rel=0.02)
+    assert found["chi2_before"] > 10 * found["chi2_after"]

@@ -202,6 +202,17 @@ def write_report(out: str | Path) -> Path:
         target = (description.get("spec", {}).get("outputs", {}) or {}).get("vc_target", "VC-E")
         shares.append({"quantity": f"VC target {target} met",
                        "runs": f"{sum(bool(r.get('vc_target_met')) for r in ok)} of {len(ok)}"})
+    if ok and "found" in ok[0]:
+        shares.append({"quantity": "diagnosis names exactly the hidden effect(s)",
+                       "runs": f"{sum(bool(r.get('found')) for r in ok)} of {len(ok)}"})
+    if ok and "verdict" in ok[0]:
+        verdicts = Counter(f"{r.get('verdict')}: {r.get('effect')}" for r in ok)
+        shares += [{"quantity": f"verdict {v}", "runs": f"{n} of {len(ok)}"}
+                   for v, n in sorted(verdicts.items())]
+    if ok and "coverage_2se" in ok[0]:
+        shares.append({"quantity": "identified within 2 standard errors of the truth (mean "
+                                   "share of the parameters)",
+                       "runs": f"{np.mean([r['coverage_2se'] for r in ok]):.3f}"})
     if ok and "vc_class" in ok[0]:
         classes = Counter(r.get("vc_class") for r in ok)
         shares += [{"quantity": f"best VC class {c}", "runs": f"{classes[c]} of {len(ok)}"}
@@ -240,7 +251,9 @@ def write_report(out: str | Path) -> Path:
         entry = {"index": r.get("index"), "status": r.get("status")}
         entry.update({v: r.get(v) for v in shown})
         entry.update({c: r.get(c) for c in ("peak_transmissibility_db", "rms_reduction_db",
-                                             "vc_class", "stable") if c in r})
+                                             "vc_class", "stable", "max_abs_error",
+                                             "worst_parameter", "reduced_chi2", "verdict",
+                                             "effect", "found") if c in r})
         entry["elapsed (s)"] = r.get("elapsed_s")
         table_rows.append(entry)
     sections.append(Section("Runs" + (" (first 200)" if len(rows) > 200 else ""),

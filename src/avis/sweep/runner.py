@@ -139,23 +139,42 @@ def _warm_up() -> str:
 
 
 def plan_tasks(spec: SweepSpec, fmu_sha256: Mapping[str, str | None]) -> list[RunTask]:
-    """The spec's runs as tasks, keyed by the hash of their inputs."""
+    """The spec's runs as tasks, keyed by the hash of their inputs (a campaign folder's
+    files are read here and travel with each run that uses it)."""
+    from .studies import campaign_files, files_digest
+
     setup = spec.setup.to_dict()
-    outputs = {"metrics": list(spec.outputs.metrics), "point": spec.outputs.point,
-               "peak_band_hz": list(spec.outputs.peak_band_hz),
-               "rms_band_hz": list(spec.outputs.rms_band_hz),
-               "vc_bands_hz": list(spec.outputs.vc_bands_hz),
-               "vc_target": spec.outputs.vc_target}
+    if spec.kind == "cosim":
+        outputs = {"metrics": list(spec.outputs.metrics), "point": spec.outputs.point,
+                   "peak_band_hz": list(spec.outputs.peak_band_hz),
+                   "rms_band_hz": list(spec.outputs.rms_band_hz),
+                   "vc_bands_hz": list(spec.outputs.vc_bands_hz),
+                   "vc_target": spec.outputs.vc_target}
+    else:
+        outputs = {"metrics": list(spec.outputs.metrics)}
+    base_dir = Path(spec.source).parent
+    files: dict[str, dict] = {}
     tasks, seen = [], {}
     problems = []
     for i, assignment in enumerate(spec.assignments()):
-        key = run_key(spec.kind, setup, outputs, assignment, fmu_sha256)
+        data, digests = {}, None
+        campaign = assignment.get("campaign", getattr(spec.setup, "campaign", None))
+        if spec.kind != "cosim" and campaign not in (None, "analytic"):
+            path = str(base_dir / campaign) if "campaign" in assignment else campaign
+            if path not in files:
+                try:
+                    files[path] = campaign_files(path)
+                except (OSError, ValueError) as exc:
+                    raise SweepSpecError([("campaign", f"{path}: {exc}")], spec.source) from None
+            data = {"campaign": files[path]}
+            digests = {"campaign": files_digest(files[path])}
+        key = run_key(spec.kind, setup, outputs, assignment, fmu_sha256, digests)
         if key in seen:
             problems.append(("case", f"runs {seen[key]} and {i} have the same inputs "
                                      f"({assignment}); each run must differ"))
         seen[key] = i
         tasks.append(RunTask(key, i, spec.kind, setup, outputs, assignment,
-                             spec.outputs.artefacts))
+                             spec.outputs.artefacts, data))
     if problems:
         raise SweepSpecError(problems, spec.source)
     return tasks
@@ -185,16 +204,17 @@ def run(spec: SweepSpec | str | Path, client=None, *, out: str | Path,
         raise ValueError("overrides apply when the spec is given as a path")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    fmus = prepare_fmus(spec.setup, out / "fmus", say)
-    tasks = plan_tasks(spec, fmus.sha256)
+    fmus = prepare_fmus(spec.setup, out / "fmus", say) if spec.kind == "cosim" else None
+    tasks = plan_tasks(spec, fmus.sha256 if fmus else {})
     journal = Journal(out / "runs.jsonl")
     done = journal.load()
     pending = [t for t in tasks if t.key not in done
                or (retry_failed and done[t.key].get("status") != "ok")]
-    description = {**spec.describe(), "runs": len(tasks), "fmu_sha256": fmus.sha256,
-                   "fmus": {"plant": str(fmus.plant_path),
-                            "controller": None if fmus.controller_path is None
-                            else str(fmus.controller_path)}}
+    description = {**spec.describe(), "runs": len(tasks)}
+    if fmus is not None:
+        description.update({"fmu_sha256": fmus.sha256, "fmus": {
+            "plant": str(fmus.plant_path),
+            "controller": None if fmus.controller_path is None else str(fmus.controller_path)}})
     _write_json(out / "sweep.json", description)
     skipped = len(tasks) - len(pending)
     say(f"sweep {spec.name}: {len(tasks)} runs, {skipped} already done, {len(pending)} to run")
@@ -237,9 +257,11 @@ def _execute(client, pending: list[RunTask], fmus, journal: Journal, out: Path,
     from distributed import as_completed
 
     client.run(_warm_up)
-    plant = client.scatter(fmus.plant, broadcast=True, hash=False)
-    controller = (None if fmus.controller is None
-                  else client.scatter(fmus.controller, broadcast=True, hash=False))
+    plant = controller = None
+    if fmus is not None:
+        plant = client.scatter(fmus.plant, broadcast=True, hash=False)
+        if fmus.controller is not None:
+            controller = client.scatter(fmus.controller, broadcast=True, hash=False)
     futures = {}
     for task in pending:
         future = client.submit(run_task, task, plant, controller, key=f"avis-sweep-{task.key}",

@@ -23,6 +23,10 @@ Variables (``kind = "cosim"``)
 ``controller.<p>``   a controller FMU parameter (``kp_A1``, ``wc``, ``K[1,1]``, ...);
 ``floor.seed``       the floor motion's random seed (an integer);
 ``floor.level``      the floor motion's amplitude factor (1 = on the VC curve).
+
+Kinds ``identify`` and ``diagnose`` (one run per campaign) are parsed by
+:mod:`avis.sweep.studies`; their variables are ``table.<p>``, ``noise.seed``,
+``noise.averages``, ``campaign`` and (diagnose) ``hidden.<effect>.<p>``.
 """
 
 from __future__ import annotations
@@ -43,11 +47,13 @@ __all__ = ["FORMAT", "KINDS", "METRICS", "SweepSpecError", "SweepSpec", "CosimSe
            "RandomSpec", "load_spec", "spec_from_dict", "parse_override"]
 
 FORMAT = "avis-sweep/1"
-KINDS = ("cosim",)
+KINDS = ("cosim", "identify", "diagnose")
 CONTROLLERS = ("passive", "siso", "mimo")
 ORDERINGS = ("jacobi", "gauss-seidel")
 #: metrics a cosim run can report, in the order of the results' columns
 METRICS = ("transmissibility", "band_rms", "vc", "stability", "margins")
+#: metrics of each kind of run
+KIND_METRICS = {"cosim": METRICS, "identify": ("parameters", "fit"), "diagnose": ("verdict",)}
 DESIGN_OPTIONS = {"passive": (), "siso": ("stiffness_ratio", "damping_ratio", "leak_hz"),
                   "mimo": ("damping_ratio", "observer_speedup")}
 FLOOR_VARIABLES = ("seed", "level")
@@ -189,7 +195,7 @@ class SweepSpec:
     name: str
     description: str
     kind: str
-    setup: CosimSetup
+    setup: Any  # CosimSetup, or studies.IdentifySetup / DiagnoseSetup
     outputs: OutputSpec
     grid: tuple[GridAxis, ...] = ()
     cases: tuple[Mapping[str, Any], ...] = ()
@@ -285,8 +291,8 @@ def spec_from_dict(data: Mapping[str, Any], *, base_dir: str | Path = ".",
     problems: list[tuple[str, str]] = []
     _apply_overrides(data, overrides or {}, problems)
     base_dir = Path(base_dir)
-    known_top = {"format", "name", "description", "kind", "cosim", "outputs", "grid", "case",
-                 "random"}
+    known_top = {"format", "name", "description", "kind", "cosim", "identify", "diagnose",
+                 "outputs", "grid", "case", "random"}
     for key in data:
         if key not in known_top:
             problems.append((key, f"unknown field (known: {', '.join(sorted(known_top))})"))
@@ -306,13 +312,25 @@ def spec_from_dict(data: Mapping[str, Any], *, base_dir: str | Path = ".",
         problems.append(("kind", f"{kind!r} is not one of {', '.join(KINDS)}"))
         raise SweepSpecError(problems, source)
 
-    setup = _cosim(_section(data, "cosim", problems), base_dir, problems)
-    outputs = _outputs(_section(data, "outputs", problems), setup, problems)
+    for other in KINDS:
+        if other != kind and other in data:
+            problems.append((other, f"a [{other}] section in a spec of kind {kind!r}"))
+    if kind == "cosim":
+        setup = _cosim(_section(data, "cosim", problems), base_dir, problems)
+    elif kind == "identify":
+        from .studies import parse_identify
+
+        setup = parse_identify(_section(data, "identify", problems), base_dir, problems)
+    else:
+        from .studies import parse_diagnose
+
+        setup = parse_diagnose(_section(data, "diagnose", problems), base_dir, problems)
+    outputs = _outputs(_section(data, "outputs", problems), setup, kind, problems)
     table = _table(setup, problems)
-    if table is not None and outputs.point not in table.point_names:
+    if kind == "cosim" and table is not None and outputs.point not in table.point_names:
         problems.append(("outputs.point", f"{outputs.point!r} is not a measurement point of the "
                          f"table (points: {', '.join(table.point_names)})"))
-    checker = _VariableChecker(setup, table, problems)
+    checker = _VariableChecker(setup, table, problems, base_dir)
     grid = _grid(data.get("grid", []), checker, problems)
     cases = _cases(data.get("case", []), checker, problems)
     random = _random(data.get("random"), checker, base_dir, table, setup, problems)
@@ -450,19 +468,24 @@ def _band(section: Mapping, key: str, default: tuple[float, float], problems: li
     return float(value[0]), float(value[1])
 
 
-def _outputs(section: Mapping, setup: CosimSetup, problems: list) -> OutputSpec:
+def _outputs(section: Mapping, setup, kind: str, problems: list) -> OutputSpec:
     known = ("metrics", "point", "peak_band_hz", "rms_band_hz", "vc_bands_hz", "vc_target",
-             "artefacts")
+             "artefacts") if kind == "cosim" else ("metrics",)
     _unknown(section, known, "outputs", problems)
     d = OutputSpec()
-    metrics = section.get("metrics", list(d.metrics))
+    allowed = KIND_METRICS[kind]
+    default = list(d.metrics) if kind == "cosim" else list(allowed)
+    metrics = section.get("metrics", default)
     if not isinstance(metrics, list) or not metrics:
-        problems.append(("outputs.metrics", f"must be a non-empty list of {', '.join(METRICS)}"))
-        metrics = list(d.metrics)
+        problems.append(("outputs.metrics", f"must be a non-empty list of {', '.join(allowed)}"))
+        metrics = default
     for m in metrics:
-        if m not in METRICS:
-            problems.append(("outputs.metrics", f"{m!r} is not one of {', '.join(METRICS)}"))
-    metrics = [m for m in METRICS if m in metrics]
+        if m not in allowed:
+            problems.append(("outputs.metrics", f"{m!r} is not one of {', '.join(allowed)} "
+                                                f"(a {kind} run)"))
+    metrics = [m for m in allowed if m in metrics]
+    if kind != "cosim":
+        return OutputSpec(tuple(metrics))
     point = section.get("point", d.point)
     if not isinstance(point, str):
         problems.append(("outputs.point", "must be a measurement point name"))
@@ -490,13 +513,14 @@ def _table(setup: CosimSetup, problems: list):
 
     if not setup.table_text:
         return None
+    where = f"{setup.kind if hasattr(setup, 'kind') else 'cosim'}.table"
     try:
         table = table_from_dict(tomllib.loads(setup.table_text), source=setup.table_source)
     except tomllib.TOMLDecodeError as exc:
-        problems.append(("cosim.table", f"{setup.table_source}: not valid TOML: {exc}"))
+        problems.append((where, f"{setup.table_source}: not valid TOML: {exc}"))
         return None
     except TableError as exc:
-        problems += [("cosim.table", m) for m in exc.messages]
+        problems += [(where, m) for m in exc.messages]
         return None
     return table
 
@@ -504,10 +528,11 @@ def _table(setup: CosimSetup, problems: list):
 class _VariableChecker:
     """Knows which variable names a cosim run accepts and checks values."""
 
-    def __init__(self, setup: CosimSetup, table, problems: list):
+    def __init__(self, setup, table, problems: list, base_dir: Path = Path(".")):
         self.setup = setup
         self.table = table
         self.problems = problems
+        self.base_dir = base_dir
         self._controller: set[str] | None = None
 
     def controller_parameters(self) -> set[str]:
@@ -526,7 +551,13 @@ class _VariableChecker:
                     self._controller = set()
         return self._controller
 
+    @property
+    def kind(self) -> str:
+        return getattr(self.setup, "kind", "cosim")
+
     def check(self, name: Any, where: str) -> bool:
+        if self.kind != "cosim":
+            return self._check_study(name, where)
         if not isinstance(name, str) or "." not in name:
             self.problems.append((where, f"{name!r} is not a variable name "
                                          "(table.P, design.O, controller.P, floor.seed|level)"))
@@ -563,7 +594,71 @@ class _VariableChecker:
             return False
         return True
 
+    def _check_study(self, name: Any, where: str) -> bool:
+        from .studies import NOISE_VARIABLES
+
+        kind = self.kind
+        spaces = "table.P, noise.seed|averages, campaign" + (
+            ", hidden.EFFECT.P" if kind == "diagnose" else "")
+        if name == "campaign":
+            return True
+        if not isinstance(name, str) or "." not in name:
+            self.problems.append((where, f"{name!r} is not a variable name of a {kind} run "
+                                         f"({spaces})"))
+            return False
+        space, _, key = name.partition(".")
+        if space == "table":
+            if self.table is None:
+                self.problems.append((where, f"{name}: table.* variables need {kind}.table"))
+                return False
+            if key not in self.table.parameters():
+                self.problems.append((where, f"{name}: {key!r} is not a table parameter "
+                                             f"(known: {', '.join(self.table.parameters())})"))
+                return False
+        elif space == "noise":
+            if key not in NOISE_VARIABLES:
+                self.problems.append((where, f"{name}: the noise varies by noise.seed, "
+                                             "noise.averages"))
+                return False
+            if self.setup.campaign != "analytic":
+                self.problems.append((where, f"{name}: only an analytic campaign has noise"))
+                return False
+        elif space == "hidden" and kind == "diagnose":
+            from avis.physics.effects import EffectError, parse_effects
+
+            effect_id, _, param = key.partition(".")
+            try:
+                entries = parse_effects([dict(h) for h in self.setup.hidden])
+            except EffectError:
+                return False  # reported with [[diagnose.hidden]]
+            known = {e.id: [p.name for p in e.parameters] for e, _ in entries}
+            if effect_id not in known or param not in known[effect_id]:
+                listed = ", ".join(f"hidden.{i}.{p}" for i, ps in known.items() for p in ps)
+                self.problems.append((where, f"{name}: not a parameter of a [[diagnose.hidden]] "
+                                             f"effect (known: {listed or 'none'})"))
+                return False
+        else:
+            self.problems.append((where, f"{name}: unknown namespace {space!r} ({spaces})"))
+            return False
+        return True
+
     def check_value(self, name: str, value: Any, where: str) -> bool:
+        if name == "campaign":
+            if value == "analytic":
+                return True
+            if not isinstance(value, str) or not (self.base_dir / value).exists():
+                self.problems.append((where, f"campaign = {value!r}: no such campaign folder "
+                                             f"({self.base_dir / str(value)})"))
+                return False
+            return True
+        if name in ("noise.seed", "noise.averages"):
+            if isinstance(value, bool) or not isinstance(value, int) or value < (
+                    0 if name == "noise.seed" else 1):
+                self.problems.append((where, f"{name} = {value!r} must be a "
+                                             + ("non-negative" if name == "noise.seed"
+                                                else "positive") + " integer"))
+                return False
+            return True
         if name == "floor.seed":
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 self.problems.append((where, f"{name} = {value!r} must be a non-negative integer"))
@@ -684,8 +779,9 @@ def _random(section: Any, checker: _VariableChecker, base_dir: Path, table, setu
         name = entry.get("variable")
         if not checker.check(name, f"{where}.variable"):
             continue
-        if name == "floor.seed":
-            problems.append((where, "floor.seed is an integer; vary it by [[grid]] or [[case]]"))
+        if name in ("floor.seed", "noise.seed", "noise.averages", "campaign"):
+            problems.append((where, f"{name} is not a continuous quantity; vary it by [[grid]] "
+                                    "or [[case]]"))
             continue
         given = [k for k in DISTRIBUTIONS if k in entry]
         if len(given) != 1:

@@ -30,6 +30,9 @@ OUTPUT_COLUMNS = {
     "vc": ("vc_class", "vc_target_met", "vc_margin_db", "vc_worst_band_hz"),
     "stability": ("stable", "max_real_pole_per_s", "spectral_radius"),
     "margins": ("gain_margin_db_min", "phase_margin_deg_min", "stability_margin_min"),
+    "parameters": ("max_abs_error", "worst_parameter", "coverage_2se"),
+    "fit": ("reduced_chi2", "eq4_error", "n_warnings", "fit_time_s"),
+    "verdict": ("verdict", "effect", "found", "chi2_before", "chi2_after"),
 }
 
 

@@ -44,7 +44,7 @@ from scipy import signal
 
 from avis.errors import AvisError, DivergenceError
 
-__all__ = ["TASK_VERSION", "RunTask", "run_task", "run_key", "nominal_design",
+__all__ = ["TASK_VERSION", "RunTask", "run_task", "run_key", "nominal_design", "table_from_text",
            "apply_controller_parameters", "VC_ORDER", "fmu_file"]
 
 #: bumped when a task computes something different from the same inputs
@@ -68,16 +68,21 @@ class RunTask:
     outputs: Mapping[str, Any]
     assignment: Mapping[str, Any]
     artefacts: bool = False
+    #: files that travel with this run only (a campaign folder's files), by name
+    data: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
 
 def run_key(kind: str, setup: Mapping[str, Any], outputs: Mapping[str, Any],
-            assignment: Mapping[str, Any], fmu_sha256: Mapping[str, str | None]) -> str:
+            assignment: Mapping[str, Any], fmu_sha256: Mapping[str, str | None],
+            data_sha256: Mapping[str, str] | None = None) -> str:
     """20 hex digits of the SHA-256 of a run's inputs: the task version, the setup (the
     table's text, not its path), the outputs asked for, the FMUs' SHA-256 and the run's
     variable values. Equal inputs, equal key: a resumed sweep skips the run."""
     outputs = {k: v for k, v in outputs.items() if k != "artefacts"}
     payload = {"task_version": TASK_VERSION, "kind": kind, "setup": setup, "outputs": outputs,
                "assignment": assignment, "fmus": dict(fmu_sha256)}
+    if data_sha256:
+        payload["data"] = dict(data_sha256)
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=_json_default)
     return hashlib.sha256(text.encode("utf-8")).hexdigest()[:20]
 
@@ -111,7 +116,8 @@ def fmu_file(data: bytes, name: str) -> Path:
 
 # ----------------------------------------------------------------------------- designs
 @functools.lru_cache(maxsize=16)
-def _table_from_text(table_text: str):
+def table_from_text(table_text: str):
+    """The table of a TOML text (cached per process: every run of a sweep shares it)."""
     from avis.physics import table_from_dict
 
     return table_from_dict(tomllib.loads(table_text), source="sweep table")
@@ -122,7 +128,7 @@ def _design_cached(table_text: str, controller: str, options_json: str):
     from avis.controllers.design import mimo_design, passive_design, siso_design
     from avis.physics import TableModel
 
-    model = TableModel(_table_from_text(table_text))
+    model = TableModel(table_from_text(table_text))
     options = json.loads(options_json)
     if controller == "passive":
         return passive_design(model)
@@ -168,9 +174,18 @@ def run_task(task: RunTask, plant_fmu: bytes, controller_fmu: bytes | None = Non
     status, error_type, error = "ok", None, None
     try:
         with _RUN_LOCK:
-            if task.kind != "cosim":
+            if task.kind == "cosim":
+                _cosim_run(task, plant_fmu, controller_fmu, outputs, artefacts)
+            elif task.kind == "identify":
+                from .studies import identify_run
+
+                identify_run(task, outputs)
+            elif task.kind == "diagnose":
+                from .studies import diagnose_run
+
+                diagnose_run(task, outputs)
+            else:
                 raise ValueError(f"unknown run kind {task.kind!r}")
-            _cosim_run(task, plant_fmu, controller_fmu, outputs, artefacts)
     except DivergenceError as exc:
         status, error_type, error = "diverged", type(exc).__name__, str(exc)
     except AvisError as exc:
@@ -205,7 +220,7 @@ def _cosim_run(task: RunTask, plant_bytes: bytes, controller_bytes: bytes | None
     floor = dict(setup["floor"])
     floor.update({k[6:]: v for k, v in values.items() if k.startswith("floor.")})
 
-    table = _table_from_text(setup["table_text"]).with_parameters(table_changes)
+    table = table_from_text(setup["table_text"]).with_parameters(table_changes)
     kind = setup["controller"]
     design = nominal_design(setup["table_text"], kind, {**setup["design"], **design_changes})
     controller_parameters = {**design.parameters(), **controller_changes}
