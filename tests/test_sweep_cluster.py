@@ -194,6 +194,42 @@ def test_resume_after_a_killed_sweep(client, siso_fmus, tmp_path):
             assert r["finished_utc"] == before[r["key"]]["finished_utc"]
 
 
+def test_ctrl_c_saves_what_finished_and_exits_130(siso_fmus, tmp_path):
+    """SIGINT to `avis sweep` while runs are under way: exit status 130, the runs that
+    finished are in results.parquet (the same as in the journal), the cluster is closed."""
+    out = tmp_path / "interrupted"
+    _seed_fmus(siso_fmus, out)
+    cmd = [sys.executable, "-m", "avis.cli", "sweep", str(EXAMPLES / "sweep-siso-gains.toml"),
+           "--out", str(out), "--workers", "1", "--no-report"]
+    cmd += [f"--set={k}={json.dumps(v)}" for k, v in SHORT.items()]
+    process = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                               start_new_session=True, cwd=tmp_path)
+    journal = Journal(out / "runs.jsonl")
+    deadline = time.monotonic() + 300
+    try:
+        while len(journal.load()) < 2:
+            assert process.poll() is None, process.stderr.read().decode()
+            assert time.monotonic() < deadline, "the sweep did not finish 2 runs in 300 s"
+            time.sleep(0.2)
+        os.kill(process.pid, signal.SIGINT)
+        assert process.wait(timeout=120) == 130
+        err = process.stderr.read().decode()
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait(timeout=60)
+        process.stderr.close()
+    assert "interrupted after" in err and "run the same command again to resume" in err
+    rows, _ = read_results(out / "results.parquet")
+    done = journal.load()
+    assert 2 <= len(rows) < 16 and {r["key"] for r in rows} == set(done)
+    for _ in range(100):  # no worker or scheduler process left behind
+        if not _processes_in_group(process.pid):
+            break
+        time.sleep(0.1)
+    assert not _processes_in_group(process.pid)
+
+
 def _start(cmd: list[str], log: Path) -> subprocess.Popen:
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=open(log, "wb"),
                             start_new_session=True)

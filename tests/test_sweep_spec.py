@@ -207,3 +207,20 @@ def test_progress_prints_a_line_every_tenth_when_not_a_terminal():
         bar.update("ok")
     bar.close()
     assert tty.getvalue().count("\r") == 5 and "5/5 runs" in tty.getvalue()
+
+
+def test_cli_names_the_bad_field_and_exits_2(tmp_path, capsys):
+    from avis.cli import main
+
+    spec = tmp_path / "bad.toml"
+    spec.write_text('kind = "cosim"\n[cosim]\ncontroller = "siso"\nstep_s = -1e-3\n'
+                    '[[grid]]\nvariable = "design.gain"\nvalues = [1, 2]\n', encoding="utf-8")
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "cosim.step_s: -0.001 must be positive" in err
+    assert "grid[0].variable: design.gain: not an option of the siso design" in err
+    assert not (tmp_path / "out").exists()  # nothing written for a bad spec
+    assert main(["sweep", "--report", str(tmp_path / "nowhere")]) == 2
+    assert "results.parquet: no such file" in capsys.readouterr().err
+    assert main(["sweep", str(spec), "--out", str(tmp_path / "o"), "--set", "novalue"]) == 2
+    assert "'novalue' is not KEY=VALUE" in capsys.readouterr().err

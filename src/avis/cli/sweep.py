@@ -16,7 +16,8 @@ from pathlib import Path
 from avis.errors import InputError
 
 NAME = "sweep"
-HELP = "run a parameter sweep or Monte Carlo study of co-simulations on Dask"
+HELP = ("run a parameter sweep or Monte Carlo study (co-simulations, identifications, "
+        "diagnoses) on Dask")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
