@@ -15,6 +15,8 @@ What is timed (``--repeat`` times, best and worst kept):
   computing (scheduling, transfers, recording, the tail where one worker idles).
 * **Dask round trip**: 200 empty tasks submitted at once and gathered on the same
   cluster, per task.
+* **memory**: the serial process's resident memory after its first run and after the
+  others (what a worker process grows by per run).
 
 Speed-up = serial wall time / 2-worker sweep wall time (cluster start excluded, and also
 shown included). The projection to 10,000 runs on 100 workers uses only these numbers.
@@ -76,6 +78,12 @@ def _noop(i: int) -> int:
     return i
 
 
+def resident_mib() -> float:
+    """Resident memory of this process (MiB), from /proc/self/statm."""
+    with open("/proc/self/statm") as stream:
+        return int(stream.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
 def measure(repeat: int, log) -> dict:
     from avis.sweep import load_spec, local_client, plan_tasks, run, run_task
     from avis.sweep.fmus import prepare_fmus
@@ -86,6 +94,7 @@ def measure(repeat: int, log) -> dict:
         fmus = prepare_fmus(spec.setup, work / "fmus", log)
         tasks = plan_tasks(spec, fmus.sha256)
         run_task(tasks[0], fmus.plant, fmus.controller)  # imports, as a worker's warm-up does
+        rss = [resident_mib()]
         serial, serial_runs, parallel, starts, overheads, run_sums, trips = [], [], [], [], [], [], []
         for k in range(repeat):
             log(f"repeat {k + 1}/{repeat}: serial, 16 runs")
@@ -93,6 +102,7 @@ def measure(repeat: int, log) -> dict:
             rows = [run_task(t, fmus.plant, fmus.controller) for t in tasks]
             serial.append(time.perf_counter() - t0)
             serial_runs.append(sum(r["elapsed_s"] for r in rows))
+            rss.append(resident_mib())
             assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows]
             log(f"  {serial[-1]:.2f} s; starting a LocalCluster of 2 workers")
             t0 = time.perf_counter()
@@ -121,10 +131,12 @@ def measure(repeat: int, log) -> dict:
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return {"serial": serial, "serial_runs": serial_runs, "parallel": parallel,
-            "starts": starts, "overheads": overheads, "run_sums": run_sums, "trips": trips}
+            "starts": starts, "overheads": overheads, "run_sums": run_sums, "trips": trips,
+            "rss": rss}
 
 
 def markdown_section(m: dict, machine: dict, command: str, load: tuple[str, str]) -> str:
+    rss = m.pop("rss")
     best = {k: min(v) for k, v in m.items()}
     worst = {k: max(v) for k, v in m.items()}
     speedups = [s / p for s, p in zip(m["serial"], m["parallel"])]
@@ -161,6 +173,10 @@ def markdown_section(m: dict, machine: dict, command: str, load: tuple[str, str]
         f"| per-task overhead of the sweep (s) | {overhead:.3f} | {max(m['overheads']):.3f} |",
         f"| Dask round trip of an empty task (ms) | {1e3 * best['trips']:.2f} | {1e3 * worst['trips']:.2f} |",
         "",
+        f"Resident memory of the serial process: {rss[0]:.0f} MiB after one run, "
+        f"{rss[-1]:.0f} MiB after {16 * (len(rss) - 1)} more "
+        f"({(rss[-1] - rss[0]) / max(16 * (len(rss) - 1), 1):.2f} MiB per run): what a "
+        "worker process grows by per run.", "",
         f"Goal of issue 12: speed-up >= 1.7x with 2 workers: "
         f"{'met' if max(speedups) >= 1.7 else 'NOT met'} (best {max(speedups):.2f}x, "
         f"worst {min(speedups):.2f}x).", "",

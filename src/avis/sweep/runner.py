@@ -152,7 +152,7 @@ def plan_tasks(spec: SweepSpec, fmu_sha256: Mapping[str, str | None]) -> list[Ru
                    "vc_target": spec.outputs.vc_target}
     else:
         outputs = {"metrics": list(spec.outputs.metrics)}
-    base_dir = Path(spec.source).parent
+    base_dir = spec.base_dir
     files: dict[str, dict] = {}
     tasks, seen = [], {}
     problems = []
@@ -226,7 +226,7 @@ def run(spec: SweepSpec | str | Path, client=None, *, out: str | Path,
             client, cluster = ((_connect(scheduler), None) if scheduler
                                else local_client(workers))
         try:
-            interrupted = _execute(client, pending, fmus, journal, out, progress)
+            interrupted = _execute(client, pending, fmus, journal, out, progress, say)
         finally:
             if own:
                 _close(client, cluster)
@@ -251,11 +251,23 @@ def run(spec: SweepSpec | str | Path, client=None, *, out: str | Path,
 
 
 def _execute(client, pending: list[RunTask], fmus, journal: Journal, out: Path,
-             progress: bool | None) -> int | None:
+             progress: bool | None, say: Callable[[str], None]) -> int | None:
     """Submit the pending runs and record each as it finishes; returns None when all
     finished, or the number finished when interrupted."""
     from distributed import as_completed
 
+    workers = client.scheduler_info().get("workers", {})
+    if not workers:
+        try:
+            client.wait_for_workers(1, timeout=120)
+        except TimeoutError:
+            raise SchedulerError(f"no worker connected to the scheduler "
+                                 f"{client.scheduler.address} within 120 s") from None
+        workers = client.scheduler_info().get("workers", {})
+    threaded = [a for a, w in workers.items() if w.get("nthreads", 1) > 1]
+    if threaded:
+        say(f"note: {len(threaded)} worker(s) have more than one thread; runs in one worker "
+            "process are serialised (pythonfmu), so start workers with --nthreads 1")
     client.run(_warm_up)
     plant = controller = None
     if fmus is not None:

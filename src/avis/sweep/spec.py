@@ -202,6 +202,8 @@ class SweepSpec:
     random: RandomSpec | None = None
     source: str = "<spec>"
     raw: Mapping[str, Any] = field(default_factory=dict, compare=False)
+    #: the folder that relative paths in the spec (a varied ``campaign``) start from
+    base_dir: Path = Path(".")
 
     @property
     def variables(self) -> list[str]:
@@ -348,7 +350,7 @@ def spec_from_dict(data: Mapping[str, Any], *, base_dir: str | Path = ".",
     if problems:
         raise SweepSpecError(problems, source)
     return SweepSpec(name, description, kind, setup, outputs, tuple(grid), tuple(cases),
-                     random, source, data)
+                     random, source, data, base_dir)
 
 
 # ----------------------------------------------------------------------------- sections
