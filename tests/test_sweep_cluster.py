@@ -116,7 +116,7 @@ def test_one_failing_run_among_good_ones(client, siso_fmus, tmp_path):
     spec = spec_from_dict({
         "name": "failing", "kind": "cosim",
         "cosim": {"controller": "siso", "duration_s": 6.0},
-        "outputs": {"metrics": ["transmissibility", "stability"]},
+        "outputs": {"metrics": ["transmissibility", "stability"], "artefacts": True},
         "case": [{"design.damping_ratio": 0.5}, {"controller.kd_A1": -400.0},
                  {"table.ks": -1.0}, {"design.damping_ratio": 0.7}]},
         source=str(tmp_path / "failing.toml"))
@@ -132,6 +132,18 @@ def test_one_failing_run_among_good_ones(client, siso_fmus, tmp_path):
     assert diverged["peak_transmissibility_db"] is None
     assert bad["error_type"] == "TableError" and "ks" in bad["error"]
     assert rows[0]["stable"] is True and rows[0]["peak_transmissibility_db"] is not None
+
+    # per-run artefacts of the good runs: the recorded response and the H1 estimate
+    from avis.harness.results import RunResult
+
+    for r in (rows[0], rows[3]):
+        folder = out / r["artefacts"]
+        recorded = RunResult.load(folder / "run.npz")
+        assert recorded.time[-1] == pytest.approx(6.0) and "plant.disp_M1_z" in recorded.signals
+        table = np.loadtxt(folder / "transmissibility.csv", delimiter=",", skiprows=1)
+        peak = table[(table[:, 0] >= 1.0) & (table[:, 0] <= 50.0), 1].max()
+        assert 20 * np.log10(peak) == pytest.approx(r["peak_transmissibility_db"], abs=1e-6)
+    assert rows[1].get("artefacts") is None and rows[2].get("artefacts") is None
 
     from avis.cli import main
 
