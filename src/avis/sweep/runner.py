@@ -111,7 +111,7 @@ def local_client(workers: int | None = None):
     thread each, no dashboard; returns ``(client, cluster)``."""
     from distributed import Client, LocalCluster
 
-    n = workers or os.cpu_count() or 1
+    n = (os.cpu_count() or 1) if workers is None else workers
     if n < 1:
         raise InputError(f"--workers must be at least 1, got {workers}")
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
