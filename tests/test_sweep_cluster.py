@@ -145,6 +145,11 @@ def test_one_failing_run_among_good_ones(client, siso_fmus, tmp_path):
         assert 20 * np.log10(peak) == pytest.approx(r["peak_transmissibility_db"], abs=1e-6)
     assert rows[1].get("artefacts") is None and rows[2].get("artefacts") is None
 
+    again = run(spec, client=client, out=out, say=lambda _m: None)
+    assert (again.skipped, again.ran) == (4, 0)  # failed runs count as done ...
+    retried = run(spec, client=client, out=out, retry_failed=True, say=lambda _m: None)
+    assert (retried.skipped, retried.ran, retried.failed) == (2, 2, 2)  # ... unless retried
+
     from avis.cli import main
 
     assert main(["sweep", "--report", str(out)]) == 0

@@ -224,3 +224,16 @@ def test_cli_names_the_bad_field_and_exits_2(tmp_path, capsys):
     assert "results.parquet: no such file" in capsys.readouterr().err
     assert main(["sweep", str(spec), "--out", str(tmp_path / "o"), "--set", "novalue"]) == 2
     assert "'novalue' is not KEY=VALUE" in capsys.readouterr().err
+
+
+def test_two_runs_with_the_same_inputs_are_an_error():
+    from avis.sweep import plan_tasks
+
+    spec = spec_from_dict(_base(case=[{"table.m": 19.0}, {"table.m": 19.5}, {"table.m": 19.0}]),
+                          source="twice.toml")
+    with pytest.raises(SweepSpecError, match="runs 0 and 2 have the same inputs"):
+        plan_tasks(spec, {"plant": "a" * 64, "controller": "b" * 64})
+    keys = [t.key for t in plan_tasks(spec_from_dict(_base(case=[{"table.m": 19.0},
+                                                                 {"table.m": 19.5}])),
+                                      {"plant": "a" * 64, "controller": "b" * 64})]
+    assert len(set(keys)) == 2 and all(len(k) == 20 for k in keys)
