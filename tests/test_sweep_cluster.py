@@ -444,3 +444,59 @@ def test_diagnose_runs_on_campaign_folders_and_a_hidden_effect(client, tmp_path)
     assert found["found"] is True
     assert found["estimate.time_delay.tau"] == pytest.approx(1.7e-3, rel=0.02)
     assert found["chi2_before"] > 10 * found["chi2_after"]
+
+
+class _CrashOnDamping:
+    """Worker plugin: a run with design.damping_ratio == 0.66 aborts its worker process,
+    as an FMU that crashes would (re-applied in every restarted worker)."""
+
+    name = "avis-test-crash"
+
+    def setup(self, worker):
+        import avis.sweep.tasks as tasks
+
+        original = tasks._cosim_run
+
+        def crashing(task, *args):
+            if task.assignment.get("design.damping_ratio") == 0.66:
+                os.abort()
+            return original(task, *args)
+
+        tasks._cosim_run = crashing
+
+    def teardown(self, worker):
+        pass
+
+
+def test_a_run_that_kills_its_worker_is_recorded_and_the_sweep_goes_on(siso_fmus, tmp_path):
+    """One run aborts every worker process it runs on (injected: os.abort inside the run,
+    where an FMU crash would happen). Dask retries it on another worker, then gives up
+    (allowed-failures = 1); the run is recorded as KilledWorker and the others are ok."""
+    import dask
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    from avis.sweep import local_client
+
+    plugin = type("CrashPlugin", (_CrashOnDamping, WorkerPlugin), {})()
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1,
+                          "distributed.scheduler.worker-saturation": 1.0}):
+        client, cluster = local_client(2)
+    try:
+        client.register_plugin(plugin)
+        spec = spec_from_dict({"name": "crash", "kind": "cosim",
+                               "cosim": {"controller": "siso", "duration_s": 6.0},
+                               "outputs": {"metrics": ["transmissibility"]},
+                               "case": [{"design.damping_ratio": z}
+                                        for z in (0.4, 0.66, 0.5, 0.6)]},
+                              source=str(tmp_path / "crash.toml"))
+        out = tmp_path / "crash"
+        _seed_fmus(siso_fmus, out)
+        outcome = run(spec, client=client, out=out, say=lambda _m: None)
+    finally:
+        client.close()
+        cluster.close()
+    rows, _ = read_results(out / "results.parquet")
+    assert [r["status"] for r in rows] == ["ok", "error", "ok", "ok"], [
+        (r["status"], r["error_type"], (r["error"] or "")[:300]) for r in rows]
+    assert rows[1]["error_type"] == "KilledWorker" and "worker process" in rows[1]["error"]
+    assert outcome.ok == 3 and outcome.failed == 1

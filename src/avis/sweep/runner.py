@@ -22,6 +22,7 @@ import math
 import os
 import sys
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, TextIO
@@ -254,6 +255,8 @@ def _execute(client, pending: list[RunTask], fmus, journal: Journal, out: Path,
              progress: bool | None, say: Callable[[str], None]) -> int | None:
     """Submit the pending runs and record each as it finishes; returns None when all
     finished, or the number finished when interrupted."""
+    from concurrent.futures import CancelledError
+
     from distributed import as_completed
 
     workers = client.scheduler_info().get("workers", {})
@@ -269,23 +272,61 @@ def _execute(client, pending: list[RunTask], fmus, journal: Journal, out: Path,
         say(f"note: {len(threaded)} worker(s) have more than one thread; runs in one worker "
             "process are serialised (pythonfmu), so start workers with --nthreads 1")
     client.run(_warm_up)
-    plant = controller = None
-    if fmus is not None:
-        plant = client.scatter(fmus.plant, broadcast=True, hash=False)
-        if fmus.controller is not None:
-            controller = client.scatter(fmus.controller, broadcast=True, hash=False)
-    futures = {}
-    for task in pending:
-        future = client.submit(run_task, task, plant, controller, key=f"avis-sweep-{task.key}",
-                               pure=False, retries=0)
-        futures[future.key] = (future, task)
+    # The FMU bytes go to every worker once. Scattered data lives on the workers only: if
+    # every worker holding it dies (a crashing FMU can kill them all), the runs waiting for
+    # it are cancelled by Dask; they are then scattered again and those runs resubmitted.
+    shared: dict[str, Any] = {"plant": None, "controller": None}
+
+    def scatter_fmus() -> None:
+        if fmus is not None:
+            shared["plant"] = client.scatter(fmus.plant, broadcast=True, hash=False)
+            if fmus.controller is not None:
+                shared["controller"] = client.scatter(fmus.controller, broadcast=True,
+                                                      hash=False)
+
+    scatter_fmus()
+    # At most one run per worker thread is handed out at a time (more as runs finish), so
+    # a worker process that dies -- an FMU that crashes it -- takes down only the run it
+    # was running, not runs queued behind it; and a sweep of 10,000 runs keeps a small
+    # graph on the scheduler. The cap follows the cluster as workers come and go.
+    queue = deque(pending)
+    in_flight: dict[str, tuple[Any, RunTask]] = {}
+
+    def capacity() -> int:
+        return max(1, sum(client.nthreads().values()))
+
+    def submit_one():
+        task = queue.popleft()
+        future = client.submit(run_task, task, shared["plant"], shared["controller"],
+                               key=f"avis-sweep-{task.key}", pure=False, retries=0)
+        in_flight[future.key] = (future, task)
+        return future
+
+    resubmitted: dict[str, int] = {}
+
+    cap = capacity()
+    completed = as_completed([submit_one() for _ in range(min(cap, len(queue)))])
+    checked = time.monotonic()
     bar = Progress(len(pending), interactive=progress)
     finished = 0
     try:
-        for future in as_completed([f for f, _ in futures.values()]):
-            task = futures[future.key][1]
+        for future in completed:
+            _, task = in_flight.pop(future.key)
             try:
                 row = future.result()
+            except CancelledError as exc:
+                # not cancelled by us: its input (the scattered FMU bytes) was lost with the
+                # workers that held it; scatter again and run it again (three times at most)
+                future.release()
+                if resubmitted.get(task.key, 0) < 3:
+                    resubmitted[task.key] = resubmitted.get(task.key, 0) + 1
+                    if any(f is not None and f.status != "finished" for f in shared.values()):
+                        scatter_fmus()
+                    queue.appendleft(task)
+                    while queue and len(in_flight) < cap:
+                        completed.add(submit_one())
+                    continue
+                row = _lost_run_row(task, exc)
             except Exception as exc:  # noqa: BLE001 - a lost worker, a task that did not run
                 row = _lost_run_row(task, exc)
             future.release()
@@ -293,9 +334,13 @@ def _execute(client, pending: list[RunTask], fmus, journal: Journal, out: Path,
             journal.append(row)
             finished += 1
             bar.update(row["status"])
+            if time.monotonic() - checked > 1.0:
+                cap, checked = capacity(), time.monotonic()
+            while queue and len(in_flight) < cap:
+                completed.add(submit_one())
     except KeyboardInterrupt:
         bar.close()
-        client.cancel([f for f, _ in futures.values()])
+        client.cancel([f for f, _ in in_flight.values()])
         return finished
     bar.close()
     return None
