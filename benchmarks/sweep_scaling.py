@@ -108,9 +108,9 @@ def measure(repeat: int, log) -> dict:
             t0 = time.perf_counter()
             client, cluster = local_client(2)
             try:
-                from avis.sweep.runner import _warm_up
+                from avis.sweep.runner import warm_up
 
-                client.run(_warm_up)
+                client.run(warm_up)
                 starts.append(time.perf_counter() - t0)
                 out = work / f"sweep{k}"
                 shutil.copytree(work / "fmus", out / "fmus")

@@ -455,14 +455,15 @@ class _CrashOnDamping:
     def setup(self, worker):
         import avis.sweep.tasks as tasks
 
-        original = tasks._cosim_run
+        original = tasks.run_task
 
         def crashing(task, *args):
             if task.assignment.get("design.damping_ratio") == 0.66:
                 os.abort()
             return original(task, *args)
 
-        tasks._cosim_run = crashing
+        # the tasks name avis.sweep.tasks.run_task; the worker resolves it here
+        tasks.run_task = crashing
 
     def teardown(self, worker):
         pass

@@ -34,7 +34,8 @@ from .spec import SweepSpec, SweepSpecError, load_spec
 from .store import Journal, columns_for, write_results
 from .tasks import RunTask, run_key, run_task
 
-__all__ = ["SweepOutcome", "Progress", "SchedulerError", "run", "local_client", "plan_tasks"]
+__all__ = ["SweepOutcome", "Progress", "SchedulerError", "run", "local_client", "plan_tasks",
+           "warm_up"]
 
 
 class SchedulerError(InputError):
@@ -130,7 +131,7 @@ def _connect(address: str):
         raise SchedulerError(f"--scheduler {address}: cannot connect ({exc})") from None
 
 
-def _warm_up() -> str:
+def warm_up() -> str:
     """Import what a run needs, once per worker, before the first run is timed."""
     import avis.controllers.design  # noqa: F401
     import avis.harness.transmissibility  # noqa: F401
@@ -271,7 +272,7 @@ def _execute(client, pending: list[RunTask], fmus, journal: Journal, out: Path,
     if threaded:
         say(f"note: {len(threaded)} worker(s) have more than one thread; runs in one worker "
             "process are serialised (pythonfmu), so start workers with --nthreads 1")
-    client.run(_warm_up)
+    client.run(warm_up)
     # The FMU bytes go to every worker once. Scattered data lives on the workers only: if
     # every worker holding it dies (a crashing FMU can kill them all), the runs waiting for
     # it are cancelled by Dask; they are then scattered again and those runs resubmitted.
