@@ -16,7 +16,8 @@ What is timed (``--repeat`` times, best and worst kept):
 * **Dask round trip**: 200 empty tasks submitted at once and gathered on the same
   cluster, per task.
 * **memory**: the serial process's resident memory after its first run and after the
-  others (what a worker process grows by per run).
+  first 16 serial runs, before a cluster is started in the process (what a worker process
+  grows by per run).
 
 Speed-up = serial wall time / 2-worker sweep wall time (cluster start excluded, and also
 shown included). The projection to 10,000 runs on 100 workers uses only these numbers.
@@ -102,7 +103,8 @@ def measure(repeat: int, log) -> dict:
             rows = [run_task(t, fmus.plant, fmus.controller) for t in tasks]
             serial.append(time.perf_counter() - t0)
             serial_runs.append(sum(r["elapsed_s"] for r in rows))
-            rss.append(resident_mib())
+            if k == 0:  # before any cluster lives in this process
+                rss.append(resident_mib())
             assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows]
             log(f"  {serial[-1]:.2f} s; starting a LocalCluster of 2 workers")
             t0 = time.perf_counter()
@@ -174,9 +176,9 @@ def markdown_section(m: dict, machine: dict, command: str, load: tuple[str, str]
         f"| Dask round trip of an empty task (ms) | {1e3 * best['trips']:.2f} | {1e3 * worst['trips']:.2f} |",
         "",
         f"Resident memory of the serial process: {rss[0]:.0f} MiB after one run, "
-        f"{rss[-1]:.0f} MiB after {16 * (len(rss) - 1)} more "
-        f"({(rss[-1] - rss[0]) / max(16 * (len(rss) - 1), 1):.2f} MiB per run): what a "
-        "worker process grows by per run.", "",
+        f"{rss[1]:.0f} MiB after the first 16 serial runs (before any cluster is started in "
+        f"it): {(rss[1] - rss[0]) / 16:.2f} MiB per run, what a worker process grows by per "
+        "run.", "",
         f"Goal of issue 12: speed-up >= 1.7x with 2 workers: "
         f"{'met' if max(speedups) >= 1.7 else 'NOT met'} (best {max(speedups):.2f}x, "
         f"worst {min(speedups):.2f}x).", "",
