@@ -10,6 +10,9 @@ What is timed (``--repeat`` times, best and worst kept):
   processes (1 thread each) into a fresh folder whose FMUs are already built: planning,
   scattering the FMU bytes, 16 tasks, the journal and results.parquet (no report). The
   cluster's start (and the workers' first imports) is timed apart, as *cluster start*.
+* **CPU time** of the runs (``time.process_time`` over each run, the ``cpu_s`` column),
+  serial and in the workers: a run's own cost without the waits for a shared core; when
+  the wall times exceed it, other work took the cores.
 * **per-task overhead** of the sweep: (2 x sweep wall time - sum of the 16 runs' own
   times measured in the workers) / 16: the time per run a worker slot spends not
   computing (scheduling, transfers, recording, the tail where one worker idles).
@@ -97,12 +100,14 @@ def measure(repeat: int, log) -> dict:
         run_task(tasks[0], fmus.plant, fmus.controller)  # imports, as a worker's warm-up does
         rss = [resident_mib()]
         serial, serial_runs, parallel, starts, overheads, run_sums, trips = [], [], [], [], [], [], []
+        serial_cpu, worker_cpu = [], []
         for k in range(repeat):
             log(f"repeat {k + 1}/{repeat}: serial, 16 runs")
             t0 = time.perf_counter()
             rows = [run_task(t, fmus.plant, fmus.controller) for t in tasks]
             serial.append(time.perf_counter() - t0)
             serial_runs.append(sum(r["elapsed_s"] for r in rows))
+            serial_cpu.append(sum(r["cpu_s"] for r in rows))
             if k == 0:  # before any cluster lives in this process
                 rss.append(resident_mib())
             assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows]
@@ -121,6 +126,7 @@ def measure(repeat: int, log) -> dict:
                 parallel.append(time.perf_counter() - t0)
                 assert outcome.ok == 16, outcome.summary()
                 run_sums.append(sum(r["elapsed_s"] for r in outcome.rows))
+                worker_cpu.append(sum(r["cpu_s"] for r in outcome.rows))
                 overheads.append((2 * parallel[-1] - run_sums[-1]) / 16)
                 t0 = time.perf_counter()
                 futures = client.map(_noop, range(200), pure=False)
@@ -134,10 +140,11 @@ def measure(repeat: int, log) -> dict:
         shutil.rmtree(work, ignore_errors=True)
     return {"serial": serial, "serial_runs": serial_runs, "parallel": parallel,
             "starts": starts, "overheads": overheads, "run_sums": run_sums, "trips": trips,
-            "rss": rss}
+            "serial_cpu": serial_cpu, "worker_cpu": worker_cpu, "rss": rss}
 
 
-def markdown_section(m: dict, machine: dict, command: str, load: tuple[str, str]) -> str:
+def markdown_section(m: dict, machine: dict, command: str, load: tuple[str, str],
+                     niceness: int = 0) -> str:
     rss = m.pop("rss")
     best = {k: min(v) for k, v in m.items()}
     worst = {k: max(v) for k, v in m.items()}
@@ -163,7 +170,9 @@ def markdown_section(m: dict, machine: dict, command: str, load: tuple[str, str]
         f"pythonfmu {machine['pythonfmu']}, dask {machine['dask']}, distributed "
         f"{machine['distributed']}, pyarrow {machine['pyarrow']}; {machine['date']}; "
         f"1-minute load average {load[0]} at start, {load[1]} at end (the machine is "
-        "shared: a load above 2 means other work competed for the two cores).", "",
+        "shared: a load above 2 means other work competed for the two cores)"
+        + (f"; the benchmark and its workers ran at niceness {niceness} (other work at 0), "
+           "so that they got the cores first" if niceness < 0 else "") + ".", "",
         "| quantity | best | worst |", "| --- | ---: | ---: |",
         f"| serial, 16 runs (s) | {best['serial']:.2f} | {worst['serial']:.2f} |",
         f"| serial, per run (s) | {best['serial'] / 16:.3f} | {worst['serial'] / 16:.3f} |",
@@ -172,6 +181,8 @@ def markdown_section(m: dict, machine: dict, command: str, load: tuple[str, str]
         f"| **speed-up, 2 workers** | **{max(speedups):.2f}x** | {min(speedups):.2f}x |",
         f"| speed-up with the cluster start counted | {max(with_start):.2f}x | {min(with_start):.2f}x |",
         f"| sum of the 16 runs' own times in the workers (s) | {best['run_sums']:.2f} | {worst['run_sums']:.2f} |",
+        f"| CPU time of the 16 runs, serial (s) | {best['serial_cpu']:.2f} | {worst['serial_cpu']:.2f} |",
+        f"| CPU time of the 16 runs, in the workers (s) | {best['worker_cpu']:.2f} | {worst['worker_cpu']:.2f} |",
         f"| per-task overhead of the sweep (s) | {overhead:.3f} | {max(m['overheads']):.3f} |",
         f"| Dask round trip of an empty task (ms) | {1e3 * best['trips']:.2f} | {1e3 * worst['trips']:.2f} |",
         "",
@@ -212,7 +223,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=1, help="repeats (best and worst kept)")
     parser.add_argument("--write-doc", type=Path, metavar="MD",
                         help="replace (or append) the issue 12 section of this Markdown file")
+    parser.add_argument("--nice", type=int, default=0, metavar="N",
+                        help="add N to this process's niceness first (negative: a higher CPU "
+                             "priority, root only; the worker processes inherit it), so that "
+                             "other work on a shared machine disturbs the timings less")
     args = parser.parse_args(argv)
+    if args.nice:
+        os.nice(args.nice)
     command = ".venv/bin/python benchmarks/sweep_scaling.py " + " ".join(
         sys.argv[1:] if argv is None else argv)
 
@@ -221,7 +238,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     load_start = load_average()
     m = measure(args.repeat, log)
-    section = markdown_section(m, machine_info(), command.strip(), (load_start, load_average()))
+    section = markdown_section(m, machine_info(), command.strip(), (load_start, load_average()),
+                               os.getpriority(os.PRIO_PROCESS, 0))
     print(section)
     if args.write_doc:
         update_doc(args.write_doc, section)

@@ -355,7 +355,7 @@ def _lost_run_row(task: RunTask, exc: BaseException) -> dict:
                 "retried on): an FMU that crashes its process (segfault, abort) does this. "
                 f"Dask: {exc}")
     return {"key": task.key, "index": task.index, **dict(task.assignment), "status": "error",
-            "error_type": name, "error": text, "elapsed_s": None, "worker": None,
+            "error_type": name, "error": text, "elapsed_s": None, "cpu_s": None, "worker": None,
             "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
 

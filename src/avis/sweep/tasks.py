@@ -168,6 +168,7 @@ def apply_controller_parameters(design, parameters: Mapping[str, float]):
 def run_task(task: RunTask, plant_fmu: bytes, controller_fmu: bytes | None = None) -> dict:
     """Run one task; returns its result row (never raises for a failed run)."""
     started = time.perf_counter()
+    cpu_started = time.process_time()
     row: dict[str, Any] = {"key": task.key, "index": task.index, **dict(task.assignment)}
     outputs: dict[str, Any] = {}
     artefacts: dict[str, bytes] = {}
@@ -196,6 +197,9 @@ def run_task(task: RunTask, plant_fmu: bytes, controller_fmu: bytes | None = Non
     row.update(outputs)
     row.update({"status": status, "error_type": error_type, "error": error,
                 "elapsed_s": time.perf_counter() - started,
+                # CPU time of the process over the run: well below elapsed_s when the
+                # worker shared its core with other work
+                "cpu_s": time.process_time() - cpu_started,
                 "worker": f"{socket.gethostname()}:{os.getpid()}",
                 "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
     if artefacts:
