@@ -22,8 +22,11 @@ What is timed (``--repeat`` times, best and worst kept):
   first 16 serial runs, before a cluster is started in the process (what a worker process
   grows by per run).
 
-Speed-up = serial wall time / 2-worker sweep wall time (cluster start excluded, and also
-shown included). The projection to 10,000 runs on 100 workers uses only these numbers.
+Speed-up = serial wall time / 2-worker sweep wall time of the same repeat (cluster start
+excluded). On a shared machine the wall times are mostly waits for a core, so the
+section also gives the speed-up an idle machine would show, from the runs' CPU times
+(see the section it writes). The projection to 10,000 runs on 100 workers uses only these
+numbers.
 
 Usage: ``.venv/bin/python benchmarks/sweep_scaling.py --repeat 3 --write-doc docs/performance.md``
 """
@@ -36,6 +39,7 @@ import os
 import platform
 import re
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -146,23 +150,46 @@ def measure(repeat: int, log) -> dict:
 def markdown_section(m: dict, machine: dict, command: str, load: tuple[str, str],
                      niceness: int = 0) -> str:
     rss = m.pop("rss")
+    n = len(m["serial"])
+    ratios = [a / b for a, b in zip(m["serial"], m["parallel"])]
+    median = float(statistics.median(ratios))
     best = {k: min(v) for k, v in m.items()}
     worst = {k: max(v) for k, v in m.items()}
-    speedups = [s / p for s, p in zip(m["serial"], m["parallel"])]
-    with_start = [s / (p + c) for s, p, c in zip(m["serial"], m["parallel"], m["starts"])]
-    per_run = best["serial"] / 16
+    # On an idle machine a run's wall time is its CPU time (the runs are CPU-bound: one
+    # thread, no I/O), so the CPU times give the wall times the machine would show idle:
+    # serial = the 16 runs' CPU; 2 workers = half the workers' CPU (16 equal runs split 8
+    # and 8 when neither worker is slowed by other work) plus one Dask round trip per run
+    # of a worker. Both CPU times were measured under the same contention, which inflates
+    # them too (cache misses after each switch), the workers' more: a conservative figure.
+    idle = [sc / (wc / 2 + 8 * trip) for sc, wc, trip in
+            zip(m["serial_cpu"], m["worker_cpu"], m["trips"])]
+    loads = [float(x) for x in load if x != "unknown"]
+    quiet = bool(loads) and max(loads) < 2.5
+    per_run = best["serial_cpu"] / 16
     overhead = min(m["overheads"])
-    # 10,000 runs on 100 workers from these numbers: each worker does 100 runs, each
-    # costing a run's compute plus the measured per-task overhead; plus one cluster start
-    runs_per_worker = 10_000 / 100
-    projected = runs_per_worker * (per_run + overhead)
+    projected = 100 * (per_run + best["trips"]) 
     serial_10k = 10_000 * per_run
+    rows = "\n".join(
+        f"| {k + 1} | {m['serial'][k]:.2f} | {m['parallel'][k]:.2f} | {ratios[k]:.2f}x | "
+        f"{m['serial_cpu'][k]:.2f} | {m['worker_cpu'][k]:.2f} | {idle[k]:.2f}x | "
+        f"{m['starts'][k]:.2f} |" for k in range(n))
+    if quiet:
+        verdict = (f"measured median {median:.2f}x: goal {'met' if median >= 1.7 else 'NOT met'}")
+    else:
+        verdict = (f"not measurable on this run's loaded machine (load {load[0]} -> {load[1]}: "
+                   "the wall times are mostly waiting for a core; a serial/parallel ratio then "
+                   "says more about the other work than about avis, and can even exceed 2). "
+                   f"Measured median {median:.2f}x; from the CPU times, an idle machine would "
+                   f"give {statistics.median(idle):.2f}x (median; {min(idle):.2f}x to "
+                   f"{max(idle):.2f}x): goal "
+                   f"{'met' if statistics.median(idle) >= 1.7 else 'NOT met'} by that estimate, "
+                   "to be confirmed on a quiet machine")
     lines = [
         SECTION, "",
         "16 runs of examples/sweep-siso-gains.toml (20 s simulated at 1 ms each, SISO "
         "controller, VC-C floor, metrics transmissibility, band_rms, vc, stability), serial "
-        "in one process against `avis.sweep.run` on a LocalCluster of 2 worker processes; "
-        f"best and worst of {len(m['serial'])} repeat(s). Written by "
+        "in one process against `avis.sweep.run` on a LocalCluster of 2 worker processes, "
+        f"{n} repeat(s), each serial then parallel. Written by "
         "`benchmarks/sweep_scaling.py` (its docstring says exactly what is timed).", "",
         f"Command: `{command}`", "",
         f"Machine: {machine['cpu']}, {machine['logical_cpus']} logical CPUs, {machine['os']}; "
@@ -171,37 +198,35 @@ def markdown_section(m: dict, machine: dict, command: str, load: tuple[str, str]
         f"{machine['distributed']}, pyarrow {machine['pyarrow']}; {machine['date']}; "
         f"1-minute load average {load[0]} at start, {load[1]} at end (the machine is "
         "shared: a load above 2 means other work competed for the two cores)"
-        + (f"; the benchmark and its workers ran at niceness {niceness} (other work at 0), "
-           "so that they got the cores first" if niceness < 0 else "") + ".", "",
-        "| quantity | best | worst |", "| --- | ---: | ---: |",
-        f"| serial, 16 runs (s) | {best['serial']:.2f} | {worst['serial']:.2f} |",
-        f"| serial, per run (s) | {best['serial'] / 16:.3f} | {worst['serial'] / 16:.3f} |",
-        f"| 2 workers, 16 runs (s) | {best['parallel']:.2f} | {worst['parallel']:.2f} |",
-        f"| cluster start, 2 workers (s) | {best['starts']:.2f} | {worst['starts']:.2f} |",
-        f"| **speed-up, 2 workers** | **{max(speedups):.2f}x** | {min(speedups):.2f}x |",
-        f"| speed-up with the cluster start counted | {max(with_start):.2f}x | {min(with_start):.2f}x |",
-        f"| sum of the 16 runs' own times in the workers (s) | {best['run_sums']:.2f} | {worst['run_sums']:.2f} |",
-        f"| CPU time of the 16 runs, serial (s) | {best['serial_cpu']:.2f} | {worst['serial_cpu']:.2f} |",
-        f"| CPU time of the 16 runs, in the workers (s) | {best['worker_cpu']:.2f} | {worst['worker_cpu']:.2f} |",
-        f"| per-task overhead of the sweep (s) | {overhead:.3f} | {max(m['overheads']):.3f} |",
-        f"| Dask round trip of an empty task (ms) | {1e3 * best['trips']:.2f} | {1e3 * worst['trips']:.2f} |",
-        "",
+        + (f"; the benchmark and its workers ran at niceness {niceness} (other work at 0)"
+           if niceness < 0 else "") + ".", "",
+        "| repeat | serial, 16 runs (s) | 2 workers, 16 runs (s) | speed-up | CPU serial (s) "
+        "| CPU in the workers (s) | idle-machine estimate | cluster start (s) |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        rows, "",
+        f"Per-task overhead of the sweep (2 x wall - the runs' own wall times, per run): "
+        f"{overhead:.3f} s best, {max(m['overheads']):.3f} s worst; a Dask round trip of an "
+        f"empty task: {1e3 * best['trips']:.2f} ms best, {1e3 * worst['trips']:.2f} ms worst. "
+        f"A run's CPU time: {per_run:.3f} s serial, {best['worker_cpu'] / 16:.3f} s in a "
+        "worker with the other worker busy (best repeats; what two runs at once cost each "
+        "other in caches and memory shows here). The idle-machine estimate is the serial "
+        "CPU time over half the workers' CPU time plus 8 Dask round trips (16 equal runs "
+        "split 8 and 8): on an idle machine these CPU-bound runs take their CPU time. It is "
+        "an estimate from a loaded machine, not a measurement.", "",
         f"Resident memory of the serial process: {rss[0]:.0f} MiB after one run, "
         f"{rss[1]:.0f} MiB after the first 16 serial runs (before any cluster is started in "
         f"it): {(rss[1] - rss[0]) / 16:.2f} MiB per run, what a worker process grows by per "
         "run.", "",
-        f"Goal of issue 12: speed-up >= 1.7x with 2 workers: "
-        f"{'met' if max(speedups) >= 1.7 else 'NOT met'} (best {max(speedups):.2f}x, "
-        f"worst {min(speedups):.2f}x).", "",
-        "On paper, from these numbers: 10,000 runs of 20 s on 100 workers (one core each) are "
-        f"100 runs per worker at {per_run:.3f} s (a run, best serial) + {overhead:.3f} s "
-        f"(per-task overhead) = {projected:.0f} s, about {projected / 60:.1f} min, plus one "
-        f"cluster start; serially on one core they are {serial_10k:.0f} s "
+        f"Goal of issue 12, speed-up >= 1.7x with 2 workers: {verdict}.", "",
+        "On paper, from these numbers: 10,000 runs of 20 s on 100 workers (one uncontended "
+        f"core each) are 100 runs per worker at {per_run:.3f} s (a run's CPU time, best) + "
+        f"{1e3 * best['trips']:.1f} ms (a Dask round trip) = {projected:.0f} s, about "
+        f"{projected / 60:.1f} min, plus the cluster's start and the FMU bytes' scatter to "
+        f"the workers; serially on one core they are {serial_10k:.0f} s "
         f"({serial_10k / 3600:.1f} h). Assumptions: the workers' cores are as fast as this "
         "one; the scheduler keeps up (it handles some thousands of tasks per second, while "
-        f"here 100 workers finish about {100 / (per_run + overhead):.0f} runs per second); "
-        "the FMU bytes reach each worker once (scattered with broadcast) and results are "
-        "small rows. A 120 s run costs about 6 times a 20 s one.",
+        f"here 100 workers finish about {100 / (per_run + best['trips']):.0f} runs per "
+        "second); results are small rows. A 120 s run costs about 6 times a 20 s one.",
     ]
     return "\n".join(lines) + "\n"
 
