@@ -12,7 +12,7 @@ driver and travel with the task as bytes, so workers need no shared disk) or
   (:func:`avis.identification.synthetic.analytic_campaign`); the fit starts from the
   spec's table, so the parameter errors (identified / true - 1) are known;
 * diagnose: the same tests on the table with the ``[[diagnose.hidden]]`` effects
-  (``ExtendedModel`` FRFs, as tests/test_diagnose.py makes them), with a constant
+  (``TableModel`` FRFs with the effects, as tests/test_diagnose.py makes them), with a constant
   relative error; ``found`` says whether the verdict names exactly the hidden effects.
 """
 
@@ -341,11 +341,11 @@ def _analytic_diagnose_campaign(truth, hidden, noise: Mapping, name: str):
     from avis.identification.campaign import Campaign, FrfTest
     from avis.identification.table1 import TABLE1_TESTS
     from avis.physics import Response
-    from avis.physics.effects import ExtendedModel
+    from avis.physics import TableModel
 
     band = (0.5, 100.0)
     freqs = np.geomspace(band[0], band[1], int(noise["points"]))
-    model = FrfModel(ExtendedModel(truth, [dict(h) for h in hidden]), band)
+    model = FrfModel(TableModel(truth, [dict(h) for h in hidden]), band)
     averages = int(noise["averages"])
     eps = float(noise["relative_error"])
     # the coherence whose H1 error has relative standard deviation eps per part
@@ -360,7 +360,7 @@ def _analytic_diagnose_campaign(truth, hidden, noise: Mapping, name: str):
         Hm = H + s * (rng.standard_normal(H.shape) + 1j * rng.standard_normal(H.shape))
         tests.append(FrfTest(t.id, dict(t.drive), t.point, t.direction, "displacement", freqs,
                              Hm, g2, averages, 1.0))
-    return Campaign(name, "ExtendedModel FRFs with random error (avis sweep)", truth,
+    return Campaign(name, "TableModel FRFs with random error (avis sweep)", truth,
                     tuple(tests), None, {"measurement": {"band": list(band)}})
 
 
