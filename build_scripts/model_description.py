@@ -21,10 +21,13 @@ from xml.dom.minidom import parseString
 from xml.etree import ElementTree as ET
 from avis.errors import ModelDescriptionError, UnitError
 
-__all__ = ["ModelDescriptionError", "UnitError", "parse_unit", "finalize_model_description",
-           "read_model_description_xml"]
+__all__ = ["GENERATION_TOOL", "ModelDescriptionError", "UnitError", "parse_unit",
+           "finalize_model_description", "read_model_description_xml"]
 
 MODEL_DESCRIPTION = "modelDescription.xml"
+#: First word of the generationTool avis writes ("avis 0.1.0 (PythonFMU 0.7.0)"): the
+#: harness runs FMUs that carry it in its own process and every other FMU in a worker.
+GENERATION_TOOL = "avis"
 _BASE = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 _SYMBOLS: dict[str, dict[str, int]] = {
     **{b: {b: 1} for b in _BASE},
@@ -115,9 +118,16 @@ def finalize_model_description(
     approx (pythonfmu's outputs default to calculated) and every calculatedParameter,
     without ``dependencies`` (they may depend on every known). Unknown variable names
     raise ``KeyError``; a bad unit raises :class:`UnitError`. Returns ``fmu_path``.
+    ``generationTool`` becomes ``"avis <version> (<what was there>)"`` (:data:`GENERATION_TOOL`),
+    which is how the harness recognises an FMU avis built.
     """
     fmu_path = Path(fmu_path)
     root = read_model_description_xml(fmu_path)
+    tool = root.get("generationTool") or "unknown"
+    if not tool.startswith(GENERATION_TOOL + " "):
+        from avis import __version__
+
+        root.set("generationTool", f"{GENERATION_TOOL} {__version__} ({tool})")
     variables = root.find("ModelVariables")
     if variables is None:
         raise ModelDescriptionError(fmu_path, ["no ModelVariables element"])

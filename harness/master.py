@@ -1,17 +1,26 @@
-"""Fixed-step co-simulation master for FMI 2.0 co-simulation FMUs loaded with FMPy.
+"""Fixed-step co-simulation master for FMI 2.0 and FMI 3.0 co-simulation FMUs loaded with FMPy.
 
 Semantics (docs/master.md has the full statement):
 
 * Communication points are ``t_k = t0 + k*h`` computed from the integer ``k`` (no
   accumulated drift); the last step is clipped so that the run ends exactly at the stop time.
 * Outputs read at ``t_k`` are the FMU's values at ``t_k``; inputs set at ``t_k`` are held
-  over the step ``[t_k, t_k+1]``.
+  over the step ``[t_k, t_k+1]``. External inputs at ``t0`` are applied after the outputs at
+  ``t0`` are read (``inputs_at_start="after-outputs"``, the default) or in initialisation
+  mode, before they are read (``"before-outputs"``, what OMSimulator and fmusim do).
 * ``"jacobi"``: at ``t_k`` all inputs are set from the outputs at ``t_k``, then every FMU
   steps. ``"gauss-seidel"``: FMUs step one after the other in ``order``; an FMU later in
   the order receives the outputs that earlier FMUs produced by their step to ``t_k+1``.
-* Per FMU and step: one ``fmi2SetReal`` (its inputs), one ``fmi2DoStep``, one
-  ``fmi2GetReal`` (its connected outputs and recorded variables), through precomputed
-  value-reference and value arrays; values are gathered with one ``numpy.take`` per FMU.
+* Per FMU and step: one batched set per FMI type of its inputs, one ``doStep``, one batched
+  get per type of its connected outputs and recorded variables, through precomputed
+  value-reference arrays and views of one flat float64 array (Real, Integer, Boolean and the
+  FMI 3 numeric types; String and Binary are not exchanged).
+* Isolation: an FMU that avis did not build (``isolate="foreign"``, the default) or every FMU
+  (``"all"``) runs in a worker process (:mod:`avis.harness.fmu_process`); its crash, exit or
+  a call longer than ``timeout`` ends the run with :class:`~avis.errors.FmuCrashError` or
+  :class:`~avis.errors.FmuTimeoutError` instead of killing or hanging the master.
+* An FMU that asks to stop (FMI 2 ``fmi2Discard`` with ``fmi2Terminated``, FMI 3
+  ``terminateSimulation``) ends the run normally: ``metadata["status"] == "terminated"``.
 * Divergence: see :class:`DivergenceRule`.
 
 Examples
@@ -27,34 +36,45 @@ import shutil
 import sys
 import tempfile
 import time as _time
-from collections import deque
-from collections.abc import Callable, Iterable, Mapping, Sequence
-from ctypes import POINTER, byref, c_double, c_uint
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
+from .fmu_instance import (STEP_TERMINATED, FmiCallError, extract_fmu, is_avis_built,
+                           is_exchangeable, open_instance, status_label)
+from .fmu_process import (DEFAULT_TIMEOUT, FmuCallTimedOut, FmuProcessDied, IsolatedFmu,
+                          describe_exit)
 from .results import RunResult, sha256_of_file
 from .system import CheckedSystem, System, split_name, unit_of
-from avis.errors import CosimulationError, DivergenceError, FmuStatusError
+from avis.errors import (CosimulationError, DivergenceError, FmuCrashError, FmuStatusError,
+                         FmuTimeoutError)
 
 __all__ = [
     "CosimulationError",
+    "DEFAULT_TIMEOUT",
     "DivergenceError",
     "DivergenceRule",
+    "FmuCrashError",
     "FmuStatusError",
+    "FmuTimeoutError",
+    "Isolation",
     "Master",
     "Ordering",
+    "StartInputs",
     "run",
 ]
 
 Ordering = Literal["jacobi", "gauss-seidel"]
+Isolation = Literal["foreign", "all", "none"]
+StartInputs = Literal["after-outputs", "before-outputs"]
 _ORDERINGS = ("jacobi", "gauss-seidel")
-_STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
-_FMI2_WARNING = 1
-_FMI2_FATAL = 4
+_ISOLATIONS = ("foreign", "all", "none")
+_START_INPUTS = ("after-outputs", "before-outputs")
+_INTEGER_TYPES = frozenset({"Integer", "Enumeration", "Int8", "UInt8", "Int16", "UInt16", "Int32",
+                            "UInt32", "Int64", "UInt64"})
 
 
 @dataclass(frozen=True)
@@ -75,37 +95,38 @@ class DivergenceRule:
 
 
 @dataclass
-class _Instance:
-    """One loaded FMU and the master's precomputed exchange arrays for it."""
+class _Slot:
+    """One component of a run: its FMU instance (in this process or a worker) and where its
+    values live in the master's flat array."""
 
     name: str
-    fmu: Any  # fmpy.fmi2.FMU2Slave
-    md: Any
-    log: deque
-    callbacks: Any = None
-    dead: bool = False  # returned fmi2Fatal: no further FMI call is allowed
-    get_vr: Any = None
-    get_n: int = 0
-    get_ptr: Any = None
-    set_vr: Any = None
-    set_n: int = 0
-    set_ptr: Any = None
+    fmu: Path
+    instance: Any  # FmuInstance or IsolatedFmu
+    isolated: bool
     set_src: np.ndarray | None = None
     set_view: np.ndarray | None = None
+    step: Any = None
 
 
 class Master:
     """Loads the FMUs of a :class:`System` and runs it; reusable for several runs.
 
     FMUs are extracted once into ``workdir`` (a temporary directory by default, removed by
-    :meth:`close`); every :meth:`run` instantiates fresh FMU instances.
+    :meth:`close`); every :meth:`run` instantiates fresh FMU instances (and, for isolated
+    FMUs, fresh worker processes). ``isolate`` and ``timeout`` are the defaults of
+    :meth:`run`.
     """
 
-    def __init__(self, system: System, *, workdir: str | Path | None = None):
+    def __init__(self, system: System, *, workdir: str | Path | None = None,
+                 isolate: Isolation = "foreign", timeout: float = DEFAULT_TIMEOUT):
+        _check_isolation(isolate, timeout)
         self.system = system
+        self.isolate = isolate
+        self.timeout = timeout
         self._own_workdir = workdir is None
         self._workdir = Path(tempfile.mkdtemp(prefix="avis_master_") if workdir is None else workdir)
         self._extracted: dict[Path, Path] = {}
+        self._elsewhere: list[Path] = []  # extraction folders outside workdir (see extract_fmu)
 
     def __enter__(self) -> Master:
         return self
@@ -115,16 +136,20 @@ class Master:
 
     def close(self) -> None:
         """Remove the extracted FMUs (if the master created the directory)."""
+        for folder in self._elsewhere:
+            shutil.rmtree(folder, ignore_errors=True)
+        self._elsewhere.clear()
         if self._own_workdir:
             shutil.rmtree(self._workdir, ignore_errors=True)
 
     def _unzip(self, fmu: Path) -> Path:
-        from fmpy import extract
-
         key = fmu.resolve()
         if key not in self._extracted:
-            target = self._workdir / f"{len(self._extracted)}_{fmu.stem}"
-            self._extracted[key] = Path(extract(str(fmu), str(target)))
+            self._workdir.mkdir(parents=True, exist_ok=True)
+            folder = extract_fmu(fmu, self._workdir, len(self._extracted))
+            if folder.parent.resolve() != self._workdir.resolve():
+                self._elsewhere.append(folder.parent)
+            self._extracted[key] = folder
         return self._extracted[key]
 
     def run(
@@ -141,21 +166,37 @@ class Master:
         progress: bool | None = None,
         seeds: Mapping[str, int] | None = None,
         ssp_path: str | Path | None = None,
+        inputs_at_start: StartInputs = "after-outputs",
+        isolate: Isolation | None = None,
+        timeout: float | None = None,
     ) -> RunResult:
         """Co-simulate from ``start_time`` to ``stop_time`` [s] with communication step ``step`` [s].
 
         ``ordering`` is ``"jacobi"`` or ``"gauss-seidel"`` (``order``: component names, default
-        the system's order). ``record`` names ``"component.variable"`` Real variables (default:
-        every output); ``output_interval`` [s] must be a multiple of ``step`` (default ``step``);
-        the final point is always recorded. ``progress``: True shows a stderr progress bar, False
-        never, None after the run has taken 2 s. ``seeds`` (the caller's random seeds) go into
-        the metadata. ``ssp_path``: also write the system as an SSP archive there.
+        the system's order). ``record`` names ``"component.variable"`` numeric or Boolean
+        variables (default: every such output); ``output_interval`` [s] must be a multiple of
+        ``step`` (default ``step``); the final point is always recorded. ``progress``: True
+        shows a stderr progress bar, False never, None after the run has taken 2 s. ``seeds``
+        (the caller's random seeds) go into the metadata. ``ssp_path``: also write the system
+        as an SSP archive there. ``inputs_at_start``: ``"after-outputs"`` (default: the
+        outputs at ``t0`` are those after initialisation, external inputs at ``t0`` are set
+        before the first step) or ``"before-outputs"`` (external inputs at ``t0`` are set in
+        initialisation mode, so outputs at ``t0`` already see them). ``isolate``:
+        ``"foreign"`` (FMUs avis did not build run in worker processes), ``"all"`` or
+        ``"none"``; ``timeout`` [s]: how long one FMI call of an isolated FMU may take (one
+        step: set, doStep and get). Both default to the master's.
 
         Raises :class:`~avis.harness.system.SystemCheckError` before any step,
-        :class:`DivergenceError` or :class:`FmuStatusError` (with ``.result``) during the run.
+        :class:`DivergenceError`, :class:`FmuStatusError`, :class:`FmuCrashError` or
+        :class:`FmuTimeoutError` (each with ``.result``) during the run.
         """
+        isolate = self.isolate if isolate is None else isolate
+        timeout = self.timeout if timeout is None else timeout
+        _check_isolation(isolate, timeout)
         if ordering not in _ORDERINGS:
             raise ValueError(f"ordering must be one of {_ORDERINGS}, not {ordering!r}")
+        if inputs_at_start not in _START_INPUTS:
+            raise ValueError(f"inputs_at_start must be one of {_START_INPUTS}, not {inputs_at_start!r}")
         if not (step > 0 and math.isfinite(step)):
             raise ValueError(f"step must be a positive finite number of seconds, not {step!r}")
         if not stop_time > start_time:
@@ -166,7 +207,7 @@ class Master:
         if record_names is None:
             record_names = [f"{c.name}.{v.name}" for c in self.system.components
                             for v in checked.model_descriptions[c.name].modelVariables
-                            if v.causality == "output" and v.type == "Real"]
+                            if v.causality == "output" and is_exchangeable(v)]
         if ssp_path is not None:
             from .ssp import write_ssp
             write_ssp(self.system, ssp_path, start_time=start_time, stop_time=stop_time, step=step)
@@ -178,75 +219,73 @@ class Master:
         if sorted(order_names) != sorted(c.name for c in self.system.components):
             raise ValueError(f"order {order_names} must name every component exactly once")
 
+        isolated = {c.name for c in self.system.components
+                    if isolate == "all" or (isolate == "foreign"
+                                            and not is_avis_built(checked.model_descriptions[c.name]))}
         metadata = self._metadata(checked, start_time, stop_time, step, ordering, order_names,
                                   decimation, seeds, divergence, record_names, plan)
-        instances = {c.name: self._instantiate(c.name, checked) for c in self.system.components}
+        metadata.update(isolated=sorted(isolated), call_timeout=timeout if isolated else None,
+                        inputs_at_start=inputs_at_start)
+        slots: dict[str, _Slot] = {}
         try:
-            plan.bind(instances)
             for c in self.system.components:
-                self._initialise(instances[c.name], c.parameters, start_time, stop_time, metadata)
-            loop = _Loop(plan, [instances[n] for n in order_names], ordering, start_time, step,
+                slots[c.name] = self._instantiate(c.name, checked, c.name in isolated, timeout,
+                                                  start_time, metadata)
+            plan.bind(slots)
+            if inputs_at_start == "before-outputs" and (plan.external[0] or plan.external[1]):
+                plan.fill_external(0, start_time)
+            for c in self.system.components:
+                self._initialise(slots[c.name], c.parameters, plan, start_time, stop_time,
+                                 inputs_at_start, metadata)
+            loop = _Loop(plan, [slots[n] for n in order_names], ordering, start_time, step,
                          n_steps, last_step, end_time, decimation, progress)
             return loop.run(metadata)
         finally:
-            for instance in instances.values():
-                _release(instance)
+            for slot in slots.values():
+                slot.instance.release()
 
-    def _instantiate(self, name: str, checked: CheckedSystem) -> _Instance:
-        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-        from fmpy import calloc, free
-        from fmpy.logging import addLoggerProxy
-
+    def _instantiate(self, name: str, checked: CheckedSystem, isolated: bool, timeout: float,
+                     start_time: float, metadata: dict) -> _Slot:
         component = self.system.component(name)
         md = checked.model_descriptions[name]
-        log: deque = deque(maxlen=20)
-
-        def logger(_env, _instance, status, category, message):
-            label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-            log.append(f"[{label}] {message.decode('utf-8', 'replace')}")
-
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
-        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(byref(callbacks))
-        fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(self._unzip(component.fmu)),
-                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        fmu.instantiate(callbacks=callbacks, loggingOn=False)
-        return _Instance(name, fmu, md, log, callbacks)
+        unzipped = self._unzip(component.fmu)
+        slot = _Slot(name, component.fmu, None, isolated)
+        try:
+            if isolated:
+                workers = self._workdir / "workers"
+                workers.mkdir(exist_ok=True)
+                slot.instance = IsolatedFmu(name, md, unzipped, workers, timeout=timeout)
+            else:
+                slot.instance = open_instance(name, md, unzipped)
+            slot.instance.instantiate(logging_on=True)
+        except (FmiCallError, FmuProcessDied, FmuCallTimedOut) as error:
+            if slot.instance is not None:
+                slot.instance.release()
+            raise _run_error(slot, error, start_time, None, "instantiation",
+                             _empty_result(metadata, "fmu-error", "")) from None
+        return slot
 
     @staticmethod
-    def _initialise(instance: _Instance, parameters, start_time, stop_time, metadata) -> None:
-        fmu = instance.fmu
-        by_name = {v.name: v for v in instance.md.modelVariables}
-        typed: dict[str, tuple[list[int], list[Any]]] = {}
-        for pname, value in parameters.items():
-            var = by_name[pname]
-            vrs, values = typed.setdefault(var.type, ([], []))
-            vrs.append(var.valueReference)
-            values.append(value)
+    def _initialise(slot: _Slot, parameters, plan: _Plan, start_time, stop_time, inputs_at_start,
+                    metadata) -> None:
+        instance = slot.instance
+        variables = plan.checked.variables[slot.name]
         try:
-            fmu.setupExperiment(startTime=start_time, stopTime=stop_time)
-            for fmi_type, (vrs, values) in typed.items():
-                if fmi_type == "Real":
-                    fmu.setReal(vrs, [float(v) for v in values])
-                elif fmi_type in ("Integer", "Enumeration"):
-                    fmu.setInteger(vrs, [int(v) for v in values])
-                elif fmi_type == "Boolean":
-                    fmu.setBoolean(vrs, [bool(v) for v in values])
-                elif fmi_type == "String":
-                    fmu.setString(vrs, [str(v) for v in values])
-            fmu.enterInitializationMode()
-            fmu.exitInitializationMode()
-        except Exception as error:
-            status = getattr(error, "status", 3)
-            instance.dead = status >= _FMI2_FATAL
-            message = (f"{instance.name}: initialisation failed at t = {start_time!r} s: {error}"
-                       + _log_tail(instance))
-            raise FmuStatusError(message, _empty_result(metadata, "fmu-error", message), start_time,
-                                 instance.name, getattr(error, "function", "initialisation"),
-                                 status) from error
+            instance.setup(start_time, stop_time)
+            if parameters:
+                instance.write([variables[p] for p in parameters], list(parameters.values()))
+            instance.enter_initialization()
+            if inputs_at_start == "before-outputs":
+                external = plan.external_targets_of(slot.name)
+                if external:
+                    instance.write([variables[split_name(n)[1]] for n, _ in external],
+                                   [_typed(variables[split_name(n)[1]].type, plan.z[i])
+                                    for n, i in external])
+            instance.exit_initialization()
+            instance.read_outputs()  # the outputs at t0
+        except (FmiCallError, FmuProcessDied, FmuCallTimedOut) as error:
+            raise _run_error(slot, error, start_time, None, "initialisation",
+                             _empty_result(metadata, "fmu-error", "")) from None
 
     def _metadata(self, checked, start_time, stop_time, step, ordering, order_names, decimation,
                   seeds, divergence, record_names, plan) -> dict[str, Any]:
@@ -261,7 +300,8 @@ class Master:
             md = checked.model_descriptions[c.name]
             components[c.name] = {
                 "fmu": str(c.fmu), "fmu_sha256": sha256_of_file(c.fmu), "guid": md.guid,
-                "model_name": md.modelName, "generation_tool": md.generationTool,
+                "fmi_version": md.fmiVersion, "model_name": md.modelName,
+                "generation_tool": md.generationTool, "avis_built": is_avis_built(md),
                 "parameters": dict(c.parameters),
             }
         return {
@@ -277,6 +317,7 @@ class Master:
             "divergence": {"limit": divergence.limit, "limits": dict(divergence.limits),
                            "enabled": divergence.enabled},
             "units": {n: unit_of(checked.variable(n)) for n in record_names},
+            "types": {n: checked.variable(n).type for n in record_names},
             "created_utc": _time.strftime("%Y-%m-%dT%H:%M:%SZ", _time.gmtime()),
         }
 
@@ -285,6 +326,21 @@ def run(system: System, stop_time: float, step: float, **options) -> RunResult:
     """Run ``system`` once (see :meth:`Master.run` for the options) and clean up."""
     with Master(system) as master:
         return master.run(stop_time, step, **options)
+
+
+def _check_isolation(isolate, timeout) -> None:
+    if isolate not in _ISOLATIONS:
+        raise ValueError(f"isolate must be one of {_ISOLATIONS}, not {isolate!r}")
+    if not (isinstance(timeout, (int, float)) and timeout > 0 and math.isfinite(timeout)):
+        raise ValueError(f"timeout must be a positive finite number of seconds, not {timeout!r}")
+
+
+def _typed(fmi_type: str, value: float):
+    if fmi_type == "Boolean":
+        return bool(value)
+    if fmi_type in _INTEGER_TYPES:
+        return int(value)
+    return float(value)
 
 
 def _grid(start_time: float, stop_time: float, step: float) -> tuple[int, float, float]:
@@ -308,11 +364,18 @@ def _decimation(output_interval: float | None, step: float) -> int:
     return decimation
 
 
+def _type_rank(fmi_type: str) -> tuple[int, str]:
+    """Sort key that puts each FMU's float64 variables first, then one run per other type."""
+    return (0, "") if fmi_type in ("Real", "Float64") else (1, fmi_type)
+
+
 class _Plan:
     """Layout of the flat value array ``z`` shared by all FMUs of a run.
 
     ``z = [outputs read from FMU 1 | ... | FMU n | external inputs | inputs set on FMU 1 | ...]``.
     The read blocks come first so that one contiguous view covers every monitored value.
+    Within an FMU's read block and its input block, variables are grouped by FMI type (one
+    batched call per type).
     """
 
     def __init__(self, checked: CheckedSystem, record: list[str], rule: DivergenceRule, n_steps: int):
@@ -337,7 +400,8 @@ class _Plan:
         self.read_blocks: dict[str, tuple[int, int]] = {}
         for c in system.components:
             start = len(names)
-            for variable in read[c.name]:
+            variables = checked.variables[c.name]
+            for variable in sorted(read[c.name], key=lambda v: _type_rank(variables[v].type)):
                 index[f"{c.name}.{variable}"] = len(names)
                 names.append(f"{c.name}.{variable}")
             self.read_blocks[c.name] = (start, len(names))
@@ -349,22 +413,22 @@ class _Plan:
         self.input_blocks: dict[str, tuple[int, int, list[int]]] = {}
         for c in system.components:
             start = len(names)
-            sources = []
+            driven = []
             for v in checked.model_descriptions[c.name].modelVariables:
                 full = f"{c.name}.{v.name}"
                 if full in connected_inputs:
-                    sources.append(index[connected_inputs[full]])
+                    driven.append((v, index[connected_inputs[full]]))
                 elif full in external_targets:
-                    sources.append(index[full])
-                else:
-                    continue
-                names.append(full)
-            self.input_blocks[c.name] = (start, len(names), sources)
+                    driven.append((v, index[full]))
+            driven.sort(key=lambda pair: _type_rank(pair[0].type))
+            names.extend(f"{c.name}.{v.name}" for v, _ in driven)
+            self.input_blocks[c.name] = (start, len(names), [source for _, source in driven])
         for c in system.components:
             start, stop, _ = self.input_blocks[c.name]
             for i in range(start, stop):
                 index.setdefault(names[i], i)  # external targets keep their external slot
         self.names = names
+        self.index = index
         self.z = np.zeros(len(names))
         self.monitored = self.z[:self.external_stop]
 
@@ -391,21 +455,27 @@ class _Plan:
         self.external = self._external_sources(system, n_steps)
 
     def _external_sources(self, system: System, n_steps: int):
-        """(stacked array rows for array signals, slot slice), [(callable, slot slice)]."""
+        """(stacked array rows for array signals, slot slice), [(callable, slot slice, name of
+        every integer or Boolean target)]."""
         arrays, callables, slot = [], [], self.external_start
         problems = []
         for external in system.external_inputs:
             width = len(external.targets)
             slots = slice(slot, slot + width)
             slot += width
+            kinds = [self.checked.variable(t).type for t in external.targets]
+            discrete = [(j, t, k) for j, (t, k) in enumerate(zip(external.targets, kinds))
+                        if k == "Boolean" or k in _INTEGER_TYPES]
             if callable(external.signal):
-                callables.append((external.signal, slots))
+                callables.append((external.signal, slots, discrete))
                 continue
             values = np.asarray(external.signal, dtype=float).reshape(-1, width)
             if len(values) < n_steps:
                 problems.append(f"external input {', '.join(external.targets)}: {len(values)} samples, "
                                 f"the run needs {n_steps} (one per step) or {n_steps + 1}")
                 continue
+            for j, target, kind in discrete:
+                problems += _discrete_problems(values[:n_steps + 1, j], target, kind)
             if len(values) == n_steps:  # hold the last value at the final point
                 values = np.vstack([values, values[-1:]])
             arrays.append((values[:n_steps + 1], slots))
@@ -413,28 +483,57 @@ class _Plan:
             raise ValueError("; ".join(problems))
         return arrays, callables
 
-    def bind(self, instances: Mapping[str, _Instance]) -> None:
-        """Precompute value-reference arrays and pointers into ``z`` for every FMU."""
+    def fill_external(self, k: int, t: float) -> None:
+        """External input values at ``t_k`` into their slots of ``z``."""
+        z = self.z
+        arrays, callables = self.external
+        for values, slots in arrays:
+            z[slots] = values[k]
+        for signal, slots, discrete in callables:
+            z[slots] = signal(k, t)
+            for j, target, kind in discrete:
+                problems = _discrete_problems(z[slots][j:j + 1], target, kind)
+                if problems:
+                    raise ValueError(f"at t = {t!r} s (step {k}): {problems[0]}")
+
+    def external_targets_of(self, component: str) -> list[tuple[str, int]]:
+        """(target name, slot in z) of the external inputs driving ``component``."""
+        return [(n, i) for i, n in enumerate(self.names[self.external_start:self.external_stop],
+                                             self.external_start)
+                if split_name(n)[0] == component]
+
+    def bind(self, slots: Mapping[str, _Slot]) -> None:
+        """Give every FMU its variables and its views of ``z``."""
         variables = self.checked.variables
-        for name, instance in instances.items():
-            start, stop = self.read_blocks[name]
-            vrs = [variables[name][split_name(n)[1]].valueReference for n in self.names[start:stop]]
-            instance.get_n = len(vrs)
-            instance.get_vr = (c_uint * len(vrs))(*vrs)
-            instance.get_ptr = self.z[start:stop].ctypes.data_as(POINTER(c_double))
-            start, stop, sources = self.input_blocks[name]
-            vrs = [variables[name][split_name(n)[1]].valueReference for n in self.names[start:stop]]
-            instance.set_n = len(vrs)
-            instance.set_vr = (c_uint * len(vrs))(*vrs)
-            instance.set_view = self.z[start:stop]
-            instance.set_ptr = instance.set_view.ctypes.data_as(POINTER(c_double))
-            instance.set_src = np.array(sources, dtype=np.intp)
+        for name, slot in slots.items():
+            r_start, r_stop = self.read_blocks[name]
+            outputs = [variables[name][split_name(n)[1]] for n in self.names[r_start:r_stop]]
+            i_start, i_stop, sources = self.input_blocks[name]
+            inputs = [variables[name][split_name(n)[1]] for n in self.names[i_start:i_stop]]
+            slot.set_view = self.z[i_start:i_stop]
+            slot.set_src = np.array(sources, dtype=np.intp)
+            slot.instance.bind(inputs, outputs, slot.set_view, self.z[r_start:r_stop])
+
+
+def _discrete_problems(values: np.ndarray, target: str, kind: str) -> list[str]:
+    finite = np.isfinite(values)
+    if kind == "Boolean":
+        bad = ~finite | ((values != 0) & (values != 1))
+        what = "0 or 1 (false or true)"
+    else:
+        bad = ~finite | (values != np.round(values))
+        what = "whole numbers"
+    if not bad.any():
+        return []
+    first = int(np.flatnonzero(bad)[0])
+    return [f"external input {target} is {kind}: its values must be {what}, sample {first} is "
+            f"{values[first]!r}"]
 
 
 class _Loop:
     """The stepping loop of one run; kept separate so that its hot path reads only locals."""
 
-    def __init__(self, plan: _Plan, ordered: list[_Instance], ordering: str, t0: float, h: float,
+    def __init__(self, plan: _Plan, ordered: list[_Slot], ordering: str, t0: float, h: float,
                  n_steps: int, last_step: float, end_time: float, decimation: int, progress):
         self.plan = plan
         self.ordered = ordered
@@ -461,24 +560,16 @@ class _Loop:
 
     def _gather_inputs(self) -> None:
         z = self.plan.z
-        for instance in self.ordered:
-            np.take(z, instance.set_src, out=instance.set_view)
+        for slot in self.ordered:
+            np.take(z, slot.set_src, out=slot.set_view)
 
-    def _fill_external(self, k: int, t: float) -> None:
-        z = self.plan.z
-        arrays, callables = self.plan.external
-        for values, slots in arrays:
-            z[slots] = values[k]
-        for signal, slots in callables:
-            z[slots] = signal(k, t)
-
-    def result(self, metadata: dict, status: str, reason: str | None) -> RunResult:
+    def result(self, metadata: dict, status: str, reason: str | None, **extra) -> RunResult:
         n = self.n_rows
         columns = np.empty((n, len(self.plan.record_names)))
         columns[:, self.plan.column_order] = self.rows[:n]
         signals = {name: columns[:, i].copy() for i, name in enumerate(self.plan.record_names)}
         metadata = dict(metadata, status=status, stop_reason=reason,
-                        recorded_points=n, steps_total=self.n_steps)
+                        recorded_points=n, steps_total=self.n_steps, **extra)
         return RunResult(self.row_time[:n].copy(), signals, metadata)
 
     # -- failure paths -----------------------------------------------------------------------
@@ -503,23 +594,15 @@ class _Loop:
         return DivergenceError(message, self.result(metadata, "diverged", message), t, component,
                                name, float(values[first]))
 
-    def _failed(self, instance: _Instance, function: str, status: int, t: float, h: float,
-                metadata: dict) -> FmuStatusError:
-        if status >= _FMI2_FATAL:
-            instance.dead = True
-        label = _STATUS[status] if 0 <= status < len(_STATUS) else f"illegal status {status}"
-        message = (f"{instance.name}: {function} returned fmi2{label.capitalize()} at t = {t!r} s "
-                   f"(step size {h!r} s)" + _log_tail(instance)
-                   + f". {self.n_rows} recorded point(s) kept in .result.")
-        return FmuStatusError(message, self.result(metadata, "fmu-error", message), t,
-                              instance.name, function, status)
-
     # -- the loop ------------------------------------------------------------------------------
     def run(self, metadata: dict) -> RunResult:
         try:
             return self._run(metadata)
         except _StepFailure as failure:
-            raise self._failed(*failure.args, metadata) from None
+            slot, error, t, h = failure.args
+            kept = f". {self.n_rows} recorded point(s) kept in .result."
+            raise _run_error(slot, error, t, h, None, None, kept,
+                             lambda status, reason: self.result(metadata, status, reason)) from None
         except _Tripped as tripped:
             error = self._diverged(*tripped.args, metadata)
             if error is None:  # cannot happen: the loop only trips on a confirmed value
@@ -531,141 +614,176 @@ class _Loop:
         z = plan.z
         take = np.take
         jacobi = self.ordering == "jacobi"
-        fmus = [(i, i.fmu.component, i.fmu.dll.fmi2SetReal, i.set_vr, i.set_n, i.set_ptr,
-                 i.set_src, i.set_view, i.fmu.dll.fmi2DoStep, i.fmu.dll.fmi2GetReal, i.get_vr,
-                 i.get_n, i.get_ptr) for i in self.ordered]
-        setters = [(i, c, set_, svr, sn, sptr, src, view)
-                   for (i, c, set_, svr, sn, sptr, src, view, *_rest) in fmus if sn]
-        steppers = [(i, c, do_step) for (i, c, *_s, do_step, _g, _gv, _gn, _gp) in fmus]
-        getters = [(i, c, get, gvr, gn, gptr)
-                   for (i, c, *_s, _d, get, gvr, gn, gptr) in fmus if gn]
-        for instance, c, get, vr, n, ptr in getters:  # outputs at t0, after initialisation
-            status = get(c, vr, n, ptr)
-            if status > _FMI2_WARNING:
-                raise _StepFailure(instance, "fmi2GetReal", status, self.t0, 0.0)
+        slots = [(s, s.instance.stepper(), s.set_src, s.set_view, len(s.set_src) > 0)
+                 for s in self.ordered]
+        # Jacobi: isolated FMUs get their step request first and are collected last, so that
+        # they step in parallel with each other and with the FMUs in this process.
+        isolated = [(s, s.instance.start_step, s.instance.finish_step)
+                    for s in self.ordered if s.isolated] if jacobi else []
+        local = [(s, step) for (s, step, *_r) in slots if not (jacobi and s.isolated)]
+        gathers = [(src, view) for (_s, _st, src, view, has) in slots if has]
         t0, h, n_steps, decimation = self.t0, self.h, self.n_steps, self.decimation
         last_step = self.last_step
         has_external = bool(plan.external[0] or plan.external[1])
-        fill_external = self._fill_external
+        fill_external = plan.fill_external
         check = plan.rule.enabled
         monitored = plan.monitored
         weighted, inverse_limits, limits = plan.weighted, plan.inverse_limits, plan.limits
         scratch = np.empty_like(monitored)
         bound = 1.0 if weighted else plan.rule.limit ** 2
         rows, row_time = self.rows, self.row_time
-        # Jacobi: outputs at t_k and the inputs set at t_k are all in z after the set phase, so
-        # one take records a row. Gauss-Seidel: values at t_k before the FMU loop, inputs after.
         all_index = np.concatenate([plan.pre_index, plan.post_index])
         pre_index, post_index, n_pre = plan.pre_index, plan.post_index, len(plan.pre_index)
         has_post = len(post_index) > 0
         progress = self.progress
         next_record = 0
         self.n_rows = 0
-        for k in range(n_steps):
-            t = t0 + k * h
-            hk = h if k < n_steps - 1 else last_step
-            if has_external:
-                fill_external(k, t)
-            if check:
-                if weighted:
-                    np.multiply(monitored, inverse_limits, out=scratch)
-                    square = scratch.dot(scratch)
-                else:
-                    square = monitored.dot(monitored)
-                if not square <= bound and not (np.abs(monitored) <= limits).all():
-                    raise _Tripped(k, t)
-            recording = k == next_record
-            if jacobi:
-                for instance, c, set_, svr, sn, sptr, src, view in setters:
-                    take(z, src, out=view)
-                    status = set_(c, svr, sn, sptr)
-                    if status > _FMI2_WARNING:
-                        raise _StepFailure(instance, "fmi2SetReal", status, t, hk)
-                if recording:
-                    row_time[self.n_rows] = t
-                    take(z, all_index, out=rows[self.n_rows])
-                    self.n_rows += 1
-                    next_record += decimation
-                for instance, c, do_step in steppers:
-                    status = do_step(c, t, hk, 1)
-                    if status > _FMI2_WARNING:
-                        raise _StepFailure(instance, "fmi2DoStep", status, t, hk)
-                for instance, c, get, gvr, gn, gptr in getters:
-                    status = get(c, gvr, gn, gptr)
-                    if status > _FMI2_WARNING:
-                        raise _StepFailure(instance, "fmi2GetReal", status, t + hk, hk)
-            else:
-                if recording:
-                    row = rows[self.n_rows]
-                    row_time[self.n_rows] = t
-                    take(z, pre_index, out=row[:n_pre])
-                for (instance, c, set_, svr, sn, sptr, src, view, do_step, get, gvr, gn,
-                     gptr) in fmus:
-                    if sn:
+        terminated: list[_Slot] = []
+        current = None
+        t = hk = t0
+        try:
+            for k in range(n_steps):
+                t = t0 + k * h
+                hk = h if k < n_steps - 1 else last_step
+                if has_external:
+                    fill_external(k, t)
+                if check:
+                    if weighted:
+                        np.multiply(monitored, inverse_limits, out=scratch)
+                        square = scratch.dot(scratch)
+                    else:
+                        square = monitored.dot(monitored)
+                    if not square <= bound and not (np.abs(monitored) <= limits).all():
+                        raise _Tripped(k, t)
+                recording = k == next_record
+                if jacobi:
+                    for src, view in gathers:
                         take(z, src, out=view)
-                        status = set_(c, svr, sn, sptr)
-                        if status > _FMI2_WARNING:
-                            raise _StepFailure(instance, "fmi2SetReal", status, t, hk)
-                    status = do_step(c, t, hk, 1)
-                    if status > _FMI2_WARNING:
-                        raise _StepFailure(instance, "fmi2DoStep", status, t, hk)
-                    if gn:
-                        status = get(c, gvr, gn, gptr)
-                        if status > _FMI2_WARNING:
-                            raise _StepFailure(instance, "fmi2GetReal", status, t + hk, hk)
-                if recording:
-                    if has_post:
-                        take(z, post_index, out=row[n_pre:])
-                    self.n_rows += 1
-                    next_record += decimation
-            if not k & 1023:
-                progress.update(k)
+                    if recording:
+                        row_time[self.n_rows] = t
+                        take(z, all_index, out=rows[self.n_rows])
+                        self.n_rows += 1
+                        next_record += decimation
+                    for current, start, _finish in isolated:
+                        start(t, hk)
+                    for current, step in local:
+                        if step(t, hk) == STEP_TERMINATED:
+                            terminated.append(current)
+                    for current, _start, finish in isolated:
+                        if finish() == STEP_TERMINATED:
+                            terminated.append(current)
+                else:
+                    if recording:
+                        row = rows[self.n_rows]
+                        row_time[self.n_rows] = t
+                        take(z, pre_index, out=row[:n_pre])
+                    for current, step, src, view, has_inputs in slots:
+                        if has_inputs:
+                            take(z, src, out=view)
+                        if step(t, hk) == STEP_TERMINATED:
+                            terminated.append(current)
+                    if recording:
+                        if has_post:
+                            take(z, post_index, out=row[n_pre:])
+                        self.n_rows += 1
+                        next_record += decimation
+                if terminated:
+                    break
+                if not k & 1023:
+                    progress.update(k)
+        except (FmiCallError, FmuProcessDied, FmuCallTimedOut) as error:
+            raise _StepFailure(current, error, t, hk) from None
+        if terminated:
+            return self._finish_terminated(terminated, k, t, hk, metadata)
         # Final point t_N: outputs are known; inputs shown are those that would be applied next.
         t_end = self.end_time
-        if has_external:
-            fill_external(n_steps, t_end)
-        if check and not (np.abs(monitored) <= limits).all():
-            raise _Tripped(n_steps, t_end)
-        self._gather_inputs()
-        self._record_pre(t_end)
-        self._record_post()
+        self._final_row(n_steps, t_end)
         progress.close(n_steps)
         return self.result(metadata, "completed", None)
 
+    def _final_row(self, k: int, t_end: float) -> None:
+        plan = self.plan
+        if plan.external[0] or plan.external[1]:
+            plan.fill_external(k, t_end)
+        if plan.rule.enabled and not (np.abs(plan.monitored) <= plan.limits).all():
+            raise _Tripped(k, t_end)
+        self._gather_inputs()
+        self._record_pre(t_end)
+        self._record_post()
+
+    def _finish_terminated(self, terminated: list[_Slot], k: int, t: float, hk: float,
+                           metadata: dict) -> RunResult:
+        """An FMU asked to stop in the step from ``t``: a last row, then a normal end."""
+        t_next = t + hk if k < self.n_steps - 1 else self.end_time
+        times = [s.instance.last_successful_time for s in terminated]
+        known = [x for x in times if x is not None and t < x <= t_next]
+        t_end = min(known) if known else t_next
+        try:
+            self._final_row(k + 1, t_end)
+        except _Tripped as tripped:
+            raise self._diverged(*tripped.args, metadata) from None
+        self.progress.close(k + 1)
+        names = ", ".join(s.name for s in terminated)
+        how = {2: "fmi2DoStep returned fmi2Discard and fmi2Terminated is true",
+               3: "fmi3DoStep set terminateSimulation"}
+        reasons = "; ".join(f"{s.name}: {how.get(_major(s), 'it asked to stop')}" for s in terminated)
+        note = (f"{names} asked to end the simulation in the step from t = {t!r} s ({reasons}); "
+                f"the run ends there normally with a last row at t = {t_end!r} s, before the "
+                f"stop time {metadata['stop_time']!r} s")
+        return self.result(metadata, "terminated", note, terminated_by=[s.name for s in terminated],
+                           end_time=t_end)
+
+
+def _major(slot: _Slot) -> int:
+    return int(str(slot.instance.md.fmiVersion).split(".")[0])
+
 
 class _StepFailure(Exception):
-    """Internal: an FMI call failed in the loop (instance, function, status, t, step)."""
+    """Internal: an FMI call failed, crashed or hung in the loop (slot, error, t, step)."""
 
 
 class _Tripped(Exception):
     """Internal: a monitored value is non-finite or beyond its limit at (k, t)."""
 
 
-def _log_tail(instance: _Instance) -> str:
-    if not instance.log:
-        return ""
-    return "; FMU log: " + " | ".join(list(instance.log)[-5:])
+def _run_error(slot: _Slot, error: Exception, t: float, h: float | None, stage: str | None,
+               result: RunResult | None, kept: str = "", make_result=None) -> CosimulationError:
+    """The avis error for an FMI failure, a dead worker or a call that timed out."""
+    where = f"at t = {t!r} s" + (f" (step size {h!r} s)" if h is not None else "")
+    during = f" during {stage}" if stage else ""
+    fmu = f" [FMU {slot.fmu}" + (", in a worker process]" if slot.isolated else "]")
+    if isinstance(error, FmiCallError):
+        major = _major(slot)
+        label = f"fmi{major}{status_label(error.status)}"
+        what = error.detail or f"{error.function} returned {label}"
+        message = f"{slot.name}: {what} {where}{during}{fmu}" + kept
+        status, function, log = "fmu-error", error.function, slot.instance.log_lines()
+    elif isinstance(error, FmuProcessDied):
+        output = f"; the process's last output: {error.output!r}" if error.output else ""
+        message = (f"{slot.name}: the FMU's worker process {describe_exit(error.signal, error.exit_status)} "
+                   f"in {error.function} {where}{during}{fmu}{output}" + kept)
+        status, function, log = "fmu-crashed", error.function, slot.instance.log_lines()
+    else:
+        message = (f"{slot.name}: {error.function} {where}{during} did not return within "
+                   f"{error.timeout:g} s; the worker process was stopped{fmu}" + kept)
+        status, function, log = "fmu-timeout", error.function, slot.instance.log_lines()
+    if result is None:
+        result = make_result(status, message)
+    else:
+        result.metadata.update(status=status, stop_reason=message)
+    if isinstance(error, FmiCallError):
+        return FmuStatusError(message, result, t, slot.name, function, error.status, log=log)
+    if isinstance(error, FmuProcessDied):
+        text = message + ("\n  FMU log:\n" + "\n".join(f"    {line}" for line in log) if log else "")
+        return FmuCrashError(text, result, t, slot.name, function, signal=error.signal,
+                             exit_status=error.exit_status)
+    return FmuTimeoutError(message, result, t, slot.name, function, error.timeout)
 
 
 def _empty_result(metadata: dict, status: str, reason: str) -> RunResult:
     names = list(metadata.get("units", {}))
     return RunResult(np.empty(0), {n: np.empty(0) for n in names},
                      dict(metadata, status=status, stop_reason=reason, recorded_points=0))
-
-
-def _release(instance: _Instance) -> None:
-    """Terminate and free an FMU instance unless it returned fmi2Fatal (then no call is allowed)."""
-    if instance.dead:
-        return
-    fmu = instance.fmu
-    try:
-        fmu.terminate()
-    except Exception:  # noqa: BLE001 - an FMU in error state may refuse; free it anyway
-        pass
-    try:
-        fmu.freeInstance()
-    except Exception:  # noqa: BLE001
-        pass
 
 
 class _Progress:

@@ -1,6 +1,6 @@
 """Typed description of a co-simulation system and the check made before its first step.
 
-A :class:`System` names its components (an FMI 2.0 co-simulation FMU each, with parameter
+A :class:`System` names its components (an FMI 2.0 or 3.0 co-simulation FMU each, with parameter
 values), the connections between them (one output to one input, ``"component.variable"``
 on both ends), the inputs driven from Python (:class:`ExternalInput`, e.g. base motion
 sampled on the communication grid) and the inputs explicitly allowed to keep their start
@@ -30,6 +30,8 @@ from typing import Any, Union
 import numpy as np
 from avis.errors import SystemCheckError
 
+from .fmu_instance import fmu_file_problems, is_exchangeable
+
 __all__ = [
     "CheckedSystem",
     "Component",
@@ -49,7 +51,11 @@ ParameterValue = Union[float, int, bool, str]
 Signal = Union[Callable[[int, float], Any], np.ndarray, Sequence[float], None]
 
 _SETTABLE_CAUSALITIES = ("parameter", "input")
-_EXCHANGED_TYPES = ("Real",)  # the master exchanges Real signals only (see docs/master.md)
+# FMI 2 and FMI 3 names of one type: a connection between them is not a type mismatch.
+_SAME_TYPE = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
+_FLOAT_TYPES = ("Real", "Float64", "Float32")
+_INTEGER_TYPES = ("Integer", "Enumeration", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32",
+                  "Int64", "UInt64")
 
 
 def split_name(name: str) -> tuple[str, str]:
@@ -211,18 +217,27 @@ def _check(system: System, extra_variables: tuple[str, ...]) -> CheckedSystem:
         if not component.fmu.is_file():
             problems.append(Problem(f"component {name!r}: FMU file not found", name, fmu=component.fmu))
             continue
+        file_problems = fmu_file_problems(component.fmu)
+        if file_problems:
+            problems.append(Problem(f"component {name!r}: {file_problems[0]}", name, fmu=component.fmu))
+            continue
         try:
             md = read_model_description(str(component.fmu), validate=False)
         except Exception as error:  # noqa: BLE001 - any unreadable FMU is one problem
             problems.append(Problem(f"component {name!r}: cannot read modelDescription.xml: {error}",
                                     name, fmu=component.fmu))
             continue
-        if not str(md.fmiVersion).startswith("2."):
-            problems.append(Problem(f"component {name!r}: FMI version {md.fmiVersion} is not 2.0",
-                                    name, fmu=component.fmu))
+        if not str(md.fmiVersion).split(".")[0] in ("2", "3"):
+            problems.append(Problem(f"component {name!r}: FMI version {md.fmiVersion} is neither "
+                                    "2.0 nor 3.0", name, fmu=component.fmu))
             continue
         if md.coSimulation is None:
             problems.append(Problem(f"component {name!r}: FMU has no CoSimulation interface",
+                                    name, fmu=component.fmu))
+            continue
+        file_problems = fmu_file_problems(component.fmu, md)
+        if file_problems:
+            problems.append(Problem(f"component {name!r}: {file_problems[0]}; it cannot run here",
                                     name, fmu=component.fmu))
             continue
         descriptions[name] = md
@@ -264,11 +279,12 @@ def _check(system: System, extra_variables: tuple[str, ...]) -> CheckedSystem:
             problem(f"{role}: end {connection.end} has causality {emv.causality!r}, "
                     "must be 'input'", ec, ev, emv)
         if smv is not None and emv is not None:
-            if smv.type != emv.type:
+            if _SAME_TYPE.get(smv.type, smv.type) != _SAME_TYPE.get(emv.type, emv.type):
                 problem(f"{role}: type mismatch, {connection.start} is {smv.type} but "
                         f"{connection.end} is {emv.type}", ec, ev, emv)
-            elif smv.type not in _EXCHANGED_TYPES:
-                problem(f"{role}: {smv.type} connections are not supported (Real only)", ec, ev, emv)
+            elif not (is_exchangeable(smv) and is_exchangeable(emv)):
+                problem(f"{role}: {smv.type} connections are not supported (scalar numeric and "
+                        "Boolean variables only)", ec, ev, emv)
             su, eu = unit_of(smv), unit_of(emv)
             if su and eu and su != eu:
                 problem(f"{role}: unit mismatch, {connection.start} is in {su!r} but "
@@ -300,8 +316,9 @@ def _check(system: System, extra_variables: tuple[str, ...]) -> CheckedSystem:
                 continue
             if mv.causality != "input":
                 problem(f"{role}: {target} has causality {mv.causality!r}, must be 'input'", c, v, mv)
-            elif mv.type not in _EXCHANGED_TYPES:
-                problem(f"{role}: {target} is {mv.type}; external inputs must be Real", c, v, mv)
+            elif not is_exchangeable(mv):
+                problem(f"{role}: {target} is {mv.type}; external inputs must be scalar numeric "
+                        "or Boolean variables", c, v, mv)
             if target in driven:
                 problem(f"input {target} is driven twice: by {driven[target]} and by an external input",
                         c, v, mv)
@@ -332,7 +349,11 @@ def _check(system: System, extra_variables: tuple[str, ...]) -> CheckedSystem:
         lookup(full, "keep_start")
 
     for full in extra_variables:
-        lookup(full, "recorded variable")
+        c, v, mv = lookup(full, "recorded variable")
+        if mv is not None and not is_exchangeable(mv):
+            problem(f"recorded variable {full} is {mv.type}"
+                    + (" with dimensions" if getattr(mv, "dimensions", None) else "")
+                    + "; only scalar numeric and Boolean variables can be recorded", c, v, mv)
 
     allowed = driven.keys() | explicitly_set | set(system.keep_start)
     for component in system.components:
@@ -348,9 +369,9 @@ def _check(system: System, extra_variables: tuple[str, ...]) -> CheckedSystem:
 
 
 def _value_fits(fmi_type: str, value: Any) -> bool:
-    if fmi_type == "Real":
+    if fmi_type in _FLOAT_TYPES:
         return isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool)
-    if fmi_type in ("Integer", "Enumeration"):
+    if fmi_type in _INTEGER_TYPES:
         return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
     if fmi_type == "Boolean":
         return isinstance(value, (bool, np.bool_))

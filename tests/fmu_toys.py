@@ -19,10 +19,14 @@ Module names are unique because all pythonfmu FMUs in one process share one inte
 
 from __future__ import annotations
 
+import re
 import textwrap
+import zipfile
 from pathlib import Path
 
-__all__ = ["TOY_SOURCES", "build_toy", "build_all_toys"]
+from avis.build_scripts.model_description import GENERATION_TOOL
+
+__all__ = ["TOY_SOURCES", "build_toy", "build_all_toys", "set_generation_tool"]
 
 # pythonfmu 0.7 has no unit attribute; this adapter adds one to the generated XML only.
 _UNIT_ADAPTER = '''
@@ -164,8 +168,12 @@ class Failing(Fmi2Slave):
 }
 
 
-def build_toy(name: str, directory: Path) -> Path:
-    """Build the toy FMU ``name`` (a key of :data:`TOY_SOURCES`) into ``directory``."""
+def build_toy(name: str, directory: Path, *, foreign: bool = False) -> Path:
+    """Build the toy FMU ``name`` (a key of :data:`TOY_SOURCES`) into ``directory``.
+
+    The toys are the project's own test FMUs, so they carry avis's generationTool and the
+    master runs them in its process; ``foreign=True`` keeps pythonfmu's generationTool, as
+    another team's FMU would have, so that the master runs it in a worker process."""
     from pythonfmu import FmuBuilder
 
     directory = Path(directory)
@@ -173,7 +181,23 @@ def build_toy(name: str, directory: Path) -> Path:
     source_dir.mkdir(parents=True, exist_ok=True)
     script = source_dir / f"{name}.py"
     script.write_text(textwrap.dedent(TOY_SOURCES[name]))
-    return Path(FmuBuilder.build_FMU(script, dest=directory / f"{name}.fmu"))
+    fmu = Path(FmuBuilder.build_FMU(script, dest=directory / f"{name}.fmu"))
+    if not foreign:
+        set_generation_tool(fmu, f"{GENERATION_TOOL} test toy (PythonFMU)")
+    return fmu
+
+
+def set_generation_tool(fmu: Path, tool: str) -> Path:
+    """Rewrite the generationTool attribute of ``fmu``'s modelDescription.xml in place."""
+    with zipfile.ZipFile(fmu) as zf:
+        members = [(info, zf.read(info)) for info in zf.infolist()]
+    with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as zf:
+        for info, data in members:
+            if info.filename == "modelDescription.xml":
+                data = re.sub(rb'generationTool="[^"]*"', f'generationTool="{tool}"'.encode(), data,
+                              count=1)
+            zf.writestr(info, data)
+    return fmu
 
 
 def build_all_toys(directory: Path) -> dict[str, Path]:
