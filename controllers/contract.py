@@ -30,8 +30,10 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 
+from avis.harness.fmu_process import DEFAULT_TIMEOUT
+
 __all__ = ["CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "INPUT_UNIT", "OUTPUT_UNIT",
-           "CHECK_STEP", "CHECK_STEPS", "CHECK_INPUT", "Problem", "Severity",
+           "CHECK_STEP", "CHECK_STEPS", "CHECK_INPUT", "DEFAULT_TIMEOUT", "Problem", "Severity",
            "contract_names", "check_controller_fmu", "error_count"]
 
 #: Input names (m/s2) and output names (V) of the reference table's controller.
@@ -77,7 +79,8 @@ def contract_names(table=None) -> tuple[list[str], list[str]]:
 
 # ----------------------------------------------------------------------------- checker
 def check_controller_fmu(path: str | Path, *, table=None, run: bool = True,
-                         stability: bool = True) -> list[Problem]:
+                         stability: bool = True, isolate: str = "foreign",
+                         timeout: float = DEFAULT_TIMEOUT) -> list[Problem]:
     """Check the FMU at ``path`` against the controller contract.
 
     Checks, in order (a failure that makes later checks meaningless stops there):
@@ -91,9 +94,18 @@ def check_controller_fmu(path: str | Path, *, table=None, run: bool = True,
     ``resources/lti.npz`` with A, B, C, D), the sampled closed loop with the avis
     plant model at 1 ms is checked for stability.
 
+    The run happens in a worker process for an FMU avis did not build (``isolate=
+    "foreign"``, the default; ``"all"``: always; ``"none"``: never): an FMU that crashes
+    the process, ends it or does not return from a call within ``timeout`` [s] gives an
+    error naming the call and the time, and the check ends by itself.
+
     ``table``: the table description whose accelerometer and actuator names the FMU
     must use (default the reference table). Returns the problems (empty: conforming).
     """
+    if isolate not in ("foreign", "all", "none"):
+        raise ValueError(f"isolate must be 'foreign', 'all' or 'none', not {isolate!r}")
+    if not (timeout > 0 and math.isfinite(timeout)):
+        raise ValueError(f"timeout must be a positive number of seconds, not {timeout!r}")
     path = Path(path)
     inputs, outputs = contract_names(table)
     if not path.is_file():
@@ -134,7 +146,7 @@ def check_controller_fmu(path: str | Path, *, table=None, run: bool = True,
         problems.append(Problem("error", f"no binary binaries/<platform>/{identifier}.* in the "
                                          "archive; the FMU cannot run"))
     if run and error_count(problems) == 0:
-        problems += _check_run(path, md, inputs, outputs)
+        problems += _check_run(path, md, inputs, outputs, isolate, timeout)
     if stability and error_count(problems) == 0:
         problems += _check_stability(path, names, table)
     return problems
@@ -206,77 +218,87 @@ def _check_options(cs: ET.Element) -> list[Problem]:
     return []
 
 
-def _check_run(path: Path, md, inputs, outputs) -> list[Problem]:
-    from fmpy import extract
-    from fmpy.fmi2 import FMU2Slave
+def _check_run(path: Path, md, inputs, outputs, isolate: str, timeout: float) -> list[Problem]:
+    from avis.harness.fmu_instance import (STEP_TERMINATED, FmiCallError, extract_fmu,
+                                           is_avis_built, open_instance)
+    from avis.harness.fmu_process import (FmuCallTimedOut, FmuProcessDied, IsolatedFmu,
+                                          describe_exit)
 
     problems: list[Problem] = []
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    in_vr, out_vr = [vr[n] for n in inputs], [vr[n] for n in outputs]
+    by_name = {v.name: v for v in md.modelVariables}
+    in_vars, out_vars = [by_name[n] for n in inputs], [by_name[n] for n in outputs]
+    isolated = isolate == "all" or (isolate == "foreign" and not is_avis_built(md))
+    where = " (in a worker process)" if isolated else ""
     with tempfile.TemporaryDirectory(prefix="avis_check_") as tmp:
-        unzipped = extract(str(path), tmp)
+        unzipped = extract_fmu(path, Path(tmp), 0)
         for label, value in (("zero inputs", 0.0), (f"inputs {CHECK_INPUT:g} m/s2", CHECK_INPUT)):
-            messages: list[str] = []
-            callbacks = _callbacks(messages)
-            fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
-                            modelIdentifier=md.coSimulation.modelIdentifier,
-                            instanceName="contract_check")
-            stage = "fmi2Instantiate"
+            instance, stage, t = None, "loading the FMU", 0.0
             try:
-                fmu.instantiate(callbacks=callbacks, loggingOn=True)
+                instance = (IsolatedFmu("contract_check", md, unzipped, Path(tmp), timeout=timeout)
+                            if isolated else open_instance("contract_check", md, unzipped))
+                stage = "fmi2Instantiate"
+                instance.instantiate(logging_on=True)
                 stage = "initialisation"
-                fmu.setupExperiment(startTime=0.0)
-                fmu.enterInitializationMode()
-                fmu.exitInitializationMode()
-                y = np.array(fmu.getReal(out_vr))
+                instance.setup(0.0, None)
+                instance.enter_initialization()
+                instance.exit_initialization()
+                y = np.array(instance.read(out_vars), dtype=float)
                 problems += _nonfinite(y, outputs, f"at t = 0 with {label}")
                 stage = "the run"
+                stepped = np.empty(len(out_vars))
+                instance.bind([], out_vars, np.empty(0), stepped)
+                step = instance.stepper()
                 for k in range(CHECK_STEPS):
-                    before = np.array(fmu.getReal(out_vr))
-                    fmu.setReal(in_vr, [value * (1.0 if k % 2 == 0 else -1.0)] * len(in_vr))
-                    after = np.array(fmu.getReal(out_vr))
+                    t = k * CHECK_STEP
+                    before = np.array(instance.read(out_vars), dtype=float)
+                    instance.write(in_vars, [value * (1.0 if k % 2 == 0 else -1.0)] * len(in_vars))
+                    after = np.array(instance.read(out_vars), dtype=float)
                     if not np.array_equal(before, after, equal_nan=True):
                         i = int(np.argmax(before != after))
                         problems.append(Problem(
                             "error", f"changed from {before[i]!r} to {after[i]!r} when the "
-                                     f"inputs were set at t = {k * CHECK_STEP:g} s, before "
+                                     f"inputs were set at t = {t:g} s, before "
                                      "doStep; the contract holds inputs until the next step",
                             outputs[i]))
                         break
-                    fmu.doStep(currentCommunicationPoint=k * CHECK_STEP,
-                               communicationStepSize=CHECK_STEP)
-                    y = np.array(fmu.getReal(out_vr))
-                    bad = _nonfinite(y, outputs, f"at t = {(k + 1) * CHECK_STEP:g} s with {label}")
+                    if step(t, CHECK_STEP) == STEP_TERMINATED:
+                        problems.append(Problem(
+                            "error", f"the FMU asked to end the simulation in the step from "
+                                     f"t = {t:g} s with {label}; a controller must run as long "
+                                     "as the plant"))
+                        break
+                    bad = _nonfinite(stepped, outputs, f"at t = {t + CHECK_STEP:g} s with {label}")
                     if bad:
                         problems += bad
                         break
-                fmu.terminate()
+            except FmuProcessDied as error:
+                problems.append(Problem("error", f"{stage} with {label}: the FMU's process "
+                                                 f"{describe_exit(error.signal, error.exit_status)} "
+                                                 f"in {error.function} at t = {t:g} s; the run "
+                                                 "did not complete" + _tail(instance)))
+            except FmuCallTimedOut as error:
+                problems.append(Problem("error", f"{stage} with {label}: {error.function} at "
+                                                 f"t = {t:g} s did not return within "
+                                                 f"{error.timeout:g} s; the worker process was "
+                                                 "stopped and the run did not complete"
+                                                 + _tail(instance)))
+            except FmiCallError as error:
+                problems.append(Problem("error", f"{stage} with {label} failed: {error} at "
+                                                 f"t = {t:g} s{where}" + _tail(instance)))
             except Exception as exc:  # noqa: BLE001 - report any failure of the FMU
-                tail = f" (log: {' | '.join(messages[-3:])})" if messages else ""
-                problems.append(Problem("error", f"{stage} with {label} failed: {exc}{tail}"))
+                problems.append(Problem("error", f"{stage} with {label} failed: {exc}{where}"
+                                                 + _tail(instance)))
             finally:
-                try:
-                    fmu.freeInstance()
-                except Exception:  # noqa: BLE001 - after fmi2Fatal the instance may be gone
-                    pass
+                if instance is not None:
+                    instance.release()
             if error_count(problems):
                 break
     return problems
 
 
-def _callbacks(messages: list[str]):
-    """FMI callbacks that collect log messages (kept alive by the caller)."""
-    from fmpy import calloc, free
-    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-
-    callbacks = fmi2CallbackFunctions()
-    callbacks.logger = fmi2CallbackLoggerTYPE(
-        lambda env, inst, status, category, message:
-        messages.append(message.decode("utf-8", "replace")))
-    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-    return callbacks
+def _tail(instance) -> str:
+    lines = instance.log_lines() if instance is not None else []
+    return f" (log: {' | '.join(lines[-3:])})" if lines else ""
 
 
 def _nonfinite(y: np.ndarray, outputs, when: str) -> list[Problem]:

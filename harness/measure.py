@@ -44,6 +44,8 @@ from typing import Callable, Sequence
 import numpy as np
 from avis.errors import MeasureError
 
+from .fmu_instance import fmu_file_problems
+
 __all__ = ["GroundNoise", "MeasureOptions", "MeasureError", "measure_campaign",
            "add_measure_arguments", "run_measure", "measure_main"]
 
@@ -243,8 +245,19 @@ def measure_campaign(plant_fmu: str | Path, tests: Sequence | None = None,
     say = progress if progress is not None else (lambda s: print(s, file=sys.stderr, flush=True))
     if not plant_fmu.is_file():
         raise MeasureError([f"plant FMU {plant_fmu} does not exist"])
+    unusable = fmu_file_problems(plant_fmu)
+    if unusable:
+        raise MeasureError([f"plant FMU {p}" for p in unusable])
+    try:
+        md = read_model_description(str(plant_fmu), validate=False)
+    except Exception as error:  # noqa: BLE001 - fmpy raises several types for a bad XML
+        raise MeasureError([f"plant FMU {plant_fmu}: cannot read its modelDescription.xml: "
+                            f"{error}"]) from None
+    unusable = fmu_file_problems(plant_fmu, md) if md.coSimulation is not None else \
+        [f"{plant_fmu}: no CoSimulation interface"]
+    if unusable:
+        raise MeasureError([f"plant FMU {p}" for p in unusable])
     table = _fmu_table(plant_fmu)
-    md = read_model_description(str(plant_fmu), validate=False)
     variables = {v.name: v for v in md.modelVariables}
     outputs = {n for n, v in variables.items() if v.causality == "output"}
     problems: list[str] = []

@@ -7,12 +7,17 @@ Each toy is a few lines of Python whose exact discrete behaviour the tests deriv
   Input ``u`` [N], output ``y`` [m], parameters ``tau`` [s], ``gain`` [m/N], ``y0`` [m].
 * ``avis_toy_gain``: proportional controller computed in the step from the input held over
   it: ``u <- k*(r - y)``. Inputs ``y`` [m], ``r`` [m], output ``u`` [N], parameter ``k`` [N/m].
+* ``avis_toy_gain_init``: the same law, also evaluated when initialisation ends, so its
+  output at ``t0`` depends on the inputs set during initialisation.
 * ``avis_toy_probe``: records what the master does to it: the communication point of the
   last ``doStep`` (``t_seen`` [s]), the number of ``fmi2GetReal``/``fmi2SetReal`` calls
   received during the previous step (``get_calls``, ``set_calls``), an Integer output
   ``steps`` and a Real input ``x`` [m] that it echoes to ``x_seen`` [m].
 * ``avis_toy_failing``: its ``do_step`` raises once the communication point reaches
   ``fail_time`` [s] (pythonfmu turns this into an fmi2Fatal/fmi2Error status).
+
+:func:`build_crashing_controller` builds controllers that follow the contract until their
+``doStep`` crashes the process (SIGSEGV), exits it (``os._exit(0)``) or never returns.
 
 Module names are unique because all pythonfmu FMUs in one process share one interpreter.
 """
@@ -24,9 +29,10 @@ import textwrap
 import zipfile
 from pathlib import Path
 
-from avis.build_scripts.model_description import GENERATION_TOOL
+from avis.build_scripts.model_description import GENERATION_TOOL, finalize_model_description
 
-__all__ = ["TOY_SOURCES", "build_toy", "build_all_toys", "set_generation_tool"]
+__all__ = ["FAILURE_KINDS", "TOY_SOURCES", "build_all_toys", "build_crashing_controller",
+           "build_toy", "set_generation_tool"]
 
 # pythonfmu 0.7 has no unit attribute; this adapter adds one to the generated XML only.
 _UNIT_ADAPTER = '''
@@ -102,6 +108,31 @@ class Gain(Fmi2Slave):
         self.u = self.k * (self.r - self.y)
         return True
 ''',
+    "avis_toy_gain_init": _UNIT_ADAPTER + '''
+
+
+class GainInit(Fmi2Slave):
+    author = "avis tests"
+    description = "u = k (r - y), computed in the step and also when initialisation ends"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.k = 1.0
+        self.y = 0.0
+        self.r = 0.0
+        self.u = 0.0
+        self.register_variable(parameter("k", "N/m"))
+        self.register_variable(RealWithUnit("y", unit="m", causality=Fmi2Causality.input))
+        self.register_variable(RealWithUnit("r", unit="m", causality=Fmi2Causality.input))
+        self.register_variable(RealWithUnit("u", unit="N", causality=Fmi2Causality.output))
+
+    def exit_initialization_mode(self):
+        self.u = self.k * (self.r - self.y)
+
+    def do_step(self, current_time, step_size):
+        self.u = self.k * (self.r - self.y)
+        return True
+''',
     "avis_toy_probe": _UNIT_ADAPTER + '''
 
 
@@ -166,6 +197,67 @@ class Failing(Fmi2Slave):
         return True
 ''',
 }
+
+
+# Controllers that follow docs/controller-contract.md (acc1..acc8 in, v_A1..v_A8 out) until
+# the communication point reaches fail_time [s], then crash the process, exit it or hang.
+# Before that, every output after a step is the time at the end of the step.
+_FAILURES = {
+    "segfault": "import ctypes\n            ctypes.string_at(0)  # reads address 0: SIGSEGV",
+    "exit": "import os\n            os._exit(0)  # ends the host process, status 0",
+    "hang": "import time\n            while True:\n                time.sleep(0.05)",
+}
+
+_CRASHING_CONTROLLER = _UNIT_ADAPTER + '''
+
+
+class {cls}(Fmi2Slave):
+    author = "avis tests"
+    description = "a contract-conforming controller whose do_step will {kind} from fail_time on"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.fail_time = 0.005
+        self.register_variable(parameter("fail_time", "s"))
+        for i in range(1, 9):
+            setattr(self, f"acc{{i}}", 0.0)
+            self.register_variable(RealWithUnit(f"acc{{i}}", unit="m/s2", causality=Fmi2Causality.input))
+            setattr(self, f"v_A{{i}}", 0.0)
+            self.register_variable(RealWithUnit(f"v_A{{i}}", unit="V", causality=Fmi2Causality.output))
+
+    def do_step(self, current_time, step_size):
+        if current_time >= self.fail_time - 1e-12:
+            {failure}
+        for i in range(1, 9):
+            setattr(self, f"v_A{{i}}", current_time + step_size)
+        return True
+'''
+
+#: kinds of :func:`build_crashing_controller`
+FAILURE_KINDS = tuple(_FAILURES)
+
+
+def build_crashing_controller(kind: str, directory: Path, *, foreign: bool = True) -> Path:
+    """A controller FMU ``avis_toy_<kind>.fmu`` (kind: ``segfault``, ``exit``, ``hang``)
+    that conforms to the contract until its ``doStep`` at ``t >= fail_time`` (parameter,
+    default 0.005 s) crashes the process with SIGSEGV, calls ``os._exit(0)`` or never
+    returns. It carries pythonfmu's generationTool (a foreign FMU) unless ``foreign=False``."""
+    from pythonfmu import FmuBuilder
+
+    directory = Path(directory)
+    source_dir = directory / "src"
+    source_dir.mkdir(parents=True, exist_ok=True)
+    name = f"avis_toy_{kind}"
+    script = source_dir / f"{name}.py"
+    script.write_text(textwrap.dedent(_CRASHING_CONTROLLER).format(
+        cls=kind.capitalize() + "Controller", kind=kind, failure=_FAILURES[kind]))
+    fmu = Path(FmuBuilder.build_FMU(script, dest=directory / f"{name}.fmu"))
+    # A well-formed FMU (units, InitialUnknowns: fmpy validates it), so the checker reaches the run.
+    units = {"fail_time": "s", **{f"acc{i}": "m/s2" for i in range(1, 9)},
+             **{f"v_A{i}": "V" for i in range(1, 9)}}
+    finalize_model_description(fmu, units, output_dependencies={f"v_A{i}": () for i in range(1, 9)})
+    set_generation_tool(fmu, "PythonFMU 0.7.0" if foreign else f"{GENERATION_TOOL} test toy (PythonFMU)")
+    return fmu
 
 
 def build_toy(name: str, directory: Path, *, foreign: bool = False) -> Path:
