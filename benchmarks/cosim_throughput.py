@@ -32,11 +32,20 @@ than the others on a small machine: its worker threads and the Python FMUs share
 and the GIL). As a self-check the script also prints how far libcosim and the
 monolithic loop are from the avis Jacobi recordings (relative to the peak).
 
+Isolation (issue 10, ``--isolation``): the same plant + controller loops with the FMUs in the
+master's process and in worker processes (``avis.harness.fmu_process``: one pipe round trip
+per step and FMU): both in process; the controller as a foreign FMU (a copy whose
+generationTool is not avis's, so the master runs it in a worker) with the plant in process;
+both in workers (``isolate="all"``); and Gauss-Seidel with the controller in a worker (no
+overlap of the two FMUs' steps). Timed like the avis rows above; written to its own section
+of docs/performance.md.
+
 Usage::
 
     .venv/bin/python benchmarks/cosim_throughput.py                      # 60 s, prints a table
     .venv/bin/python benchmarks/cosim_throughput.py --write-doc docs/performance.md
     .venv/bin/python benchmarks/cosim_throughput.py --duration 5 --json  # quick look
+    .venv/bin/python benchmarks/cosim_throughput.py --isolation --write-doc docs/performance.md
 """
 
 from __future__ import annotations
@@ -62,6 +71,7 @@ RECORD = ("plant.disp_M1_z", "plant.acc1", "controller.v_A1")
 BASE_STEP_M = 1e-6  # m, the base step of the unaided excitation
 SEED = 3
 SECTION = "## Co-simulation throughput (issue 3)"
+ISOLATION_SECTION = "## FMUs in worker processes (issue 10)"
 
 
 @dataclass(frozen=True)
@@ -112,6 +122,7 @@ class Report:
     command: str
     cases: list[CaseResult] = field(default_factory=list)
     agreement: dict[str, float] = field(default_factory=dict)  # max |diff| / peak
+    startup: dict[tuple[str, str], float] = field(default_factory=dict)  # isolation rows: 10-step run [s]
 
     def find(self, controller: str, case: str) -> CaseResult | None:
         return next((c for c in self.cases if c.controller == controller and c.case == case), None)
@@ -161,13 +172,138 @@ def best_of(repeat: int, run: Callable[[], object]) -> tuple[tuple[float, float]
 
 
 # ---------------------------------------------------------------------------- runners
-def time_avis(system, cfg: BenchmarkConfig, ordering: str):
+def time_avis(system, cfg: BenchmarkConfig, ordering: str, isolate: str = "foreign"):
     from avis.harness.master import Master
 
-    with Master(system) as master:
+    with Master(system, isolate=isolate) as master:
         master.run(10 * cfg.step, cfg.step, ordering=ordering, record=list(RECORD), progress=False)
         return best_of(cfg.repeat, lambda: master.run(cfg.duration, cfg.step, ordering=ordering,
                                                       record=list(RECORD), progress=False))
+
+
+def foreign_copy(fmu: Path, target: Path) -> Path:
+    """A copy of ``fmu`` whose generationTool is another team's, so that the master runs it in
+    a worker process as it would a foreign FMU (the binary and the numbers are the same)."""
+    import zipfile
+
+    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as zout:
+        for info in zin.infolist():
+            data = zin.read(info)
+            if info.filename == "modelDescription.xml":
+                data = re.sub(rb'generationTool="[^"]*"', b'generationTool="another team"', data,
+                              count=1)
+            zout.writestr(info, data)
+    return target
+
+
+def run_isolation(cfg: BenchmarkConfig, workdir: Path, command: str,
+                  log: Callable[[str], None]) -> Report:
+    """The isolation rows (see the module docstring); each compared with the recordings of
+    the loop in process, which it must equal bit for bit."""
+    from avis.harness.transmissibility import vertical_test_motion
+
+    report = Report(cfg, machine_info(), command)
+    n, h = cfg.n_steps, cfg.step
+    log(f"building FMUs in {workdir}")
+    plant, fmus, _model = build_fmus(workdir, cfg.controllers)
+    motion = vertical_test_motion(n * h, h, seed=SEED)
+    position, rate = motion.position[:n + 1, 2], motion.rate[:n + 1, 2]
+    for kind in cfg.controllers:
+        log(f"plant + {kind.upper()}: {n} steps of {h * 1e3:g} ms, best of {cfg.repeat}")
+        local = random_system(plant, fmus[kind], position, rate)
+        foreign = random_system(plant, foreign_copy(fmus[kind], workdir / f"{kind}_foreign.fmu"),
+                                position, rate)
+        reference = None
+        for case, system, ordering, isolate in (
+                ("in process", local, "jacobi", "none"),
+                ("controller in a worker", foreign, "jacobi", "foreign"),
+                ("plant and controller in workers", local, "jacobi", "all"),
+                ("Gauss-Seidel, controller in a worker", foreign, "gauss-seidel", "foreign"),
+                ("Gauss-Seidel, in process", local, "gauss-seidel", "none")):
+            seconds, startup, result = time_isolation_case(system, cfg, ordering, isolate)
+            row = CaseResult(kind, case, "random", n, *seconds, n * h)
+            report.cases.append(row)
+            report.startup[(kind, case)] = startup
+            log(f"  {kind:4s} {case:38s} {row.steps_per_s:10,.0f} steps/s  "
+                f"{marginal_us(row, startup):6.1f} us/step after a start-up of {startup:.2f} s "
+                f"(best {row.seconds:.2f} s, worst {row.worst_seconds:.2f} s)")
+            if ordering == "jacobi" and reference is None:
+                reference = result
+            elif ordering == "jacobi":
+                report.agreement[f"{kind}: {case} vs in process"] = deviation(reference, result)
+    return report
+
+
+def time_isolation_case(system, cfg: BenchmarkConfig, ordering: str, isolate: str):
+    """((best, worst) time of the full run, best time of a 10-step run, the last full
+    result): the short run is the fixed cost of a run (check, start of the workers,
+    instantiation, initialisation), the same in the long one."""
+    from avis.harness.master import Master
+
+    with Master(system, isolate=isolate) as master:
+        short, _ = best_of(cfg.repeat, lambda: master.run(10 * cfg.step, cfg.step, ordering=ordering,
+                                                          record=list(RECORD), progress=False))
+        seconds, result = best_of(cfg.repeat, lambda: master.run(
+            cfg.duration, cfg.step, ordering=ordering, record=list(RECORD), progress=False))
+    return seconds, short[0], result
+
+
+def marginal_us(case: CaseResult, startup: float) -> float:
+    """us per step once the run has started: (full run - 10-step run) / (N - 10)."""
+    return 1e6 * (case.seconds - startup) / (case.n_steps - 10)
+
+
+def isolation_table(report: Report) -> str:
+    rows = ["| controller | configuration | steps/s (best) | steps/s (worst) | start-up (s) "
+            "| us/step after start-up | added us/step | x real time (best) |",
+            "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for c in report.cases:
+        ordering = "Gauss-Seidel" if c.case.startswith("Gauss-Seidel") else "Jacobi"
+        base_name = "in process" if ordering == "Jacobi" else "Gauss-Seidel, in process"
+        base = report.find(c.controller, base_name)
+        startup = report.startup[(c.controller, c.case)]
+        per_step = marginal_us(c, startup)
+        added = per_step - marginal_us(base, report.startup[(c.controller, base_name)])
+        label = c.case if ordering == "Gauss-Seidel" else "Jacobi, " + c.case
+        rows.append(f"| {c.controller.upper()} | {label} | {c.steps_per_s:,.0f} | "
+                    f"{c.worst_steps_per_s:,.0f} | {startup:.2f} | {per_step:.1f} | "
+                    f"{added:+.1f} | {c.real_time_factor:.1f} |")
+    return "\n".join(rows)
+
+
+def isolation_section(report: Report) -> str:
+    cfg, m = report.config, report.machine
+    agreement = "\n".join(f"- {k}: {v:.1e}" for k, v in report.agreement.items())
+    return f"""{ISOLATION_SECTION}
+
+The plant FMU + controller FMU loops of the section above (random base motion, communication
+step {cfg.step * 1e3:g} ms, {cfg.duration:g} s simulated, {cfg.n_steps} steps; best and worst of
+{cfg.repeat} runs per row) with the FMUs in the master's process and in worker processes
+(docs/master.md, "Foreign FMUs"). "Controller in a worker": a copy of the avis controller FMU
+with another generationTool, which the master runs in a worker as it would another team's
+FMU. "Start-up": the best time of a 10-step run (check, start of the worker processes,
+instantiation, initialisation), which every run pays once; "us/step after start-up":
+(full run - 10-step run) / (N - 10); "added us/step": that against the in-process row of the
+same ordering. Steps/s and real-time factor are over the whole run, start-up included. Written by
+`benchmarks/cosim_throughput.py --isolation` (its docstring says what is timed).
+
+Command: `{report.command}`
+
+Machine: {m['cpu']}, {m['logical_cpus']} logical CPUs, {m['os']}; Python {m['python']}, numpy
+{m['numpy']}, fmpy {m['fmpy']}, pythonfmu {m['pythonfmu']}; {m['date']}; 1-minute load
+average {m['load_average']}.
+
+{isolation_table(report)}
+
+In a Jacobi step the master sends the worker its request before it steps the FMUs in its
+own process and collects the reply after, so a worker's round trip overlaps the plant's
+step; in Gauss-Seidel the controller waits for the plant and nothing overlaps.
+
+Self-check, largest difference from the in-process recordings relative to each signal's peak
+(the worker runs the same binary on the same values, so 0 is expected):
+
+{agreement}
+"""
 
 
 def time_libcosim(ssp_path: Path, cfg: BenchmarkConfig, *, observe: bool, drive=None):
@@ -421,11 +557,11 @@ peak (the runs compute the same loop):
 """
 
 
-def update_doc(path: Path, section: str) -> None:
-    """Replace this benchmark's section of ``path`` (up to the next ``## `` heading), or
+def update_doc(path: Path, section: str, heading: str = SECTION) -> None:
+    """Replace the section under ``heading`` of ``path`` (up to the next ``## `` heading), or
     append it; other sections are kept as they are."""
     text = path.read_text() if path.exists() else "# Performance\n"
-    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.MULTILINE | re.DOTALL)
+    pattern = re.compile(rf"^{re.escape(heading)}\n.*?(?=^## |\Z)", re.MULTILINE | re.DOTALL)
     if pattern.search(text):
         text = pattern.sub(lambda _: section.rstrip() + "\n\n", text, count=1).rstrip() + "\n"
     else:
@@ -445,6 +581,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--write-doc", type=Path, metavar="MD",
                         help="replace the issue 3 section of this Markdown file")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
+    parser.add_argument("--isolation", action="store_true",
+                        help="only the in-process against worker-process rows (issue 10), "
+                             "written to their own section")
     args = parser.parse_args(argv)
     if args.repeat < 1 or args.duration <= 0 or args.step <= 0:
         parser.error("--repeat, --duration and --step must be positive")
@@ -460,7 +599,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="avis_bench_") as tmp:
         workdir = args.workdir or Path(tmp)
         workdir.mkdir(parents=True, exist_ok=True)
-        report = run_benchmark(cfg, workdir, command, log)
+        report = (run_isolation if args.isolation else run_benchmark)(cfg, workdir, command, log)
     report.machine["load_average"] += f" at start, {load_average()} at end"
     if args.json:
         print(json.dumps({"config": asdict(cfg), "machine": report.machine, "command": command,
@@ -468,12 +607,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                                      "worst_steps_per_s": c.worst_steps_per_s,
                                      "real_time_factor": c.real_time_factor} for c in report.cases],
                           "agreement": report.agreement}, indent=2))
+    elif args.isolation:
+        print()
+        print(isolation_table(report))
     else:
         print()
         print(table(report))
         print()
         print("\n".join(goals(report)))
-    if args.write_doc:
+    if args.write_doc and args.isolation:
+        update_doc(args.write_doc, isolation_section(report), ISOLATION_SECTION)
+        log(f"wrote the issue 10 section of {args.write_doc}")
+    elif args.write_doc:
         update_doc(args.write_doc, markdown_section(report))
         log(f"wrote the issue 3 section of {args.write_doc}")
     return 0

@@ -44,8 +44,9 @@ from urllib.parse import quote
 
 import numpy as np
 
-from avis.build_scripts.model_description import GENERATION_TOOL
-from avis.errors import InputError
+# No avis import at module level: the worker process (avis.harness.fmu_process) loads this
+# module without the avis package, whose import (scipy through avis.physics) would double
+# the worker's start-up time.
 
 __all__ = ["FMI_CALLS", "STEP_OK", "STEP_TERMINATED", "FmiCallError", "FmuInstance",
            "TypeInfo", "EXCHANGED_TYPES", "binary_member", "extract_fmu", "fmu_file_problems",
@@ -116,6 +117,8 @@ def is_avis_built(model_description) -> bool:
     """True if the modelDescription's ``generationTool`` is the one avis writes
     (``"avis <version> (...)"``). A claim, not a proof: anyone can write that string, so an
     FMU from an untrusted source should be run with ``isolate="all"``."""
+    from avis.build_scripts.model_description import GENERATION_TOOL
+
     tool = getattr(model_description, "generationTool", None) or ""
     return tool == GENERATION_TOOL or tool.startswith(GENERATION_TOOL + " ")
 
@@ -164,6 +167,8 @@ def extract_fmu(fmu: Path, directory: Path, index: int) -> Path:
     ``directory`` itself is not such a path, into a new temporary folder under the system
     temporary directory (or ``/tmp``) instead. Returns the folder (the caller removes it)."""
     from fmpy import extract
+
+    from avis.errors import InputError
 
     stem = re.sub(r"[^A-Za-z0-9_]+", "_", Path(fmu).stem).strip("_")[:40] or "fmu"
     directory = Path(directory)
@@ -259,7 +264,7 @@ class FmuInstance:
                 stop += 1
             info = self._types.get(fmi_type)
             if info is None:
-                raise InputError(f"{self.name}.{variables[start].name}: {fmi_type} variables are not "
+                raise ValueError(f"{self.name}.{variables[start].name}: {fmi_type} variables are not "
                                  "exchanged by the master")
             n = stop - start
             vrs = (c_uint * n)(*[v.valueReference for v in variables[start:stop]])

@@ -1,7 +1,7 @@
 """An FMU in a worker process: its crash, exit or hang stops the worker, not the master.
 
 :class:`IsolatedFmu` offers the interface of :class:`avis.harness.fmu_instance.FmuInstance`
-and forwards every call to a worker (``python -m avis.harness.fmu_process``) that loads the
+and forwards every call to a worker process (:func:`worker_main`) that loads the
 FMU with FMPy. A worker that dies (a signal such as SIGSEGV, or the FMU calling ``exit``)
 raises :class:`FmuProcessDied`; a call that does not return within its timeout kills the
 worker and raises :class:`FmuCallTimedOut`. Both name the FMI call under way, which the
@@ -39,16 +39,26 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .fmu_instance import (CALL_CODE, FMI_CALLS, STEP_OK, STEP_TERMINATED, FmiCallError,
-                           open_instance)
+if __package__:
+    from .fmu_instance import (CALL_CODE, FMI_CALLS, STEP_OK, STEP_TERMINATED, FmiCallError,
+                               open_instance)
+else:  # in the worker, loaded as a script next to fmu_instance.py (see _WORKER)
+    from fmu_instance import (CALL_CODE, FMI_CALLS, STEP_OK, STEP_TERMINATED, FmiCallError,
+                              open_instance)
 
 __all__ = ["DEFAULT_TIMEOUT", "STARTUP_TIMEOUT", "FmuCallTimedOut", "FmuProcessDied",
-           "IsolatedFmu", "describe_exit"]
+           "IsolatedFmu", "describe_exit", "worker_main"]
 
 #: s, default time an FMI call (one step: set, doStep, get) may take in a worker.
 DEFAULT_TIMEOUT = 20.0
 #: s, time the worker may take to start Python and import FMPy before its first call.
 STARTUP_TIMEOUT = 60.0
+
+# The worker imports this file and fmu_instance.py from their folder, without the avis
+# package: importing any avis module first runs avis/__init__.py, whose scipy import doubles
+# the start-up (measured here: 1.0 s against 0.45 s for Python, numpy and FMPy alone).
+_WORKER = ("import sys; sys.path.append({folder!r}); import fmu_process; "
+           "fmu_process.worker_main(sys.argv[1:])")
 
 _OP_STEP, _OP_CALL, _OP_QUIT = 1, 2, 3
 _KIND_OK, _KIND_TERMINATED, _KIND_FMI_ERROR, _KIND_PYTHON_ERROR = 0, 1, 2, 3
@@ -87,10 +97,11 @@ def describe_exit(signal: int | None, exit_status: int | None) -> str:
 
 # ----------------------------------------------------------------------------- pipes
 def _write_all(fd: int, data) -> None:
-    view = memoryview(data)
-    while view:
-        written = os.write(fd, view)
-        view = view[written:]
+    written = os.write(fd, data)
+    if written < len(data):  # only for a message longer than the pipe takes at once
+        view = memoryview(data)[written:]
+        while view:
+            view = view[os.write(fd, view):]
 
 
 def _read_exact(fd: int, n: int) -> bytes | None:
@@ -137,8 +148,8 @@ class IsolatedFmu:
         self._reply_fd, reply_write = os.pipe()
         with open(self.output_path, "wb") as output:
             self.process = subprocess.Popen(
-                [sys.executable, "-m", "avis.harness.fmu_process", str(request_read),
-                 str(reply_write), str(self._crumb_path), str(self.log_path)],
+                [sys.executable, "-c", _WORKER.format(folder=str(Path(__file__).resolve().parent)),
+                 str(request_read), str(reply_write), str(self._crumb_path), str(self.log_path)],
                 pass_fds=(request_read, reply_write), stdin=subprocess.DEVNULL, stdout=output,
                 stderr=subprocess.STDOUT, close_fds=True)
         os.close(request_read)
@@ -379,13 +390,16 @@ class _Worker:
             got = os.readv(self.request_fd, [self.header, self.inputs_buffer])
             if got == 0:
                 return  # the master has gone
-            data = bytes(self.header[:min(got, _REQUEST.size)])
-            while len(data) < _REQUEST.size:
-                more = os.read(self.request_fd, _REQUEST.size - len(data))
-                if not more:
-                    return
-                data += more
-            op, n, t, h = _REQUEST.unpack(data)
+            if got >= _REQUEST.size:
+                op, n, t, h = _REQUEST.unpack_from(self.header)
+            else:
+                data = bytes(self.header[:got])
+                while len(data) < _REQUEST.size:
+                    more = os.read(self.request_fd, _REQUEST.size - len(data))
+                    if not more:
+                        return
+                    data += more
+                op, n, t, h = _REQUEST.unpack(data)
             in_buffer = max(0, got - _REQUEST.size)
             if op == _OP_STEP and in_buffer == n == len(self.inputs_buffer):
                 self.do_step(t, h)
@@ -488,7 +502,9 @@ class _Worker:
         self.instance.release()
 
 
-def _main(argv: Sequence[str]) -> None:
+def worker_main(argv: Sequence[str]) -> None:
+    """The worker process: serve one FMU over the pipes named in ``argv`` (request fd, reply
+    fd, call-record file, log file) until the master quits or goes away."""
     request_fd, reply_fd, crumb_path, log_path = int(argv[0]), int(argv[1]), argv[2], argv[3]
     faulthandler.enable()  # a crash in the FMU prints the Python stack into the worker's output
     signals.signal(signals.SIGINT, signals.SIG_IGN)  # Ctrl-C is the master's to handle
@@ -501,6 +517,3 @@ def _main(argv: Sequence[str]) -> None:
         # handlers (see /work/shared/tools/README.md), which is no failure of the run.
         os._exit(0)
 
-
-if __name__ == "__main__":
-    _main(sys.argv[1:])
