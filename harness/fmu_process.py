@@ -502,11 +502,25 @@ class _Worker:
         self.instance.release()
 
 
+def _die_with_the_master() -> None:
+    """Linux: SIGKILL this worker when the master process ends, even while an FMU call hangs
+    (a master killed with SIGKILL cannot stop its workers itself)."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signals.SIGKILL))  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def worker_main(argv: Sequence[str]) -> None:
     """The worker process: serve one FMU over the pipes named in ``argv`` (request fd, reply
     fd, call-record file, log file) until the master quits or goes away."""
     request_fd, reply_fd, crumb_path, log_path = int(argv[0]), int(argv[1]), argv[2], argv[3]
     faulthandler.enable()  # a crash in the FMU prints the Python stack into the worker's output
+    _die_with_the_master()
     signals.signal(signals.SIGINT, signals.SIG_IGN)  # Ctrl-C is the master's to handle
     try:
         _Worker(request_fd, reply_fd, crumb_path, log_path).serve()
