@@ -68,6 +68,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 RECORD = ("plant.disp_M1_z", "plant.acc1", "controller.v_A1")
+TOY_RECORD = ("plant.y", "controller.u")
 BASE_STEP_M = 1e-6  # m, the base step of the unaided excitation
 SEED = 3
 SECTION = "## Co-simulation throughput (issue 3)"
@@ -208,11 +209,13 @@ def run_isolation(cfg: BenchmarkConfig, workdir: Path, command: str,
     plant, fmus, _model = build_fmus(workdir, cfg.controllers)
     motion = vertical_test_motion(n * h, h, seed=SEED)
     position, rate = motion.position[:n + 1, 2], motion.rate[:n + 1, 2]
-    for kind in cfg.controllers:
-        log(f"plant + {kind.upper()}: {n} steps of {h * 1e3:g} ms, best of {cfg.repeat}")
-        local = random_system(plant, fmus[kind], position, rate)
-        foreign = random_system(plant, foreign_copy(fmus[kind], workdir / f"{kind}_foreign.fmu"),
-                                position, rate)
+    loops = {kind: (random_system(plant, fmus[kind], position, rate),
+                    random_system(plant, foreign_copy(fmus[kind], workdir / f"{kind}_foreign.fmu"),
+                                  position, rate)) for kind in cfg.controllers}
+    loops["toy"] = toy_loops(workdir)
+    for kind, (local, foreign) in loops.items():
+        log(f"{'toy loop' if kind == 'toy' else 'plant + ' + kind.upper()}: {n} steps of "
+            f"{h * 1e3:g} ms, best of {cfg.repeat}")
         reference = None
         for case, system, ordering, isolate in (
                 ("in process", local, "jacobi", "none"),
@@ -220,7 +223,8 @@ def run_isolation(cfg: BenchmarkConfig, workdir: Path, command: str,
                 ("plant and controller in workers", local, "jacobi", "all"),
                 ("Gauss-Seidel, controller in a worker", foreign, "gauss-seidel", "foreign"),
                 ("Gauss-Seidel, in process", local, "gauss-seidel", "none")):
-            seconds, startup, result = time_isolation_case(system, cfg, ordering, isolate)
+            record = TOY_RECORD if kind == "toy" else RECORD
+            seconds, startup, result = time_isolation_case(system, cfg, ordering, isolate, record)
             row = CaseResult(kind, case, "random", n, *seconds, n * h)
             report.cases.append(row)
             report.startup[(kind, case)] = startup
@@ -230,11 +234,13 @@ def run_isolation(cfg: BenchmarkConfig, workdir: Path, command: str,
             if ordering == "jacobi" and reference is None:
                 reference = result
             elif ordering == "jacobi":
-                report.agreement[f"{kind}: {case} vs in process"] = deviation(reference, result)
+                report.agreement[f"{kind}: {case} vs in process"] = deviation(reference, result,
+                                                                               record)
     return report
 
 
-def time_isolation_case(system, cfg: BenchmarkConfig, ordering: str, isolate: str):
+def time_isolation_case(system, cfg: BenchmarkConfig, ordering: str, isolate: str,
+                        record: Sequence[str] = RECORD):
     """((best, worst) time of the full run, best time of a 10-step run, the last full
     result): the short run is the fixed cost of a run (check, start of the workers,
     instantiation, initialisation), the same in the long one."""
@@ -242,15 +248,35 @@ def time_isolation_case(system, cfg: BenchmarkConfig, ordering: str, isolate: st
 
     with Master(system, isolate=isolate) as master:
         short, _ = best_of(cfg.repeat, lambda: master.run(10 * cfg.step, cfg.step, ordering=ordering,
-                                                          record=list(RECORD), progress=False))
+                                                          record=list(record), progress=False))
         seconds, result = best_of(cfg.repeat, lambda: master.run(
-            cfg.duration, cfg.step, ordering=ordering, record=list(RECORD), progress=False))
+            cfg.duration, cfg.step, ordering=ordering, record=list(record), progress=False))
     return seconds, short[0], result
 
 
 def marginal_us(case: CaseResult, startup: float) -> float:
     """us per step once the run has started: (full run - 10-step run) / (N - 10)."""
     return 1e6 * (case.seconds - startup) / (case.n_steps - 10)
+
+
+def toy_loops(workdir: Path):
+    """The master tests' closed loop of two tiny pythonfmu FMUs (tests/fmu_toys.py: a low-pass
+    plant and a gain controller, a few Python lines per step each): (in process, controller
+    foreign). Their steps cost little, so the rows show the worker round trip itself."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from fmu_toys import build_toy
+
+    from avis.harness.system import Component, Connection, System
+
+    folder = workdir / "toys"
+    plant, gain = build_toy("avis_toy_lowpass", folder), build_toy("avis_toy_gain", folder)
+
+    def loop(controller: Path) -> System:
+        return System([Component("plant", plant, {"tau": 0.004, "gain": 2.0, "y0": 1.0}),
+                       Component("controller", controller, {"k": 0.8})],
+                      [Connection("plant.y", "controller.y"), Connection("controller.u", "plant.u")],
+                      keep_start=["controller.r"], name="toy_loop")
+    return loop(gain), loop(foreign_copy(gain, folder / "gain_foreign.fmu"))
 
 
 def isolation_table(report: Report) -> str:
@@ -265,7 +291,7 @@ def isolation_table(report: Report) -> str:
         per_step = marginal_us(c, startup)
         added = per_step - marginal_us(base, report.startup[(c.controller, base_name)])
         label = c.case if ordering == "Gauss-Seidel" else "Jacobi, " + c.case
-        rows.append(f"| {c.controller.upper()} | {label} | {c.steps_per_s:,.0f} | "
+        rows.append(f"| {'toy loop' if c.controller == 'toy' else c.controller.upper()} | {label} | {c.steps_per_s:,.0f} | "
                     f"{c.worst_steps_per_s:,.0f} | {startup:.2f} | {per_step:.1f} | "
                     f"{added:+.1f} | {c.real_time_factor:.1f} |")
     return "\n".join(rows)
@@ -389,10 +415,11 @@ def simulate_numpy(F, G, Hr, position, rate) -> np.ndarray:
     return z @ Hr.T
 
 
-def deviation(reference: dict[str, np.ndarray], other: dict[str, np.ndarray]) -> float:
-    """Largest |difference| over RECORD, each relative to the reference signal's peak."""
+def deviation(reference: dict[str, np.ndarray], other: dict[str, np.ndarray],
+              names: Sequence[str] = RECORD) -> float:
+    """Largest |difference| over ``names``, each relative to the reference signal's peak."""
     return max(float(np.max(np.abs(other[n] - reference[n])) / np.max(np.abs(reference[n])))
-               for n in RECORD)
+               for n in names)
 
 
 # ---------------------------------------------------------------------------- the run

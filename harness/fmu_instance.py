@@ -244,10 +244,11 @@ class FmuInstance:
     def _logger_line(self, status: int, message: bytes | str) -> None:
         text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
         label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-        line = f"[{label}] {text.rstrip()}"
-        self.log.append(line)
-        if self.log_sink is not None:
-            self.log_sink(line)
+        for part in text.rstrip().splitlines() or [""]:
+            line = f"[{label}] {part}"
+            self.log.append(line)
+            if self.log_sink is not None:
+                self.log_sink(line)
 
     def log_lines(self) -> list[str]:
         """The FMU's log messages of this instance (the last 50)."""

@@ -318,12 +318,16 @@ class IsolatedFmu:
         return lines[-50:]
 
     def process_output(self) -> str:
-        """The last lines the worker process wrote to its standard output and error."""
+        """What the worker process wrote last to its standard output and error: from a
+        Python fatal-error report (a crash: the Python frames under way, the FMU's code
+        among them) if there is one, else the last lines; at most 8 lines."""
         try:
-            lines = [ln for ln in self.output_path.read_text(errors="replace").splitlines() if ln.strip()]
+            lines = [ln for ln in self.output_path.read_text(errors="replace").splitlines()
+                     if ln.strip() and not ln.startswith("Extension modules:")]
         except OSError:
             return ""
-        return "\n".join(lines[-8:])
+        fatal = [i for i, ln in enumerate(lines) if ln.startswith("Fatal Python error")]
+        return "\n".join(lines[fatal[-1]:][:8] if fatal else lines[-8:])
 
     def release(self) -> None:
         """Terminate and free the FMU, then end the worker (killed if a call is still under way,

@@ -759,9 +759,8 @@ def _run_error(slot: _Slot, error: Exception, t: float, h: float | None, stage: 
         message = f"{slot.name}: {what} {where}{during}{fmu}" + kept
         status, function, log = "fmu-error", error.function, slot.instance.log_lines()
     elif isinstance(error, FmuProcessDied):
-        output = f"; the process's last output: {error.output!r}" if error.output else ""
         message = (f"{slot.name}: the FMU's worker process {describe_exit(error.signal, error.exit_status)} "
-                   f"in {error.function} {where}{during}{fmu}{output}" + kept)
+                   f"in {error.function} {where}{during}{fmu}" + kept)
         status, function, log = "fmu-crashed", error.function, slot.instance.log_lines()
     else:
         message = (f"{slot.name}: {error.function} {where}{during} did not return within "
@@ -774,7 +773,9 @@ def _run_error(slot: _Slot, error: Exception, t: float, h: float | None, stage: 
     if isinstance(error, FmiCallError):
         return FmuStatusError(message, result, t, slot.name, function, error.status, log=log)
     if isinstance(error, FmuProcessDied):
-        text = message + ("\n  FMU log:\n" + "\n".join(f"    {line}" for line in log) if log else "")
+        text = message + "".join(f"\n  {title}:\n" + "\n".join(f"    {line}" for line in lines)
+                                 for title, lines in (("worker output", error.output.splitlines()),
+                                                      ("FMU log", log)) if lines)
         return FmuCrashError(text, result, t, slot.name, function, signal=error.signal,
                              exit_status=error.exit_status)
     return FmuTimeoutError(message, result, t, slot.name, function, error.timeout)

@@ -213,3 +213,25 @@ def test_external_integer_input_must_be_whole(tmp_path):
                     keep_start=[t for t in keep_all_inputs(fmu) if t != "m.Int32_input"])
     with pytest.raises(ValueError, match=r"m\.Int32_input is Integer: its values must be whole"):
         run(system, 1.0, 0.1)
+
+
+def agreement_table(folder: Path) -> str:
+    """Markdown table of the avis-fmusim agreement for every case (docs/master.md)."""
+    lines = ["| FMU | FMI | step (s) | stop (s) | rows | columns | status | largest difference / peak |",
+             "| --- | --- | ---: | ---: | ---: | ---: | --- | ---: |"]
+    for version, name in CASES:
+        fmu = reference_fmu(version, name)
+        stop, step = REFERENCE[name]
+        header, rows = fmusim(fmu, stop, step, folder)
+        result = run(System([Component("m", fmu)], keep_start=keep_all_inputs(fmu)), stop, step)
+        worst = assert_matches_fmusim(result, header, rows)
+        lines.append(f"| {name} | {version[-1]} | {step:g} | {stop:g} | {len(rows)} | "
+                     f"{len(numeric_columns(header, rows))} | {result.metadata['status']} | {worst:.1e} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":  # .venv/bin/python tests/test_reference_fmus.py
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        print(agreement_table(Path(tmp)))
