@@ -9,7 +9,9 @@ output before the next ``doStep``.
 
 :func:`check_controller_fmu` checks a (foreign) FMU file against the contract and
 returns every :class:`Problem` found, each with a severity; the CLI prints them and
-exits with the number of errors.
+exits with the number of errors. An FMU avis did not build is run in a worker process
+(:mod:`avis.harness.fmu_process`), so that a crash, an exit or a hang of the FMU becomes
+an error naming the call and the time instead of ending or blocking the checker.
 
 Example
 -------
@@ -145,6 +147,11 @@ def check_controller_fmu(path: str | Path, *, table=None, run: bool = True,
     if not any(n.startswith("binaries/") and Path(n).stem == identifier for n in names):
         problems.append(Problem("error", f"no binary binaries/<platform>/{identifier}.* in the "
                                          "archive; the FMU cannot run"))
+    else:
+        from avis.harness.fmu_instance import fmu_file_problems
+
+        problems += [Problem("error" if run else "warning", f"{p}; it cannot run here")
+                     for p in fmu_file_problems(path, md)]
     if run and error_count(problems) == 0:
         problems += _check_run(path, md, inputs, outputs, isolate, timeout)
     if stability and error_count(problems) == 0:
