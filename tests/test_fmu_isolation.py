@@ -228,3 +228,19 @@ def test_not_a_zip_and_no_binary_are_bad_input_naming_the_file(plant_fmu, toys, 
         assert done.returncode == 2, (done.returncode, done.stderr)
         assert str(fmu) in done.stderr and fragment in done.stderr
         assert "Traceback" not in done.stderr
+
+
+def test_check_controller_names_a_missing_binary_for_this_platform(crashing, tmp_path):
+    from avis.controllers.contract import check_controller_fmu
+
+    windows = tmp_path / "windows_only.fmu"  # pythonfmu ships linux64 and win64 binaries
+    with zipfile.ZipFile(crashing["exit"]) as zin, zipfile.ZipFile(windows, "w") as zout:
+        for info in zin.infolist():
+            if not info.filename.startswith("binaries/linux64/"):
+                zout.writestr(info, zin.read(info))
+    problems = check_controller_fmu(windows)
+    errors = [p for p in problems if p.severity == "error"]
+    assert len(errors) == 1, [str(p) for p in problems]
+    assert (str(windows) in errors[0].message and "binaries/linux64/ExitController.so" in
+            errors[0].message and "win64" in errors[0].message)
+    assert [p.severity for p in check_controller_fmu(windows, run=False)] == ["warning"]
