@@ -1,16 +1,18 @@
 """Co-simulation: the master, systems and SSP files, results, base-motion disturbances.
 
-The master co-simulates FMI 2.0 co-simulation FMUs loaded with fmpy (docs/master.md);
+The master co-simulates FMI 2.0 and 3.0 co-simulation FMUs loaded with fmpy, foreign ones in
+worker processes (docs/master.md);
 :mod:`.disturbances` generates six-coordinate base motion (docs/disturbances.md);
 :mod:`.transmissibility` measures Z2/Z1 by co-simulation as the paper did.
 """
 
-from .master import (CosimulationError, DivergenceError, DivergenceRule, FmuStatusError, Master,
-                     run)
+from .master import (CosimulationError, DivergenceError, DivergenceRule, FmuCrashError,
+                     FmuStatusError, FmuTimeoutError, Master, run)
 from .results import RunResult
 from .ssp import SspExperiment, read_ssp, write_ssp
 from .system import (Component, Connection, ExternalInput, Problem, System, SystemCheckError)
 
-__all__ = ["CosimulationError", "DivergenceError", "DivergenceRule", "FmuStatusError", "Master",
+__all__ = ["CosimulationError", "DivergenceError", "DivergenceRule", "FmuCrashError",
+           "FmuStatusError", "FmuTimeoutError", "Master",
            "run", "RunResult", "SspExperiment", "read_ssp", "write_ssp", "Component", "Connection",
            "ExternalInput", "Problem", "System", "SystemCheckError"]
