@@ -35,7 +35,7 @@ import subprocess
 import sys
 import traceback
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -157,7 +157,12 @@ class IsolatedFmu:
         self._poll = select.poll()
         self._poll.register(self._reply_fd, select.POLLIN | select.POLLHUP | select.POLLERR)
         self._busy = False  # a request is out and its reply not read: the pipe is mid-message
-        self._call("open", name, str(unzip_dir), timeout=max(self.timeout, STARTUP_TIMEOUT))
+        try:
+            self._call("open", name, str(unzip_dir), timeout=max(self.timeout, STARTUP_TIMEOUT))
+        except BaseException:
+            self._kill()
+            self.close()
+            raise
 
     # -- transport ---------------------------------------------------------------------------
     def _send(self, op: int, payload: bytes = b"", t: float = 0.0, h: float = 0.0) -> None:
@@ -344,6 +349,8 @@ class IsolatedFmu:
 
     def close(self) -> None:
         """End the worker (killed if it does not quit within 5 s) and close the pipes."""
+        if self._request_fd == -1:
+            return  # closed already
         if self.process.poll() is None:
             try:
                 self.process.wait(timeout=5)
