@@ -305,7 +305,7 @@ def isolation_section(report: Report) -> str:
 The plant FMU + controller FMU loops of the section above (random base motion, communication
 step {cfg.step * 1e3:g} ms, {cfg.duration:g} s simulated, {cfg.n_steps} steps; best and worst of
 {cfg.repeat} runs per row) with the FMUs in the master's process and in worker processes
-(docs/master.md, "Foreign FMUs"). "Controller in a worker": a copy of the avis controller FMU
+(docs/master.md, "Foreign FMUs in worker processes"). "Controller in a worker": a copy of the avis controller FMU
 with another generationTool, which the master runs in a worker as it would another team's
 FMU. "Start-up": the best time of a 10-step run (check, start of the worker processes,
 instantiation, initialisation), which every run pays once; "us/step after start-up":
@@ -322,8 +322,11 @@ average {m['load_average']}.
 {isolation_table(report)}
 
 In a Jacobi step the master sends the worker its request before it steps the FMUs in its
-own process and collects the reply after, so a worker's round trip overlaps the plant's
-step; in Gauss-Seidel the controller waits for the plant and nothing overlaps.
+own process and collects the reply after, so a worker's round trip can overlap the plant's
+step when a CPU is free; in Gauss-Seidel the controller waits for the plant and nothing
+overlaps. Compare the two orderings' worker rows, and the best and worst columns, with the
+load average above: on a machine busy with other jobs the figures move by tens of us per
+step from run to run.
 
 Self-check, largest difference from the in-process recordings relative to each signal's peak
 (the worker runs the same binary on the same values, so 0 is expected):
