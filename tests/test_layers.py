@@ -27,8 +27,8 @@ LAYERS = (
     ("avis.identification", 2),
     ("avis.diagnosis", 3),
     ("avis.fmu_src", 4), ("avis.build_scripts", 4),
-    ("avis.controllers", 5),
-    ("avis.harness", 6),
+    ("avis.harness", 5),       # the co-simulation engine: masters, FMU instances, SSP
+    ("avis.controllers", 6),   # designs and controller FMUs (their check runs the engine)
     ("avis.paper_figures", 7), ("avis.main_job", 7), ("avis.sweep", 7),
     ("avis.cli", 8),
 )

@@ -96,7 +96,7 @@ def prepare_fmus(setup: CosimSetup, folder: str | Path,
     from avis.build_scripts.build_plant import build_plant_fmu
     from avis.controllers.build import build_controller_fmu
 
-    from .tasks import nominal_design
+    from .designs import nominal_design
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

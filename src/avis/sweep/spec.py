@@ -539,7 +539,7 @@ class _VariableChecker:
 
     def controller_parameters(self) -> set[str]:
         if self._controller is None:
-            from .tasks import nominal_design
+            from .designs import nominal_design
 
             if self.table is None or self.setup.controller == "passive":
                 self._controller = set()

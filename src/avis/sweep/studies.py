@@ -277,7 +277,7 @@ def _load_campaign_files(files: Mapping[str, bytes], tmp: Path):
 
 # ----------------------------------------------------------------------------- runs
 def _run_table(setup: Mapping, values: Mapping[str, Any]):
-    from .tasks import table_from_text
+    from .designs import table_from_text
 
     changes = {k[6:]: float(v) for k, v in values.items() if k.startswith("table.")}
     base = table_from_text(setup["table_text"]) if setup["table_text"] else None

@@ -33,7 +33,6 @@ import socket
 import tempfile
 import threading
 import time
-import tomllib
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,6 +42,8 @@ import numpy as np
 from scipy import signal
 
 from avis.errors import AvisError, DivergenceError
+
+from .designs import nominal_design, table_from_text
 
 __all__ = ["TASK_VERSION", "RunTask", "run_task", "run_key", "nominal_design", "table_from_text",
            "apply_controller_parameters", "VC_ORDER", "fmu_file"]
@@ -116,35 +117,6 @@ def fmu_file(data: bytes, name: str) -> Path:
 
 # ----------------------------------------------------------------------------- designs
 @functools.lru_cache(maxsize=16)
-def table_from_text(table_text: str):
-    """The table of a TOML text (cached per process: every run of a sweep shares it)."""
-    from avis.physics import table_from_dict
-
-    return table_from_dict(tomllib.loads(table_text), source="sweep table")
-
-
-@functools.lru_cache(maxsize=64)
-def _design_cached(table_text: str, controller: str, options_json: str):
-    from avis.controllers.design import mimo_design, passive_design, siso_design
-    from avis.physics import TableModel
-
-    model = TableModel(table_from_text(table_text))
-    options = json.loads(options_json)
-    if controller == "passive":
-        return passive_design(model)
-    if controller == "siso":
-        return siso_design(model, **options)
-    if controller == "mimo":
-        return mimo_design(model, **options)
-    raise ValueError(f"unknown controller {controller!r}")
-
-
-def nominal_design(table_text: str, controller: str, options: Mapping[str, float]):
-    """The controller design on the nominal table (the table of the spec, not a run's
-    drawn plant): what the controller FMU is built from and what its gains come from."""
-    return _design_cached(table_text, controller, json.dumps(dict(options), sort_keys=True))
-
-
 def apply_controller_parameters(design, parameters: Mapping[str, float]):
     """A copy of ``design`` whose gains are the controller FMU ``parameters`` (so the
     analytic stability describes the loop the FMU runs)."""
