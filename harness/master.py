@@ -31,8 +31,11 @@ Examples
 
 from __future__ import annotations
 
+import contextlib
 import math
 import shutil
+import signal
+import threading
 import sys
 import tempfile
 import time as _time
@@ -50,6 +53,7 @@ from .fmu_process import (DEFAULT_TIMEOUT, FmuCallTimedOut, FmuProcessDied, Isol
 from .results import RunResult, sha256_of_file
 from .system import CheckedSystem, System, split_name, unit_of
 from avis.errors import (CosimulationError, DivergenceError, FmuCrashError, FmuStatusError,
+                         RunInterrupted,
                          FmuTimeoutError)
 
 __all__ = [
@@ -596,18 +600,32 @@ class _Loop:
 
     # -- the loop ------------------------------------------------------------------------------
     def run(self, metadata: dict) -> RunResult:
-        try:
-            return self._run(metadata)
-        except _StepFailure as failure:
-            slot, error, t, h = failure.args
-            kept = f". {self.n_rows} recorded point(s) kept in .result."
-            raise _run_error(slot, error, t, h, None, None, kept,
-                             lambda status, reason: self.result(metadata, status, reason)) from None
-        except _Tripped as tripped:
-            error = self._diverged(*tripped.args, metadata)
-            if error is None:  # cannot happen: the loop only trips on a confirmed value
-                raise RuntimeError("divergence prefilter tripped without a value") from None
-            raise error from None
+        with _sigint_watch() as interrupt:
+            try:
+                return self._run(metadata)
+            except _StepFailure as failure:
+                if interrupt.seen:  # Ctrl-C inside an FMU's own Python code (pythonfmu
+                    # turns the KeyboardInterrupt into fmi2Fatal): an interrupt, not a failure
+                    raise self._interrupted(failure.args[2], metadata) from None
+                raise self._step_failure(failure, metadata) from None
+            except _Interrupted as stop:
+                raise self._interrupted(stop.args[0], metadata) from None
+            except _Tripped as tripped:
+                error = self._diverged(*tripped.args, metadata)
+                if error is None:  # cannot happen: the loop only trips on a confirmed value
+                    raise RuntimeError("divergence prefilter tripped without a value") from None
+                raise error from None
+
+    def _interrupted(self, t: float, metadata: dict) -> RunInterrupted:
+        message = (f"interrupted at t = {float(t):.6g} s (Ctrl-C); {self.n_rows} recorded "
+                   "point(s) kept in .result, marked interrupted")
+        return RunInterrupted(message, self.result(metadata, "interrupted", message), float(t))
+
+    def _step_failure(self, failure: "_StepFailure", metadata: dict) -> CosimulationError:
+        slot, error, t, h = failure.args
+        kept = f". {self.n_rows} recorded point(s) kept in .result."
+        return _run_error(slot, error, t, h, None, None, kept,
+                          lambda status, reason: self.result(metadata, status, reason))
 
     def _run(self, metadata: dict) -> RunResult:
         plan = self.plan
@@ -693,6 +711,8 @@ class _Loop:
                     progress.update(k)
         except (FmiCallError, FmuProcessDied, FmuCallTimedOut) as error:
             raise _StepFailure(current, error, t, hk) from None
+        except KeyboardInterrupt:
+            raise _Interrupted(t) from None
         if terminated:
             return self._finish_terminated(terminated, k, t, hk, metadata)
         # Final point t_N: outputs are known; inputs shown are those that would be applied next.
@@ -744,6 +764,38 @@ class _StepFailure(Exception):
 
 class _Tripped(Exception):
     """Internal: a monitored value is non-finite or beyond its limit at (k, t)."""
+
+
+class _Interrupted(Exception):
+    """Internal: Ctrl-C in the loop at (t)."""
+
+
+class _SigintSeen:
+    seen = False
+
+
+@contextlib.contextmanager
+def _sigint_watch():
+    """Note a Ctrl-C during the loop (then raise KeyboardInterrupt as usual), so that an
+    interrupt that an FMU turned into an error status is still told as an interrupt."""
+    flag = _SigintSeen()
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+    previous = signal.getsignal(signal.SIGINT)
+    if not callable(previous):  # SIGINT ignored or left to C code: leave it so
+        yield flag
+        return
+
+    def handler(signum, frame):
+        flag.seen = True
+        previous(signum, frame)  # the default handler raises KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, handler)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _run_error(slot: _Slot, error: Exception, t: float, h: float | None, stage: str | None,

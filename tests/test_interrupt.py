@@ -1,0 +1,45 @@
+"""Ctrl-C during a run (issue 10): the command ends with "interrupted at t = ..." and exit
+status 130, and the output folder it was writing into is left as it was."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from avis.build_scripts.build_plant import build_plant_fmu
+from avis.identification.campaign_io import load_campaign, save_campaign
+from avis.identification.synthetic import analytic_campaign
+from avis.physics import reference_table
+
+
+@pytest.mark.slow
+def test_ctrl_c_during_measure_keeps_the_old_campaign(tmp_path):
+    fmu = build_plant_fmu(None, tmp_path / "plant.fmu")
+    out = tmp_path / "campaign"
+    old = analytic_campaign(reference_table())
+    save_campaign(old, out)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "avis.cli", "measure", "--fmu", str(fmu),
+                             "--tests", "1,2,3", "--duration", "200", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    time.sleep(8.0)  # start-up, then well into the first test's co-simulation
+    proc.send_signal(signal.SIGINT)
+    try:
+        stdout, stderr = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise
+    assert proc.returncode == 130, (stdout, stderr)
+    assert "interrupted at t = " in stderr, stderr
+    assert "fmi2Fatal" not in stderr and "Traceback" not in stderr
+    after = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert after == before
+    assert len(load_campaign(out).tests) == len(old.tests)
+    assert not [p for p in Path(tmp_path).iterdir() if p.name.startswith(".campaign")]
