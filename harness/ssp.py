@@ -28,15 +28,18 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from avis.physics.files import atomic_write
+
 from .system import Component, Connection, ExternalInput, Signal, System, split_name
 
-__all__ = ["SSP_NAMESPACES", "SspExperiment", "read_ssp", "write_ssp"]
+__all__ = ["SSP_NAMESPACES", "SspExperiment", "read_ssp", "write_ssp", "ssd_schema_problems"]
 
 SSP_NAMESPACES = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    "avis": "urn:avis:ssp-annotation:1",
 }
 _AVIS_ANNOTATION = "org.avis.system"
 _OSP_ANNOTATION = "com.opensimulationplatform"
@@ -112,7 +115,9 @@ def write_ssp(system: System, path: str | Path, *, start_time: float = 0.0,
                 parameter = etree.SubElement(parameters, _q("ssv", "Parameter"), name=name)
                 etree.SubElement(parameter, _q("ssv", _TYPE_TAGS[fmi_type]),
                                  value=_format_value(fmi_type, value))
-    connections = etree.SubElement(sys_el, _q("ssd", "Connections"))
+    # SSP 1.0's schema wants at least one ssd:Connection inside ssd:Connections
+    connections = (etree.SubElement(sys_el, _q("ssd", "Connections"))
+                   if system.connections else None)
     for connection in system.connections:
         sc, sv = split_name(connection.start)
         ec, ev = split_name(connection.end)
@@ -121,7 +126,9 @@ def write_ssp(system: System, path: str | Path, *, start_time: float = 0.0,
     if system.external_inputs or system.keep_start:
         annotations = etree.SubElement(sys_el, _q("ssd", "Annotations"))
         annotation = etree.SubElement(annotations, _q("ssc", "Annotation"), type=_AVIS_ANNOTATION)
-        annotation.text = json.dumps({"external_inputs": [list(e.targets) for e in system.external_inputs],
+        # an annotation holds elements only (SSP 1.0 schema): the JSON sits in one of ours
+        payload = etree.SubElement(annotation, _q("avis", "System"))
+        payload.text = json.dumps({"external_inputs": [list(e.targets) for e in system.external_inputs],
                                       "keep_start": list(system.keep_start)})
 
     experiment = etree.SubElement(root, _q("ssd", "DefaultExperiment"), startTime=repr(float(start_time)))
@@ -134,12 +141,36 @@ def write_ssp(system: System, path: str | Path, *, start_time: float = 0.0,
         etree.SubElement(algorithm, _q("osp", "FixedStepAlgorithm"), baseStepSize=repr(float(step)))
 
     ssd = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as archive:
-        archive.writestr(_SSD_NAME, ssd)
-        for source, fmu in sources.items():
-            archive.write(fmu, source)
-    return path
+    problems = ssd_schema_problems(ssd)
+    if problems:  # a bug in this writer, not in the user's system
+        raise RuntimeError(f"{_SSD_NAME} written for {system.name!r} fails the SSP 1.0 schema: "
+                           + "; ".join(problems))
+
+    def write_archive(tmp: Path) -> None:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+            archive.writestr(_SSD_NAME, ssd)
+            for source, fmu in sources.items():
+                archive.write(fmu, source)
+    return atomic_write(path, write_archive)
+
+
+def _schema_folder() -> Path:
+    """The SSP 1.0 XML schemas as the standard publishes them (FMPy ships a copy)."""
+    import fmpy.ssp
+
+    return Path(fmpy.ssp.__file__).parent / "schema"
+
+
+def ssd_schema_problems(ssd: bytes) -> list[str]:
+    """Every error of an SSD document against SSP 1.0's SystemStructureDescription.xsd
+    (empty when it validates), each with its line."""
+    from lxml import etree
+
+    schema = etree.XMLSchema(etree.parse(str(_schema_folder() / "SystemStructureDescription.xsd")))
+    doc = etree.fromstring(ssd, parser=etree.XMLParser(remove_blank_text=False))
+    if schema.validate(doc):
+        return []
+    return [f"line {e.line}: {e.message}" for e in schema.error_log]
 
 
 def read_ssp(path: str | Path, *, extract_to: str | Path | None = None,
@@ -195,7 +226,9 @@ def read_ssp(path: str | Path, *, extract_to: str | Path | None = None,
     external_inputs, keep_start = [], []
     for annotation in sys_el.findall("ssd:Annotations/ssc:Annotation", ns):
         if annotation.get("type") == _AVIS_ANNOTATION:
-            extra = json.loads(annotation.text or "{}")
+            payload = annotation.find("avis:System", SSP_NAMESPACES)
+            text = payload.text if payload is not None else annotation.text  # before 0.2: text
+            extra = json.loads(text or "{}")
             external_inputs = [ExternalInput(tuple(t)) for t in extra.get("external_inputs", [])]
             keep_start = list(extra.get("keep_start", []))
 

@@ -332,3 +332,34 @@ def test_progress_bar_on_request_and_silent_by_default(toys, capsys):
     assert "steps/s" in capsys.readouterr().err
     run(closed_loop(toys), 3000 * H, H, record=["plant.y"])  # short run: no bar before 2 s
     assert capsys.readouterr().err == ""
+
+
+def _ssd_of(path):
+    with zipfile.ZipFile(path) as archive:
+        return archive.read("SystemStructure.ssd")
+
+
+def test_written_ssp_validates_against_the_ssp_1_0_schemas(toys, tmp_path):
+    """Issue 10: checked with the standard's XML schemas (the copy FMPy ships), not by eye;
+    a system with no connections gets no empty ssd:Connections (the schema rejects it)."""
+    from lxml import etree
+
+    from avis.harness.ssp import _schema_folder, ssd_schema_problems
+
+    schema = etree.XMLSchema(etree.parse(str(_schema_folder() / "SystemStructureDescription.xsd")))
+    loop = System(
+        [Component("plant", toys["avis_toy_lowpass"], {"tau": 0.3}),
+         Component("controller", toys["avis_toy_gain"], {"k": 0.5})],
+        [Connection("plant.y", "controller.y"), Connection("controller.u", "plant.u")],
+        external_inputs=[ExternalInput("controller.r", np.zeros(11))], name="loop")
+    alone = System([Component("plant", toys["avis_toy_lowpass"])], [],
+                   keep_start=["plant.u"], name="alone")
+    for system in (loop, alone):
+        ssd = _ssd_of(write_ssp(system, tmp_path / f"{system.name}.ssp", stop_time=0.01, step=H))
+        assert schema.validate(etree.fromstring(ssd)), schema.error_log
+        assert ssd_schema_problems(ssd) == []
+    assert b"Connections" not in _ssd_of(tmp_path / "alone.ssp")
+    # the check can fail: the empty element the writer used to emit is rejected
+    broken = _ssd_of(tmp_path / "alone.ssp").replace(
+        b"</ssd:Elements>", b"</ssd:Elements>\n    <ssd:Connections/>")
+    assert ssd_schema_problems(broken) and not schema.validate(etree.fromstring(broken))
