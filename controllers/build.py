@@ -172,7 +172,9 @@ def system_matrices(system) -> tuple[laws.Matrices, list[str] | None, list[str] 
         raise ControllerBuildError(
             f"the system is discrete-time (dt = {system.dt}); a controller FMU needs a "
             "continuous-time law (it is discretised exactly for the master's step). "
-            "Convert it first, e.g. with scipy.signal.cont2discrete's inverse or d2c")
+            "Neither python-control (sample_system / c2d go continuous to discrete only) nor "
+            "scipy (cont2discrete) converts back; avis.controllers.systems.zoh_to_continuous "
+            "inverts a zero-order-hold discretisation exactly")
     if isinstance(system, ct.TransferFunction) and (system.ninputs > 1 or system.noutputs > 1):
         blocks = []
         for i in range(system.noutputs):
@@ -263,6 +265,12 @@ def _from_matrices(matrices, inputs, outputs, what: str, name: str | None) -> Co
     except laws.LawError as exc:
         raise ControllerBuildError(f"{what}: {exc}") from None
     p, m = D.shape
+    if (p, m) == (1, 1):
+        raise ControllerDimensionError(
+            f"{what}: a 1x1 system is one channel; the contract needs {len(CONTROLLER_INPUTS)} "
+            f"inputs and {len(CONTROLLER_OUTPUTS)} outputs. For a decentralised law (each "
+            "actuator driven from its own accelerometer) put one copy per actuator on the "
+            "diagonal: control.append(*[law] * 8) maps acc1 .. acc8 to v_A1 .. v_A8 in order")
     inputs = list(CONTROLLER_INPUTS) if inputs is None and m == len(CONTROLLER_INPUTS) else inputs
     outputs = (list(CONTROLLER_OUTPUTS) if outputs is None and p == len(CONTROLLER_OUTPUTS)
                else outputs)

@@ -238,7 +238,7 @@ def _check_run(path: Path, md, inputs, outputs) -> list[Problem]:
                     if not np.array_equal(before, after, equal_nan=True):
                         i = int(np.argmax(before != after))
                         problems.append(Problem(
-                            "error", f"changed from {before[i]!r} to {after[i]!r} when the "
+                            "error", f"changed from {float(before[i])!r} to {float(after[i])!r} when the "
                                      f"inputs were set at t = {k * CHECK_STEP:g} s, before "
                                      "doStep; the contract holds inputs until the next step",
                             outputs[i]))
@@ -281,7 +281,7 @@ def _callbacks(messages: list[str]):
 
 def _nonfinite(y: np.ndarray, outputs, when: str) -> list[Problem]:
     bad = [i for i, value in enumerate(y) if not math.isfinite(value)]
-    return [Problem("error", f"output is {y[i]!r} {when}", outputs[i]) for i in bad]
+    return [Problem("error", f"output is {float(y[i])!r} {when}", outputs[i]) for i in bad]
 
 
 def _check_stability(path: Path, names: set[str], table) -> list[Problem]:

@@ -52,16 +52,21 @@ import warnings
 import control as ct
 import numpy as np
 
-from avis.physics import COORDINATES, Response, TableModel
+from avis.physics import COORDINATES, TableModel
 from avis.errors import DesignError
+
+from .systems import ControllerLaw, LoopPlant, controller_law, loop_plant
 
 __all__ = [
     "ControllerDesign", "PassiveDesign", "SisoDesign", "MimoDesign",
     "passive_design", "siso_design", "mimo_design",
     "controller_names", "closed_loop_outputs", "closed_loop_continuous",
     "closed_loop_transmissibility", "LoopMargins", "loop_margins",
-    "StabilityReport", "stability_report", "DesignError",
+    "StabilityReport", "stability_report", "loop_check", "DesignError", "PADE_ORDER",
 ]
+
+#: order of the Pade approximation of a voltage delay in continuous-time state spaces
+PADE_ORDER = 6
 
 MEASUREMENT_POINTS = ("M1", "M2", "M3")
 AXES = ("x", "y", "z")
@@ -80,9 +85,14 @@ class ControllerDesign(Protocol):
     def parameters(self) -> dict[str, float]: ...
 
 
-def controller_names(model: TableModel) -> tuple[list[str], list[str]]:
-    """Controller input names (accelerometers, m/s2) and output names (voltages, V)."""
-    return list(model.table.accelerometer_names), [f"v_{a}" for a in model.table.actuator_names]
+def controller_names(model) -> tuple[list[str], list[str]]:
+    """Controller input names (accelerometers, m/s2) and output names (voltages, V) of a
+    :class:`TableModel` or a python-control plant."""
+    if isinstance(model, TableModel):
+        return (list(model.table.accelerometer_names),
+                [f"v_{a}" for a in model.table.actuator_names])
+    plant = loop_plant(model)
+    return list(plant.accelerometers), list(plant.voltages)
 
 
 def _as_ss(design, model_inputs: list[str], model_outputs: list[str]) -> ct.StateSpace:
@@ -234,6 +244,11 @@ def siso_design(model: TableModel, stiffness_ratio: float = 1.25, damping_ratio:
     actuators form the z group; horizontal ones the x or y group by direction.
     ``leak_hz`` (Hz) sets wc = 2 pi leak_hz, well below the 1 Hz band start.
     """
+    if not isinstance(model, TableModel):
+        raise DesignError("siso_design needs the table model (avis.physics.TableModel): it "
+                          "reads the masses, stiffnesses and actuator directions; with a "
+                          f"{type(model).__name__} design the law in python-control and pass "
+                          "it to the loop functions")
     if not (stiffness_ratio >= 0 and damping_ratio > 0 and leak_hz > 0):
         raise DesignError("stiffness_ratio must be >= 0, damping_ratio and leak_hz > 0; got "
                           f"{stiffness_ratio!r}, {damping_ratio!r}, {leak_hz!r}")
@@ -263,16 +278,12 @@ def siso_design(model: TableModel, stiffness_ratio: float = 1.25, damping_ratio:
                       2 * np.pi * leak_hz, stiffness_ratio, damping_ratio)
 
 
-def _accelerometer_model(model: TableModel):
-    C, D = model.output_matrices(model.accelerometer_responses())
-    return C, D
-
-
-def default_mimo_poles(model: TableModel, damping_ratio: float = 0.7,
+def default_mimo_poles(model, damping_ratio: float = 0.7,
                        speedup: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """Open-loop modes with damping raised to ``damping_ratio`` at the same natural
-    frequency; observer poles the same pattern ``speedup`` times faster."""
-    lam = np.linalg.eigvals(model.A)
+    frequency; observer poles the same pattern ``speedup`` times faster. ``model``: a
+    :class:`TableModel`, a python-control plant or a ``LoopPlant``."""
+    lam = np.linalg.eigvals(loop_plant(model).A)
     wn = np.unique(np.round(np.abs(lam), 9))
     upper = wn * (-damping_ratio + 1j * np.sqrt(1 - damping_ratio ** 2))
     poles = np.concatenate([upper, upper.conj()])
@@ -298,140 +309,182 @@ def _range_basis(M: np.ndarray, label: str) -> np.ndarray:
     return U[:, :rank]
 
 
-def mimo_design(model: TableModel, poles: Sequence[complex] | None = None,
+def mimo_design(model, poles: Sequence[complex] | None = None,
                 observer_poles: Sequence[complex] | None = None, damping_ratio: float = 0.7,
                 observer_speedup: float = 1.0) -> MimoDesign:
     """State feedback by ``control.place`` and a full-order accelerometer observer.
 
-    ``poles`` (12, rad/s) default to the open-loop modes with damping raised to
-    ``damping_ratio`` and natural frequency kept; ``observer_poles`` to the same
-    ``observer_speedup`` times faster (default 1: the observer, which cannot see the
-    base, reconstructs motion relative to the base, so a fast observer turns the
-    feedback into a relative damper that re-transmits base motion above 50 Hz;
-    see docs/controllers.md). L is placed on the dual (A^T, C^T).
+    ``model``: a :class:`TableModel` (its effects in the design model, a voltage delay
+    left out: the observer cannot hold it) or a python-control plant named as the
+    plant FMU (:mod:`avis.controllers.systems`). ``poles`` (one per plant state, rad/s)
+    default to the open-loop modes with damping raised to ``damping_ratio`` and
+    natural frequency kept; ``observer_poles`` to the same ``observer_speedup`` times
+    faster (default 1: the observer, which cannot see the base, reconstructs motion
+    relative to the base, so a fast observer turns the feedback into a relative damper
+    that re-transmits base motion above 50 Hz; see docs/controllers.md). L is placed on
+    the dual (A^T, C^T).
     """
-    default_p, default_o = default_mimo_poles(model, damping_ratio, observer_speedup)
+    plant = loop_plant(model)
+    A, Bv = plant.A, plant.B_voltage
+    default_p, default_o = default_mimo_poles(plant, damping_ratio, observer_speedup)
     p = np.asarray(default_p if poles is None else poles, dtype=complex)
     o = np.asarray(default_o if observer_poles is None else observer_poles, dtype=complex)
-    n = model.A.shape[0]
+    n = A.shape[0]
     for label, arr in (("poles", p), ("observer_poles", o)):
         if arr.shape != (n,):
             raise DesignError(f"{label} must have {n} entries, got shape {arr.shape}")
         if np.any(arr.real >= 0):
             raise DesignError(f"{label} must all be in the open left half-plane")
-    C, D = _accelerometer_model(model)
-    Dv = D[:, :model.n_actuators]
+    C, Dv = plant.C_acc, plant.D_acc[:, :plant.n_actuators]
     # Eight actuators and eight accelerometers act on and see six coordinates, so
     # B_voltage and C have rank 6 and place (which needs full rank) works on the
     # range: B = U S V^T, K = V_1 K_1 with K_1 placed on (A, B V_1); likewise
     # L = U_1 L_1 with L_1 placed on the dual (A^T, (U_1^T C)^T).
-    Vb = _range_basis(model.B_voltage.T, "B_voltage")
+    Vb = _range_basis(Bv.T, "B_voltage")
     Uc = _range_basis(C, "accelerometer C")
     with warnings.catch_warnings():
         # place's YT iteration warns when it cannot improve the conditioning of the
         # eigenvectors further; the poles are still placed (checked below).
         warnings.filterwarnings("ignore", "Convergence was not reached", UserWarning)
-        K = Vb @ np.asarray(ct.place(model.A, model.B_voltage @ Vb, p))
-        L = np.asarray(ct.place(model.A.T, (Uc.T @ C).T, o)).T @ Uc.T
-    for label, got, want in (("state feedback", np.linalg.eigvals(model.A - model.B_voltage @ K), p),
-                             ("observer", np.linalg.eigvals(model.A - L @ C), o)):
+        K = Vb @ np.asarray(ct.place(A, Bv @ Vb, p))
+        L = np.asarray(ct.place(A.T, (Uc.T @ C).T, o)).T @ Uc.T
+    for label, got, want in (("state feedback", np.linalg.eigvals(A - Bv @ K), p),
+                             ("observer", np.linalg.eigvals(A - L @ C), o)):
         err = _pole_mismatch(got, want)
         if err > 1e-6:
             raise DesignError(f"{label} poles placed with relative error {err:.2g}")
-    inputs, outputs = controller_names(model)
-    return MimoDesign(tuple(model.table.actuator_names), tuple(inputs), model.A.copy(),
-                      model.B_voltage.copy(), C, Dv, K, L, np.sort_complex(p), np.sort_complex(o))
+    return MimoDesign(tuple(plant.actuators), tuple(plant.accelerometers), A.copy(), Bv.copy(),
+                      C.copy(), Dv.copy(), K, L, np.sort_complex(p), np.sort_complex(o))
 
 
 # ----------------------------------------------------------------------------- closed loops
-def closed_loop_outputs(model: TableModel) -> tuple[list[str], np.ndarray]:
+def _loop(model, design, *, delay: str = "keep") -> tuple[LoopPlant, ControllerLaw]:
+    """The plant and the controller of a loop as matrices in one order. ``delay``:
+    ``"keep"`` (the plant's voltage delay stays in ``plant.delay``) or ``"pade"`` (replaced
+    by a Pade approximation of order :data:`PADE_ORDER`, for continuous state spaces)."""
+    plant = loop_plant(model)
+    if delay == "pade":
+        plant = plant.with_pade(PADE_ORDER)
+    return plant, controller_law(design, plant)
+
+
+def closed_loop_outputs(model) -> tuple[list[str], np.ndarray]:
     """Names and C rows (over the plant state) of the recorded displacements:
-    ``M1_x, M1_y, M1_z, .., M3_z`` (m)."""
-    names, rows = [], []
-    for point in MEASUREMENT_POINTS:
-        if point not in model.table.point_names:
-            continue
-        for axis in AXES:
-            c, _ = model.response_row(Response(point, axis, "displacement"))
-            names.append(f"{point}_{axis}")
-            rows.append(c)
-    return names, np.array(rows)
+    ``M1_x, M1_y, M1_z, .., M3_z`` (m): every measurement point of the plant."""
+    plant = loop_plant(model)
+    return list(plant.displacements), plant.C_disp.copy()
 
 
 def base_input_names() -> list[str]:
     return [f"base_{c}" for c in COORDINATES] + [f"base_{c}_dot" for c in COORDINATES]
 
 
-def _check_design(model: TableModel, design) -> tuple[np.ndarray, ...]:
-    Ac, Bc, Cc, Dc = (np.asarray(m, dtype=float) for m in design.matrices())
-    n_acc, n_act = len(model.table.accelerometers), model.n_actuators
-    if Bc.shape[1] != n_acc or Dc.shape != (n_act, n_acc) or Cc.shape[0] != n_act:
-        raise DesignError(f"design {design.name!r} has {Bc.shape[1]} inputs and {Cc.shape[0]} outputs; "
-                          f"the model has {n_acc} accelerometers and {n_act} actuators")
-    return Ac, Bc, Cc, Dc
-
-
-def _closed_loop_matrices(model: TableModel, design):
-    """Continuous closed loop: state [x, xc], input b = [wd, wd'];
-    returns (Acl, Bcl, and maps (Cx, Dx) giving v and a from [x, xc] and b)."""
-    Ac, Bc, Cc, Dc = _check_design(model, design)
-    Ca, Da = _accelerometer_model(model)
-    na = model.n_actuators
+def _closed_loop_matrices(plant: LoopPlant, law: ControllerLaw):
+    """Continuous closed loop of a delay-free plant: state [x, xc], input b = [wd, wd'];
+    returns (Acl, Bcl, the maps (V_state, V_base) and (A_state, A_base) giving v and a
+    from [x, xc] and b, nc)."""
+    if plant.delay:
+        raise DesignError("internal: a continuous closed loop needs a delay-free plant "
+                          "(LoopPlant.with_pade)")
+    Ac, Bc, Cc, Dc = law.matrices()
+    Ca, Da = plant.C_acc, plant.D_acc
+    na = plant.n_actuators
     Dav, Dab = Da[:, :na], Da[:, na:]
-    Bv, Bb = model.B_voltage, np.hstack([model.B_base, model.B_base_rate])
-    nx, nc = model.A.shape[0], Ac.shape[0]
+    Bv, Bb = plant.B_voltage, np.hstack([plant.B_base, plant.B_base_rate])
+    nx, nc = plant.n_states, Ac.shape[0]
     # v = Cc xc + Dc (Ca x + Dav v + Dab b): solve the algebraic loop a controller
     # with feedthrough would close through the accelerometers' voltage feedthrough.
     Q = np.eye(na) - Dc @ Dav
     if np.linalg.cond(Q) > 1e12:
-        raise DesignError(f"design {design.name!r}: algebraic loop I - Dc D is singular")
+        raise DesignError(f"design {law.name!r}: algebraic loop I - Dc D is singular")
     Qi = np.linalg.inv(Q)
     V_state = Qi @ np.hstack([Dc @ Ca, Cc])          # v = V_state [x; xc] + V_base b
     V_base = Qi @ Dc @ Dab
     A_state = np.hstack([Ca, np.zeros((Ca.shape[0], nc))]) + Dav @ V_state   # a = ...
     A_base = Dab + Dav @ V_base
-    Acl = np.block([[model.A, np.zeros((nx, nc))], [np.zeros((nc, nx)), Ac]])
+    Acl = np.block([[plant.A, np.zeros((nx, nc))], [np.zeros((nc, nx)), Ac]])
     Acl = Acl + np.vstack([Bv @ V_state, Bc @ A_state])
     Bcl = np.vstack([Bb + Bv @ V_base, Bc @ A_base])
     return Acl, Bcl, (V_state, V_base), (A_state, A_base), nc
 
 
-def closed_loop_continuous(model: TableModel, design) -> ct.StateSpace:
+def closed_loop_continuous(model, design) -> ct.StateSpace:
     """Continuous closed loop from the base motion to the responses.
+
+    ``model``: a :class:`TableModel` or a python-control plant named as the plant FMU;
+    ``design``: a design of this module or a python-control controller
+    (:mod:`avis.controllers.systems`). A voltage delay (``time_delay``) enters as a
+    Pade approximation of order :data:`PADE_ORDER`.
 
     Inputs (12): ``base_x .. base_phi_z`` (m, rad) and their rates
     ``base_x_dot ..`` (m/s, rad/s), independent (set the rates to s times the
     positions for a physical base motion, as ``closed_loop_transmissibility``
     does). Outputs: displacements ``M1_x .. M3_z`` (m), accelerometers
     ``acc1 .. acc8`` (m/s2), voltages ``v_A1 .. v_A8`` (V). States: the plant's
-    12 then the controller's.
+    then the controller's.
     """
-    Acl, Bcl, (Vs, Vb), (As, Ab), nc = _closed_loop_matrices(model, design)
-    disp_names, Cm = closed_loop_outputs(model)
-    Cm_full = np.hstack([Cm, np.zeros((Cm.shape[0], nc))])
-    C = np.vstack([Cm_full, As, Vs])
-    D = np.vstack([np.zeros((Cm.shape[0], Bcl.shape[1])), Ab, Vb])
-    acc, volts = controller_names(model)
-    return ct.ss(Acl, Bcl, C, D, inputs=base_input_names(), outputs=disp_names + acc + volts,
-                 states=model.state_names + [f"xc{i + 1}" for i in range(nc)],
-                 name=f"closed_loop_{design.name}")
+    plant, law = _loop(model, design, delay="pade")
+    Acl, Bcl, (Vs, Vb), (As, Ab), nc = _closed_loop_matrices(plant, law)
+    na = plant.n_actuators
+    Cd, Dd = plant.C_disp, plant.D_disp
+    Cm = np.hstack([Cd, np.zeros((Cd.shape[0], nc))]) + Dd[:, :na] @ Vs
+    Dm = Dd[:, na:] + Dd[:, :na] @ Vb
+    C = np.vstack([Cm, As, Vs])
+    D = np.vstack([Dm, Ab, Vb])
+    return ct.ss(Acl, Bcl, C, D, inputs=base_input_names(),
+                 outputs=list(plant.displacements) + list(plant.accelerometers) + list(plant.voltages),
+                 states=list(plant.state_names) + [f"xc{i + 1}" for i in range(nc)],
+                 name=f"closed_loop_{law.name}")
 
 
-def closed_loop_transmissibility(model: TableModel, design, freqs_hz: Sequence[float],
+def _plant_responses(plant: LoopPlant, s: np.ndarray):
+    """Per frequency (complex ``s``, 1/s): the accelerometer and displacement responses
+    to the voltages (delay included exactly, e^{-s tau}) and to the base, (n_f, rows, cols)."""
+    n, na = plant.n_states, plant.n_actuators
+    Z = s[:, None, None] * np.eye(n)[None] - plant.A[None]
+    X = np.linalg.solve(Z, np.broadcast_to(plant.B, (len(s),) + plant.B.shape))
+    delay = np.exp(-s * plant.delay)[:, None, None]
+    out = []
+    for C, D in ((plant.C_acc, plant.D_acc), (plant.C_disp, plant.D_disp)):
+        G = C[None] @ X + D[None]
+        out.append((G[:, :, :na] * delay, G[:, :, na:]))
+    return out
+
+
+def _controller_response(law: ControllerLaw, s: np.ndarray) -> np.ndarray:
+    """K(s) = Cc (sI - Ac)^-1 Bc + Dc per frequency, (n_f, outputs, inputs)."""
+    Ac, Bc, Cc, Dc = law.matrices()
+    if Ac.shape[0] == 0:
+        return np.broadcast_to(Dc.astype(complex), (len(s),) + Dc.shape).copy()
+    Z = s[:, None, None] * np.eye(Ac.shape[0])[None] - Ac[None]
+    return Cc[None] @ np.linalg.solve(Z, np.broadcast_to(Bc, (len(s),) + Bc.shape)) + Dc[None]
+
+
+def closed_loop_transmissibility(model, design, freqs_hz: Sequence[float],
                                  point: str = "M1", axis: str = "z") -> np.ndarray:
     """Complex transmissibility: displacement of ``point`` along ``axis`` per unit
-    base displacement along ``axis`` (wd' = s wd), continuous time."""
-    Acl, Bcl, *_ = _closed_loop_matrices(model, design)
-    c, _ = model.response_row(Response(point, axis, "displacement"))
-    c = np.concatenate([c, np.zeros(Acl.shape[0] - c.size)])
-    g = np.eye(6)[COORDINATES.index(axis)]
-    b_pos, b_rate = Bcl[:, :6] @ g, Bcl[:, 6:] @ g
-    eye = np.eye(Acl.shape[0])
-    out = []
-    for f in np.asarray(freqs_hz, dtype=float):
-        s = 2j * np.pi * f
-        out.append(c @ np.linalg.solve(s * eye - Acl, b_pos + s * b_rate))
-    return np.array(out)
+    base displacement along ``axis`` (wd' = s wd), continuous time, computed in the
+    frequency domain (a voltage delay exactly, e^{-s tau}). ``model`` and ``design``
+    as for :func:`closed_loop_continuous`."""
+    plant, law = _loop(model, design)
+    c, d = plant.displacement_row(point, axis)
+    s = 2j * np.pi * np.asarray(freqs_hz, dtype=float)
+    (Gav, Gab), _ = _plant_responses(plant, s)
+    K = _controller_response(law, s)
+    na, i = plant.n_actuators, COORDINATES.index(axis)
+    g = np.zeros((len(s), 12), dtype=complex)
+    g[:, i], g[:, 6 + i] = 1.0, s
+    a_base = np.einsum("fij,fj->fi", Gab, g)
+    # v = K (Gav v + a_base)  =>  v = (I - K Gav)^-1 K a_base
+    eye = np.eye(na)[None]
+    v = np.linalg.solve(eye - K @ Gav, np.einsum("fij,fj->fi", K, a_base)[..., None])[..., 0]
+    n = plant.n_states
+    Z = s[:, None, None] * np.eye(n)[None] - plant.A[None]
+    delay = np.exp(-s * plant.delay)[:, None]
+    forcing = np.einsum("ij,fj->fi", plant.B_voltage, v * delay) \
+        + np.einsum("ij,fj->fi", np.hstack([plant.B_base, plant.B_base_rate]), g)
+    x = np.linalg.solve(Z, forcing[..., None])[..., 0]
+    return x @ c + (v * delay) @ d[:na] + g @ d[na:]
 
 
 # ----------------------------------------------------------------------------- margins
@@ -461,62 +514,68 @@ class LoopMargins:
 _MARGIN_OMEGA = np.logspace(-3, 5, 2001)  # rad/s: well past every pole of plant and laws
 
 
-def _margins_on_grid(L: ct.StateSpace, omega: np.ndarray):
-    resp = ct.frequency_response(L, omega).complex.ravel()
+def _loop_response(plant: LoopPlant, law: ControllerLaw, r: int, others: str,
+                   omega: np.ndarray) -> np.ndarray:
+    """L(jw) = -(controller output r)/(plant input r) with the loop broken at input r:
+    plant input v = S vc + e u, vc = K a, a = Gav v (delay included exactly)."""
+    s = 1j * np.asarray(omega, dtype=float)
+    (Gav, _), _ = _plant_responses(plant, s)
+    K = _controller_response(law, s)
+    na = plant.n_actuators
+    e = np.eye(na)[:, r]
+    S = (np.eye(na) - np.outer(e, e)) if others == "closed" else np.zeros((na, na))
+    KG = K @ Gav
+    vc = np.linalg.solve(np.eye(na)[None] - KG @ S[None], (KG @ e)[..., None])[..., 0]
+    return -vc[:, r]
+
+
+def _margins_on_grid(resp: np.ndarray, omega: np.ndarray):
     phase = np.degrees(np.unwrap(np.angle(resp)))
     return ct.stability_margins((np.abs(resp), phase, omega))
 
 
-def _loop_at_input(model: TableModel, design, r: int, others: str) -> ct.StateSpace:
-    """L(s) = -(controller output r)/(plant input r) with the loop broken at input r."""
-    Ac, Bc, Cc, Dc = _check_design(model, design)
-    Ca, Da = _accelerometer_model(model)
-    na = model.n_actuators
-    Dav = Da[:, :na]
-    nx, nc = model.A.shape[0], Ac.shape[0]
-    e = np.eye(na)[:, [r]]
-    S = (np.eye(na) - e @ e.T) if others == "closed" else np.zeros((na, na))
-    # Plant input v = S vc + e u; vc = Cc xc + Dc a; a = Ca x + Dav v.
-    Qi = np.linalg.inv(np.eye(na) - S @ Dc @ Dav)
-    Vz = Qi @ S @ np.hstack([Dc @ Ca, Cc])
-    Vu = Qi @ e
-    Az = np.hstack([Ca, np.zeros((Ca.shape[0], nc))]) + Dav @ Vz
-    Au = Dav @ Vu
-    Acl = np.block([[model.A, np.zeros((nx, nc))], [np.zeros((nc, nx)), Ac]])
-    Acl = Acl + np.vstack([model.B_voltage @ Vz, Bc @ Az])
-    Bcl = np.vstack([model.B_voltage @ Vu, Bc @ Au])
-    Cout = np.hstack([np.zeros((na, nx)), Cc]) + Dc @ Az      # vc
-    Dout = Dc @ Au
-    return ct.ss(Acl, Bcl, -Cout[[r]], -Dout[[r]])
-
-
-def loop_margins(model: TableModel, design, others: Literal["open", "closed"] = "open"
+def loop_margins(model, design, others: Literal["open", "closed"] = "open"
                  ) -> list[LoopMargins]:
     """Gain and phase margins of each actuator loop, computed by python-control's
-    ``stability_margins`` on the loop's frequency response over 1e-3 .. 1e5 rad/s."""
+    ``stability_margins`` on the loop's frequency response over 1e-3 .. 1e5 rad/s
+    (a voltage delay exactly). ``model`` and ``design`` as for
+    :func:`closed_loop_continuous`."""
     if others not in ("open", "closed"):
         raise ValueError(f"others must be 'open' or 'closed', got {others!r}")
+    plant, law = _loop(model, design)
     out = []
-    for r, name in enumerate(model.table.actuator_names):
-        L = _loop_at_input(model, design, r, others)
+    for r, name in enumerate(plant.actuators):
         # A coarse grid finds the crossovers; a dense grid around each refines them.
         omega = _MARGIN_OMEGA
-        margins = _margins_on_grid(L, omega)
+        margins = _margins_on_grid(_loop_response(plant, law, r, others, omega), omega)
         near = [w for w in (margins[3], margins[4], margins[5]) if np.isfinite(w) and w > 0]
         if near:
             omega = np.unique(np.concatenate([omega] + [np.linspace(0.98 * w, 1.02 * w, 801)
                                                         for w in near]))
-            margins = _margins_on_grid(L, omega)
+            margins = _margins_on_grid(_loop_response(plant, law, r, others, omega), omega)
         gm, pm, sm, wpc, wgc, _ = margins
         out.append(LoopMargins(name, others, float(gm), float(pm), float(sm),
                                float(wgc) / (2 * np.pi), float(wpc) / (2 * np.pi)))
     return out
 
 
+def _is_decentralised(law: ControllerLaw) -> bool:
+    """True if the law drives each actuator from its own accelerometer only."""
+    K = _controller_response(law, 1j * np.array([1.0, 30.0, 700.0]))
+    if K.shape[1] != K.shape[2]:
+        return False
+    off = K * (1 - np.eye(K.shape[1]))[None]
+    return bool(np.max(np.abs(off)) <= 1e-12 * max(np.max(np.abs(K)), 1e-300))
+
+
 # ----------------------------------------------------------------------------- report
 @dataclass(frozen=True)
 class StabilityReport:
-    """Closed-loop poles (continuous, rad/s; discrete at step ``h`` s if given) and margins."""
+    """Closed-loop poles (continuous, rad/s; discrete at step ``h`` s if given) and margins.
+
+    ``delay_s``: the plant's voltage delay; the continuous poles then come from a Pade
+    approximation of order :data:`PADE_ORDER` (margins and the sampled loop are exact).
+    """
 
     design: str
     continuous_poles: np.ndarray
@@ -527,6 +586,8 @@ class StabilityReport:
     discrete_stable: bool | None = None
     margins_others_open: list[LoopMargins] = field(default_factory=list)
     margins_others_closed: list[LoopMargins] = field(default_factory=list)
+    delay_s: float = 0.0
+    plant: str = ""
 
     @property
     def stable(self) -> bool:
@@ -536,12 +597,47 @@ class StabilityReport:
     def spectral_radius(self) -> float | None:
         return None if self.discrete_poles is None else float(np.max(np.abs(self.discrete_poles)))
 
+    @property
+    def max_real_part(self) -> float:
+        """Largest real part of the continuous closed-loop poles (1/s)."""
+        return float(np.max(self.continuous_poles.real)) if self.continuous_poles.size else -np.inf
+
+    def verdict(self) -> str:
+        """One line: stable or not, continuous and sampled."""
+        parts = [f"continuous max Re(s) = {self.max_real_part:.4g} 1/s "
+                 f"({'stable' if self.continuous_stable else 'UNSTABLE'})"]
+        if self.discrete_poles is not None:
+            parts.append(f"sampled at h = {self.h:g} s ({self.ordering}) max |z| = "
+                         f"{self.spectral_radius:.6f} "
+                         f"({'stable' if self.discrete_stable else 'UNSTABLE'})")
+        return (f"design {self.design}: {'STABLE' if self.stable else 'UNSTABLE'}; "
+                + "; ".join(parts))
+
+    def to_dict(self) -> dict:
+        """Plain data (JSON-ready)."""
+        def margins(ms):
+            return [{"actuator": m.actuator, "gain_margin_db": _finite_or_none(m.gain_margin_db),
+                     "phase_margin_deg": _finite_or_none(m.phase_margin_deg),
+                     "gain_crossover_hz": _finite_or_none(m.gain_crossover_hz),
+                     "stability_margin": _finite_or_none(m.stability_margin)} for m in ms]
+
+        return {"design": self.design, "plant": self.plant, "stable": self.stable,
+                "continuous_stable": self.continuous_stable,
+                "continuous_max_real_part_per_s": self.max_real_part,
+                "h_s": self.h, "ordering": self.ordering, "discrete_stable": self.discrete_stable,
+                "spectral_radius": self.spectral_radius, "delay_s": self.delay_s,
+                "margins_others_open": margins(self.margins_others_open),
+                "margins_others_closed": margins(self.margins_others_closed)}
+
     def __str__(self) -> str:
         lines = [f"design {self.design}: {'STABLE' if self.stable else 'UNSTABLE'}"]
         p = self.continuous_poles
         upper = p[p.imag >= -1e-9]
         upper = upper[np.argsort(np.abs(upper))]
-        lines.append(f"  continuous closed-loop poles ({len(p)}; max Re = {p.real.max():.4g} 1/s):")
+        note = (f"; the {self.delay_s:g} s voltage delay as a Pade approximation of order "
+                f"{PADE_ORDER}" if self.delay_s else "")
+        lines.append(f"  continuous closed-loop poles ({len(p)}; max Re = {self.max_real_part:.4g} "
+                     f"1/s{note}):")
         for lam in upper:
             wn = abs(lam)
             zeta = -lam.real / wn if wn > 0 else 1.0
@@ -565,22 +661,50 @@ class StabilityReport:
         return "\n".join(lines)
 
 
-def stability_report(model: TableModel, design, h: float | None = None,
+def _finite_or_none(value: float) -> float | None:
+    return float(value) if np.isfinite(value) else None
+
+
+def stability_report(model, design, h: float | None = None,
                      ordering: str = "jacobi", margins: bool = True) -> StabilityReport:
     """Closed-loop poles and (unless ``margins`` is false) loop margins of a design;
     with ``h`` (s) also the poles of the sampled co-simulation loop (see
-    ``avis.controllers.sampled_loop``)."""
-    Acl, *_ = _closed_loop_matrices(model, design)
+    ``avis.controllers.sampled_loop``). ``model`` and ``design`` as for
+    :func:`closed_loop_continuous`: a :class:`TableModel` (its effects included) or a
+    python-control plant, and an avis design or a python-control controller."""
+    plant, law = _loop(model, design)
+    pade_plant = plant.with_pade(PADE_ORDER)
+    Acl, *_ = _closed_loop_matrices(pade_plant, controller_law(law, pade_plant))
     poles = np.linalg.eigvals(Acl)
     stable = bool(np.all(poles.real < 0))
     d_poles = d_stable = None
     if h is not None:
         from .sampled_loop import closed_loop_discrete
-        F = closed_loop_discrete(model, design, h, ordering=ordering).A
+        F = closed_loop_discrete(plant, law, h, ordering=ordering).A
         d_poles = np.linalg.eigvals(F)
-        d_stable = bool(np.max(np.abs(d_poles)) < 1.0)
-    has_states = design.matrices()[0].shape[0] > 0
-    m_open = loop_margins(model, design, "open") if margins and isinstance(design, SisoDesign) else []
-    m_closed = loop_margins(model, design, "closed") if margins and has_states else []
-    return StabilityReport(design.name, poles, stable, h, ordering if h is not None else None,
-                           d_poles, d_stable, m_open, m_closed)
+        d_stable = bool(np.max(np.abs(d_poles)) < 1.0) if d_poles.size else True
+    has_states = law.Ac.shape[0] > 0
+    decentralised = isinstance(design, SisoDesign) or (has_states and _is_decentralised(law))
+    m_open = loop_margins(plant, law, "open") if margins and decentralised else []
+    m_closed = loop_margins(plant, law, "closed") if margins and has_states else []
+    return StabilityReport(law.name, poles, stable, h, ordering if h is not None else None,
+                           d_poles, d_stable, m_open, m_closed, plant.delay, plant.name)
+
+
+def loop_check(model, controller, h: float = 1e-3, ordering: str = "jacobi") -> StabilityReport:
+    """The stability report ``avis build-controller`` prints before it builds: continuous
+    and sampled (step ``h`` s, ``ordering``) closed-loop poles and the loop margins of
+    ``controller`` with ``model`` (a :class:`TableModel`, its effects included).
+
+    ``controller``: a design, a python-control system, or the path of an ``.npz`` /
+    ``.mat`` file with A, B, C, D (what ``--kind lti --matrices`` reads; named signals
+    are matched by name, unnamed ones taken in the contract's order)."""
+    from pathlib import Path
+
+    if isinstance(controller, (str, Path)):
+        from .build import load_matrices
+
+        (A, B, C, D), inputs, outputs = load_matrices(controller)
+        controller = ct.ss(A, B, C, D, inputs=inputs, outputs=outputs,
+                           name=Path(controller).stem)
+    return stability_report(model, controller, h=h, ordering=ordering)

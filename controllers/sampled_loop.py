@@ -67,13 +67,14 @@ from typing import Literal, Sequence
 import control as ct
 import numpy as np
 
-from avis.physics import COORDINATES, Response, TableModel, ramp_hold_step
+from avis.physics import COORDINATES, ramp_hold_step
 
 from .laws import zoh_matrices
-from .design import (DesignError, _accelerometer_model, _check_design, base_input_names,
-                     closed_loop_outputs, controller_names)
+from .design import DesignError, base_input_names
+from .systems import ControllerLaw, LoopPlant, controller_law, loop_plant
 
-__all__ = ["Ordering", "zoh_step", "closed_loop_discrete", "sampled_transmissibility"]
+__all__ = ["Ordering", "zoh_step", "closed_loop_discrete", "sampled_transmissibility",
+           "delay_steps"]
 
 Ordering = Literal["jacobi", "gauss-seidel"]
 BaseOutput = Literal["ramp-end", "held"]
@@ -86,36 +87,77 @@ def zoh_step(Ac: np.ndarray, Bc: np.ndarray, h: float) -> tuple[np.ndarray, np.n
     return zoh_matrices(Ac, Bc, h)
 
 
-def _maps(model: TableModel, design, h: float, base_output: BaseOutput):
-    """Plant and controller step maps on z = [x, a, xc, vc] with input b (12)."""
+def delay_steps(delay: float, h: float) -> tuple[int, float]:
+    """(d, eps) with delay = d h + eps, 0 <= eps < h (s); an eps within 1e-9 h of 0 or h
+    is rounded away, as the plant's delay line merges such slivers."""
+    if delay <= 0.0:
+        return 0, 0.0
+    d = int(np.floor(delay / h + 1e-9))
+    eps = delay - d * h
+    if eps <= 1e-9 * h:
+        eps = 0.0
+    elif eps >= h * (1 - 1e-9):
+        d, eps = d + 1, 0.0
+    return d, eps
+
+
+def _maps(plant: LoopPlant, law: ControllerLaw, h: float, base_output: BaseOutput):
+    """Plant and controller step maps on z = [x, a, delay line, xc, vc] with input b (12)."""
     if not (np.isfinite(h) and h > 0):
         raise ValueError(f"step h must be positive and finite, got {h!r}")
     if base_output not in ("ramp-end", "held"):
         raise ValueError(f"base_output must be 'ramp-end' or 'held', got {base_output!r}")
-    Ac, Bc, Cc, Dc = _check_design(model, design)
-    step = ramp_hold_step(model.A, model.B_voltage, model.B_base, model.B_base_rate, h)
-    Ca, Da = _accelerometer_model(model)
-    na, nx, nc = model.n_actuators, model.A.shape[0], Ac.shape[0]
+    if np.any(plant.D_disp != 0.0):
+        raise DesignError(f"plant {plant.name!r}: displacement outputs with direct feedthrough "
+                          "are not supported by the sampled loop")
+    Ac, Bc, Cc, Dc = law.matrices()
+    A, Bv, Bb, Br = plant.A, plant.B_voltage, plant.B_base, plant.B_base_rate
+    step = ramp_hold_step(A, Bv, Bb, Br, h)
+    Ca, Da = plant.C_acc, plant.D_acc
+    na, nx, nc = plant.n_actuators, plant.n_states, Ac.shape[0]
     ns = Ca.shape[0]
     Dv, Dp, Dr = Da[:, :na], Da[:, na:na + 6], Da[:, na + 6:]
     Db = np.hstack([Dp, Dr + h * Dp]) if base_output == "ramp-end" else np.hstack([Dp, Dr])
     Gb = np.hstack([step.G_base, step.G_base_rate])
+    # Voltage delay tau = d h + eps: over step k the plant holds u_{k-d-1} for eps, then
+    # u_{k-d} (the delayed staircase); the line keeps the voltages of the last steps.
+    d, eps = delay_steps(plant.delay, h)
+    if plant.delay == 0.0:
+        taps = {0: step.G_voltage}
+    elif eps == 0.0:
+        taps = {d: step.G_voltage}
+    else:
+        first = ramp_hold_step(A, Bv, Bb, Br, eps)
+        rest = ramp_hold_step(A, Bv, Bb, Br, h - eps)
+        taps = {d + 1: rest.Phi @ first.G_voltage, d: rest.G_voltage}
+    n_line = max(taps)  # delay-line entries u_{k-1} .. u_{k-n_line}
+    held_at_end = d if plant.delay else 0  # the delayed voltage in force at t_{k+1}
     Fc, Gc = zoh_step(Ac, Bc, h)
-    sizes = [nx, ns, nc, na]
+    sizes = [nx, ns, n_line * na, nc, na]
     offs = np.cumsum([0] + sizes)
     n = int(offs[-1])
-    blk = [slice(offs[i], offs[i + 1]) for i in range(4)]
-    X, Acc, XC, VC = blk
+    X, Acc, LINE, XC, VC = (slice(offs[i], offs[i + 1]) for i in range(5))
 
-    # Plant map: rows of x and a replaced, the rest kept.
+    def source(j: int) -> slice:
+        """Where u_{k-j} is in z: the controller output for j = 0, else the line."""
+        if j == 0:
+            return VC
+        return slice(LINE.start + (j - 1) * na, LINE.start + j * na)
+
+    # Plant map: rows of x, a and the delay line replaced, the rest kept.
     P, Pb = np.eye(n), np.zeros((n, 12))
     P[X, :] = 0.0
     P[X, X] = step.Phi
-    P[X, VC] = step.G_voltage
+    for j, G in taps.items():
+        P[X, source(j)] += G
     Pb[X] = Gb
     P[Acc, :] = Ca @ P[X, :]
-    P[Acc, VC] += Dv
+    P[Acc, source(held_at_end)] += Dv
     Pb[Acc] = Ca @ Gb + Db
+    if n_line:
+        P[LINE, :] = 0.0
+        for j in range(1, n_line + 1):
+            P[source(j), source(j - 1)] = np.eye(na)
     # Controller map: rows of xc and vc replaced.
     Q, Qb = np.eye(n), np.zeros((n, 12))
     Q[XC, :] = 0.0
@@ -123,25 +165,32 @@ def _maps(model: TableModel, design, h: float, base_output: BaseOutput):
     Q[XC, Acc] = Gc
     Q[VC, :] = Cc @ Q[XC, :]
     Q[VC, Acc] += Dc
-    return (P, Pb), (Q, Qb), blk, n
+    return (P, Pb), (Q, Qb), (X, Acc, LINE, XC, VC), n
 
 
-def closed_loop_discrete(model: TableModel, design, h: float, ordering: Ordering = "jacobi",
+def closed_loop_discrete(model, design, h: float, ordering: Ordering = "jacobi",
                          first: Literal["plant", "controller"] = "plant",
                          base_output: BaseOutput = "ramp-end") -> ct.StateSpace:
     """Discrete closed loop of the co-simulation (module docstring), dt = h (s).
 
-    State z = [x (12), a (8, plant accelerometer outputs), xc, v (8, controller
-    outputs)]; inputs ``base_x .. base_phi_z_dot`` (m, rad, m/s, rad/s) sampled
-    at t_k; outputs as recorded at t_k: ``M1_x .. M3_z`` (m), ``acc1 ..`` (m/s2),
-    ``v_A1 ..`` (V). ``first`` is the Gauss-Seidel order.
+    ``model``: a :class:`~avis.physics.TableModel` (its effects included, a voltage
+    delay exactly as the plant FMU's delay line) or a python-control plant named as the
+    plant FMU; ``design``: a design or a python-control controller
+    (:mod:`avis.controllers.systems`). State z = [x (plant), a (8, plant
+    accelerometer outputs), the delay line (the voltages of the last steps, when the
+    plant delays them), xc, v (8, controller outputs)]; inputs ``base_x ..
+    base_phi_z_dot`` (m, rad, m/s, rad/s) sampled at t_k; outputs as recorded at
+    t_k: ``M1_x .. M3_z`` (m), ``acc1 ..`` (m/s2), ``v_A1 ..`` (V). ``first`` is the
+    Gauss-Seidel order.
     """
-    (P, Pb), (Q, Qb), blk, n = _maps(model, design, h, base_output)
+    plant = loop_plant(model)
+    law = controller_law(design, plant)
+    (P, Pb), (Q, Qb), blk, n = _maps(plant, law, h, base_output)
     if ordering == "jacobi":
         # Both FMUs read z_k: take each FMU's own rows from its map.
         F, G = np.zeros((n, n)), np.zeros((n, 12))
-        for rows, (M, Mb) in ((blk[0], (P, Pb)), (blk[1], (P, Pb)),
-                              (blk[2], (Q, Qb)), (blk[3], (Q, Qb))):
+        for rows, (M, Mb) in ((blk[0], (P, Pb)), (blk[1], (P, Pb)), (blk[2], (P, Pb)),
+                              (blk[3], (Q, Qb)), (blk[4], (Q, Qb))):
             F[rows], G[rows] = M[rows], Mb[rows]
     elif ordering == "gauss-seidel":
         if first == "plant":
@@ -152,29 +201,32 @@ def closed_loop_discrete(model: TableModel, design, h: float, ordering: Ordering
             raise ValueError(f"first must be 'plant' or 'controller', got {first!r}")
     else:
         raise ValueError(f"ordering must be 'jacobi' or 'gauss-seidel', got {ordering!r}")
-    disp_names, Cm = closed_loop_outputs(model)
-    nx = model.A.shape[0]
-    H = np.zeros((Cm.shape[0] + 2 * model.n_actuators, n))
-    H[:Cm.shape[0], :nx] = Cm
-    H[Cm.shape[0]:Cm.shape[0] + len(range(blk[1].start, blk[1].stop)), blk[1]] = np.eye(blk[1].stop - blk[1].start)
-    H[-model.n_actuators:, blk[3]] = np.eye(model.n_actuators)
-    acc, volts = controller_names(model)
-    nc = blk[2].stop - blk[2].start
-    states = (model.state_names + [f"held_{a}" for a in acc] + [f"xc{i + 1}" for i in range(nc)]
-              + [f"held_{v}" for v in volts])
+    X, Acc, LINE, XC, VC = blk
+    nd, na = plant.C_disp.shape[0], plant.n_actuators
+    H = np.zeros((nd + (Acc.stop - Acc.start) + na, n))
+    H[:nd, X] = plant.C_disp
+    H[nd:nd + Acc.stop - Acc.start, Acc] = np.eye(Acc.stop - Acc.start)
+    H[-na:, VC] = np.eye(na)
+    n_line = (LINE.stop - LINE.start) // na if na else 0
+    states = (list(plant.state_names) + [f"held_{a}" for a in plant.accelerometers]
+              + [f"line{j}_{v}" for j in range(1, n_line + 1) for v in plant.voltages]
+              + [f"xc{i + 1}" for i in range(XC.stop - XC.start)]
+              + [f"held_{v}" for v in plant.voltages])
     return ct.ss(F, G, H, np.zeros((H.shape[0], 12)), dt=h, inputs=base_input_names(),
-                 outputs=disp_names + acc + volts, states=states,
-                 name=f"sampled_loop_{design.name}_{ordering}")
+                 outputs=list(plant.displacements) + list(plant.accelerometers)
+                 + list(plant.voltages), states=states,
+                 name=f"sampled_loop_{law.name}_{ordering}")
 
 
-def sampled_transmissibility(model: TableModel, design, h: float, freqs_hz: Sequence[float],
+def sampled_transmissibility(model, design, h: float, freqs_hz: Sequence[float],
                              point: str = "M1", axis: str = "z", ordering: Ordering = "jacobi",
                              first: Literal["plant", "controller"] = "plant",
                              base_output: BaseOutput = "ramp-end",
                              base_rate: BaseRate = "exact") -> np.ndarray:
     """Complex transmissibility of the co-simulation: recorded displacement of
     ``point`` along ``axis`` at t_k per sampled base displacement along ``axis``,
-    frequencies in Hz below 1/(2h).
+    frequencies in Hz below 1/(2h). ``model`` and ``design`` as for
+    :func:`closed_loop_discrete`.
 
     ``base_rate`` is the rate the master feeds with each base sample: ``"exact"``
     (the true derivative, j w times the position) or ``"secant"``
@@ -185,9 +237,10 @@ def sampled_transmissibility(model: TableModel, design, h: float, freqs_hz: Sequ
     f = np.asarray(freqs_hz, dtype=float)
     if np.any(f >= 0.5 / h):
         raise ValueError(f"frequencies must be below the Nyquist frequency {0.5 / h:g} Hz")
-    sys = closed_loop_discrete(model, design, h, ordering, first, base_output)
+    plant = loop_plant(model)
+    sys = closed_loop_discrete(plant, design, h, ordering, first, base_output)
     F, G = sys.A, sys.B
-    c, _ = model.response_row(Response(point, axis, "displacement"))
+    c, _ = plant.displacement_row(point, axis)
     c = np.concatenate([c, np.zeros(F.shape[0] - c.size)])
     g = np.eye(6)[COORDINATES.index(axis)]
     gp, gr = G[:, :6] @ g, G[:, 6:] @ g

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import math
 import shutil
-import sys
 import tempfile
 import time as _time
 from collections import deque
@@ -39,6 +38,7 @@ import numpy as np
 from .results import RunResult, sha256_of_file
 from .system import CheckedSystem, System, split_name, unit_of
 from avis.errors import CosimulationError, DivergenceError, FmuStatusError
+from avis.progress import Progress
 
 __all__ = [
     "CosimulationError",
@@ -147,8 +147,9 @@ class Master:
         ``ordering`` is ``"jacobi"`` or ``"gauss-seidel"`` (``order``: component names, default
         the system's order). ``record`` names ``"component.variable"`` Real variables (default:
         every output); ``output_interval`` [s] must be a multiple of ``step`` (default ``step``);
-        the final point is always recorded. ``progress``: True shows a stderr progress bar, False
-        never, None after the run has taken 2 s. ``seeds`` (the caller's random seeds) go into
+        the final point is always recorded. ``progress``: True shows progress on stderr (a bar on a
+        terminal, a line every 10 % in a log: :class:`avis.progress.Progress`), False never, None
+        after the run has taken 2 s. ``seeds`` (the caller's random seeds) go into
         the metadata. ``ssp_path``: also write the system as an SSP archive there.
 
         Raises :class:`~avis.harness.system.SystemCheckError` before any step,
@@ -442,7 +443,7 @@ class _Loop:
         self.t0, self.h, self.n_steps = t0, h, n_steps
         self.last_step, self.end_time = last_step, end_time
         self.decimation = decimation
-        self.progress = _Progress(n_steps, progress)
+        self.progress = Progress(n_steps, "co-simulation", unit="steps", show=progress)
         n_rows = (n_steps - 1) // decimation + 2  # rows at k % decimation == 0, final point
         self.rows = np.empty((n_rows + 1, len(plan.record_names)))  # +1: a divergence point
         self.row_time = np.empty(n_rows + 1)
@@ -497,7 +498,7 @@ class _Loop:
         component = split_name(name)[0]
         kind = "non-finite" if not math.isfinite(values[first]) else f"beyond the limit {plan.limits[first]:g}"
         others = [plan.names[i] for i in bad[1:6]]
-        message = (f"divergence at t = {t!r} s (step {k}): {name} = {values[first]!r} is {kind}"
+        message = (f"divergence at t = {t!r} s (step {k}): {name} = {float(values[first])!r} is {kind}"
                    + (f"; also {', '.join(others)}" + (" ..." if len(bad) > 6 else "") if others else "")
                    + f". {self.n_rows} recorded point(s) kept in .result.")
         return DivergenceError(message, self.result(metadata, "diverged", message), t, component,
@@ -666,33 +667,3 @@ def _release(instance: _Instance) -> None:
         fmu.freeInstance()
     except Exception:  # noqa: BLE001
         pass
-
-
-class _Progress:
-    """A stderr progress bar shown when asked, or (``mode=None``) once a run has taken 2 s."""
-
-    def __init__(self, total: int, mode: bool | None):
-        self.total = max(total, 1)
-        self.mode = mode
-        self.started = _time.perf_counter()
-        self.shown = False
-
-    def update(self, k: int) -> None:
-        if self.mode is False:
-            return
-        elapsed = _time.perf_counter() - self.started
-        if not self.shown and not (self.mode or elapsed > 2.0):
-            return
-        self.shown = True
-        fraction = k / self.total
-        rate = k / elapsed if elapsed > 0 else 0.0
-        eta = (self.total - k) / rate if rate > 0 else float("nan")
-        bar = "#" * int(30 * fraction)
-        sys.stderr.write(f"\r[{bar:<30}] {100 * fraction:5.1f}%  {rate:,.0f} steps/s  eta {eta:5.1f} s")
-        sys.stderr.flush()
-
-    def close(self, k: int) -> None:
-        if self.shown:
-            self.update(k)
-            sys.stderr.write("\n")
-            sys.stderr.flush()

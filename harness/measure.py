@@ -27,8 +27,7 @@ Random ground (base) motion, uncorrelated with the drive, enters through the pla
 base inputs. Seeds are recorded in the campaign (``Campaign.extra["measurement"]`` and
 each test's ``seeds``), so a campaign can be measured again bit for bit.
 
-``avis measure`` is :func:`add_measure_arguments` + :func:`run_measure`
-(or :func:`measure_main`).
+``avis measure`` (src/avis/cli/measure.py) is a thin command over :func:`measure_campaign`.
 """
 
 from __future__ import annotations
@@ -44,8 +43,10 @@ from typing import Callable, Sequence
 import numpy as np
 from avis.errors import MeasureError
 
+from .results import sha256_of_file
+
 __all__ = ["GroundNoise", "MeasureOptions", "MeasureError", "measure_campaign",
-           "add_measure_arguments", "run_measure", "measure_main"]
+           "coherence_summary"]
 
 _AXES = ("x", "y", "z")
 _COORDINATES = ("x", "y", "z", "phi_x", "phi_y", "phi_z")
@@ -185,16 +186,48 @@ def _test_seeds(seed: int, index: int) -> dict[str, int]:
 
 
 def _fmu_table(plant_fmu: Path):
-    """The table description embedded in the plant FMU (resources/table.toml)."""
+    """(table description embedded in the plant FMU (resources/table.toml), SHA-256 of
+    that file's text or None when the FMU carries none: then the reference table)."""
+    import hashlib
     import tomllib
 
     from avis.physics import reference_table, table_from_dict
 
     with zipfile.ZipFile(plant_fmu) as z:
         if "resources/table.toml" not in z.namelist():
-            return reference_table()
-        text = z.read("resources/table.toml").decode("utf-8")
-    return table_from_dict(tomllib.loads(text), source=f"{plant_fmu}!resources/table.toml")
+            return reference_table(), None
+        raw = z.read("resources/table.toml")
+    table = table_from_dict(tomllib.loads(raw.decode("utf-8")),
+                            source=f"{plant_fmu}!resources/table.toml")
+    return table, hashlib.sha256(raw).hexdigest()
+
+
+def _name_problems(plant_table, model_table) -> list[str]:
+    """Names the campaign's model table must share with the measured plant's table."""
+    problems = []
+    for what, attribute in (("actuators", "actuator_names"), ("measurement points", "point_names"),
+                            ("accelerometers", "accelerometer_names")):
+        got, want = tuple(getattr(model_table, attribute)), tuple(getattr(plant_table, attribute))
+        if got != want:
+            problems.append(f"model table {model_table.name!r}: {what} {', '.join(got)} differ from "
+                            f"the plant FMU's ({', '.join(want)}); give the nominal table of "
+                            "this plant (measure --table FILE)")
+    return problems
+
+
+def coherence_summary(frequency_hz: np.ndarray, coherence: np.ndarray,
+                      band: tuple[float, float] = (2.5, 20.0), threshold: float = 0.9) -> dict:
+    """How clean a test is in ``band`` (Hz, default the paper's fitting band): the fraction
+    of its bins with coherence above ``threshold``, the median and the minimum (NaN when
+    no bin lies in the band). The minimum alone reads as a failure whenever one bin sits
+    on an anti-resonance, which is where a single-input test loses coherence anyway."""
+    in_band = (frequency_hz >= band[0]) & (frequency_hz <= band[1])
+    if not in_band.any():
+        return {"band_hz": list(band), "fraction_above": math.nan, "threshold": threshold,
+                "median": math.nan, "min": math.nan}
+    c = coherence[in_band]
+    return {"band_hz": list(band), "fraction_above": float(np.mean(c > threshold)),
+            "threshold": threshold, "median": float(np.median(c)), "min": float(np.min(c))}
 
 
 def _response_output(test, table, outputs: set[str]) -> tuple[str, float] | str:
@@ -216,7 +249,8 @@ def _response_output(test, table, outputs: set[str]) -> tuple[str, float] | str:
 def measure_campaign(plant_fmu: str | Path, tests: Sequence | None = None,
                      options: MeasureOptions | None = None, *, name: str = "measured",
                      description: str | None = None,
-                     progress: Callable[[str], None] | None = None):
+                     progress: Callable[[str], None] | None = None,
+                     model_table=None):
     """Run the actuator-drive ``tests`` (default: Table 1) on ``plant_fmu``.
 
     Returns ``(campaign, timeseries)``: a :class:`~avis.identification.campaign.Campaign`
@@ -224,6 +258,12 @@ def measure_campaign(plant_fmu: str | Path, tests: Sequence | None = None,
     time series by test id (empty unless ``options.keep_timeseries``). ``progress`` gets
     one line per test (default: printed to stderr; pass ``lambda s: None`` to silence).
     Raises :class:`MeasureError` naming every test that cannot be measured.
+
+    ``model_table``: the campaign's table, i.e. the known geometry and the start values
+    of a later fit (default: the reference table). The table the plant FMU was built
+    from is *not* handed on: a fit starting from it would start from the answer. It is
+    recorded in ``extra["measurement"]`` (``plant_table``, ``plant_table_sha256``,
+    ``plant_table_effects``) so the campaign still says what was measured.
     """
     from fmpy import read_model_description
     from scipy import signal
@@ -243,7 +283,10 @@ def measure_campaign(plant_fmu: str | Path, tests: Sequence | None = None,
     say = progress if progress is not None else (lambda s: print(s, file=sys.stderr, flush=True))
     if not plant_fmu.is_file():
         raise MeasureError([f"plant FMU {plant_fmu} does not exist"])
-    table = _fmu_table(plant_fmu)
+    from avis.physics import reference_table
+
+    table, table_sha256 = _fmu_table(plant_fmu)
+    model_table = reference_table() if model_table is None else model_table
     md = read_model_description(str(plant_fmu), validate=False)
     variables = {v.name: v for v in md.modelVariables}
     outputs = {n for n, v in variables.items() if v.causality == "output"}
@@ -263,6 +306,7 @@ def measure_campaign(plant_fmu: str | Path, tests: Sequence | None = None,
             plans.append((test, *where))
     if len({t.id for t in tests}) != len(tests):
         problems.append("test ids are not unique")
+    problems += _name_problems(table, model_table)
     if problems:
         raise MeasureError(problems)
 
@@ -331,15 +375,26 @@ def measure_campaign(plant_fmu: str | Path, tests: Sequence | None = None,
             kept[test.id] = TimeSeries(result.time[keep_rows], {a: w * u_kept for a, w in driven},
                                        x_kept, "displacement", options.segment_s, options.overlap,
                                        (f_lo, f_hi), h)
-        in_band = (est.frequency_hz >= 2.5) & (est.frequency_hz <= 20.0)
-        coherence = float(np.min(est.coherence[in_band])) if in_band.any() else math.nan
+        quality = coherence_summary(est.frequency_hz, est.coherence)
         say(f"test {test.id} ({index + 1}/{len(plans)}): drive "
             f"{' '.join(f'{a}={w:+g}' for a, w in driven)}, response {output}, "
-            f"{est.averages} averages, min coherence 2.5-20 Hz {coherence:.3f}, "
-            f"{_time.perf_counter() - started:.1f} s")
-    measurement = {"plant_fmu": plant_fmu.name, "model": md.modelName, **options.record()}
+            f"{est.averages} averages, coherence in 2.5-20 Hz above 0.9 in "
+            f"{100 * quality['fraction_above']:.0f} % of the band (median "
+            f"{quality['median']:.3f}), {_time.perf_counter() - started:.1f} s")
+    measurement = {"plant_fmu": plant_fmu.name, "plant_fmu_sha256": sha256_of_file(plant_fmu),
+                   "model": md.modelName, "plant_table": table.name,
+                   "plant_table_sha256": table_sha256 or "reference table (none embedded)",
+                   "plant_table_effects": _table_effect_ids(table),
+                   "model_table": model_table.name, **options.record()}
     text = description or (f"Actuator-drive tests measured by co-simulation of {plant_fmu.name}: "
                            "band-limited random voltage, external accelerometer converted to "
                            "displacement, H1 by Welch averaging")
-    return Campaign(name, text, table, tuple(campaign_tests), None,
+    return Campaign(name, text, model_table, tuple(campaign_tests), None,
                     {"measurement": measurement}), kept
+
+
+def _table_effect_ids(table) -> list[str]:
+    """The ids of a table's ``[[effect]]`` entries, in their order."""
+    from avis.physics.effects import table_effects
+
+    return [effect.id for effect, _values in table_effects(table)]

@@ -16,7 +16,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", choices=["joint", "paper"], default="joint",
                         help="joint weighted least squares (default) or the paper's group-wise Eq. 4")
     parser.add_argument("--out", type=Path, default=None,
-                        help="folder for identified_table.toml, result.json and the figures")
+                        help="folder for identified_table.toml, result.json, the figures and the "
+                             "identified plant's state space (plant_state_space.npz and .mat: "
+                             "A, B, C, D with signal names, for controller design)")
     parser.add_argument("--json", action="store_true", help="print the machine-readable summary")
     parser.add_argument("--starts", type=int, default=4, help="number of starts (default 4)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the perturbed starts")
@@ -24,6 +26,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="fitting band in Hz (default 2.5 20, the paper's)")
     parser.add_argument("--parameters", default=None,
                         help="comma-separated parameters to fit (default: the paper's 20 unknowns)")
+    parser.add_argument("--table", type=Path, default=None, metavar="START.toml",
+                        help="table description whose geometry is known and whose values start "
+                             "the fit (default: the campaign's table, the reference table when it "
+                             "names none)")
     parser.add_argument("--figures", default="1,5,8,12",
                         help="tests to draw as in the paper's Figures 4-7 (comma-separated ids; "
                              "'none' for no figures)")
@@ -37,6 +43,8 @@ def run(args: argparse.Namespace) -> int:
     from avis.physics import save_table
 
     campaign = load_campaign(args.campaign)
+    if args.table is not None:
+        campaign = with_start_table(campaign, args.table)
     parameters = (tuple(p.strip() for p in args.parameters.split(",") if p.strip())
                   if args.parameters else IDENTIFIED_PARAMETERS)
     result = identify(campaign, method=args.method, parameters=parameters,
@@ -51,6 +59,12 @@ def run(args: argparse.Namespace) -> int:
         (out / "result.json").write_text(result.to_json(indent=2) + "\n", encoding="utf-8")
         written["result"] = str(out / "result.json")
         (out / "report.txt").write_text(result.report() + "\n", encoding="utf-8")
+        from avis.controllers.systems import save_plant_state_space
+        from avis.physics import TableModel
+
+        for suffix in (".npz", ".mat"):
+            written[f"state_space{suffix}"] = str(save_plant_state_space(
+                TableModel(result.table), out / f"plant_state_space{suffix}"))
         if args.figures.strip().lower() != "none":
             ids = tuple(i.strip() for i in args.figures.split(",") if i.strip())
             for key, path in write_figures(result, campaign, out / "figures", ids).items():
@@ -64,3 +78,26 @@ def run(args: argparse.Namespace) -> int:
         if "table" in written:
             print(f"build a plant FMU from it: avis build --table {written['table']}", file=sys.stderr)
     return 0
+
+
+def with_start_table(campaign, path: Path):
+    """The campaign with the table description at ``path`` as its table (the known
+    geometry and the start values of the fit); every name the tests use must exist in it."""
+    from dataclasses import replace
+
+    from avis.errors import IdentificationError
+    from avis.physics import load_table
+
+    table = load_table(path)
+    known_points = set(table.point_names) | set(table.accelerometer_names) | set(table.actuator_names)
+    problems = []
+    for test in campaign.tests:
+        unknown = sorted(set(test.drive) - set(table.actuator_names))
+        if unknown:
+            problems.append(f"test {test.id} drives {', '.join(unknown)}, not an actuator of "
+                            f"{path} ({', '.join(table.actuator_names)})")
+        if isinstance(test.point, str) and test.point not in known_points:
+            problems.append(f"test {test.id} responds at {test.point!r}, not a point of {path}")
+    if problems:
+        raise IdentificationError(f"--table {path}: " + "; ".join(problems))
+    return replace(campaign, table=table)

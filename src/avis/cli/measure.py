@@ -47,12 +47,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeseries", action="store_true",
                         help="write the time series instead of FRFs (avis re-estimates on load)")
     parser.add_argument("--name", default="measured", help="campaign name")
+    parser.add_argument("--table", type=Path, default=None,
+                        help="the campaign's model table: known geometry and start values of a "
+                             "later fit (default: the reference table). The table inside the FMU "
+                             "is only recorded in [measurement], never handed to the fit")
     parser.add_argument("--json", action="store_true", help="print a machine-readable summary")
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
-
+    from avis.harness.measure import coherence_summary
     from avis.identification.campaign_io import save_campaign
     from avis.identification.table1 import TABLE1_TESTS
 
@@ -73,14 +76,20 @@ def run(args: argparse.Namespace) -> int:
                              segment_s=args.segment,
                              conditioner_highpass_hz=args.conditioner_highpass,
                              seed=args.seed, keep_timeseries=args.timeseries)
+    model_table = None
+    if args.table is not None:
+        from avis.physics import load_table
+
+        model_table = load_table(args.table)
     quiet = (lambda s: None) if args.json else None
-    campaign, series = measure_campaign(args.fmu, tests, options, name=args.name, progress=quiet)
+    campaign, series = measure_campaign(args.fmu, tests, options, name=args.name, progress=quiet,
+                                        model_table=model_table)
     path = save_campaign(campaign, args.out_dir, data_format="uff" if args.uff else "csv",
                          timeseries=series if args.timeseries else None)
     if args.json:
         print(json.dumps({"campaign": str(path), "tests": [
             {"id": t.id, "points": int(t.frequency_hz.size), "averages": t.averages,
-             "min_coherence_2p5_20_hz": float(np.min(t.band(2.5, 20.0).coherence))}
+             "coherence_2p5_20_hz": coherence_summary(t.frequency_hz, t.coherence)}
             for t in campaign.tests], "measurement": campaign.extra["measurement"]}))
     else:
         print(f"wrote {path}")

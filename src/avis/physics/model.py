@@ -623,6 +623,130 @@ class TableModel:
         (:meth:`descriptor` turned into x' = A x + B u + B_f f, y = C x + D u + D_f f)."""
         return self.descriptor(outputs, output_names).to_state_space()
 
+    def linear_realisation(self, outputs: Sequence[Response | int | str] | None = None,
+                           output_names: Sequence[str] | None = None, *,
+                           friction: str = "refuse") -> Realisation:
+        """:meth:`realisation` with the friction contacts folded into the matrices, so the
+        result is linear (no ``B_friction`` columns, no contacts); the voltage delay stays in
+        ``delay``/``delayed_inputs``.
+
+        ``outputs``: Responses, state indices or names of the plant FMU's outputs
+        (``"acc1"``, ``"disp_M1_z"``, ``"acc_M2_x"``, ``"phi_z"``; docs/interfaces.md);
+        default: every output of the plant FMU, in its order and with its names.
+        ``friction``: ``"refuse"`` (default) raises :class:`ModelError` when the model
+        has friction contacts: they make it amplitude dependent, and no linear model is
+        right at every level. ``"linearise"``: the small-signal model at zero sliding
+        velocity, each contact the viscous damper F_c / v_s of the tanh law's slope (a
+        stuck contact: right while the sliding speed stays well below v_s).
+        """
+        if friction not in ("refuse", "linearise"):
+            raise ValueError(f"friction must be 'refuse' or 'linearise', got {friction!r}")
+        targets, names = self._named_outputs(outputs, output_names)
+        r = self.realisation(targets, names)
+        if not r.contact_dims:
+            return r
+        if friction == "refuse":
+            raise ModelError([(f"effect friction ({', '.join(c.name for c, _, _ in self._contacts)})",
+                               "the friction contacts make the model amplitude dependent: no "
+                               "linear state space is exact; pass friction='linearise' for the "
+                               "small-signal model (stuck contacts, viscous F_c/v_s each) or "
+                               "remove the friction effect")], source=self.table.name)
+        slopes = np.repeat(-r.contact_force / r.contact_scale, r.contact_dims)
+        Kx, Ku = slopes[:, None] * r.J_x, slopes[:, None] * r.J_u
+        empty = np.zeros((0,))
+        return Realisation(A=r.A + r.B_friction @ Kx, B=r.B + r.B_friction @ Ku,
+                           B_friction=np.zeros((r.n_states, 0)), C=r.C + r.D_friction @ Kx,
+                           D=r.D + r.D_friction @ Ku, D_friction=np.zeros((r.n_outputs, 0)),
+                           J_x=np.zeros((0, r.n_states)), J_u=np.zeros((0, r.n_inputs)),
+                           contact_force=empty, contact_scale=empty, contact_dims=(),
+                           delay=r.delay, delayed_inputs=r.delayed_inputs, ramps=r.ramps,
+                           state_names=r.state_names, input_names=r.input_names,
+                           output_names=r.output_names)
+
+    def _named_outputs(self, outputs, output_names):
+        """(targets for :meth:`descriptor`, names) from Responses, state indices or FMU
+        output names; default every FMU output."""
+        from .plant_interface import plant_variables  # it imports this module
+
+        by_name = {v.name: v.output for v in plant_variables(self.table) if v.causality == "output"}
+        if outputs is None:
+            return list(by_name.values()), list(by_name) if output_names is None else output_names
+        targets, names = [], []
+        for i, out in enumerate(outputs):
+            if isinstance(out, str):
+                if out not in by_name:
+                    raise ModelError([(f"outputs[{i}]", f"{out!r} is not an output of the plant "
+                                       f"FMU (known: {', '.join(by_name)})")],
+                                     source=self.table.name)
+                targets.append(by_name[out])
+                names.append(out)
+            else:
+                targets.append(out)
+                names.append(f"state_{out}" if isinstance(out, (int, np.integer))
+                             else f"{out.quantity}_{out.point}_{out.direction}")
+        return targets, names if output_names is None else list(output_names)
+
+    def state_space(self, outputs: Sequence[Response | int | str] | None = None,
+                    output_names: Sequence[str] | None = None, *, friction: str = "refuse",
+                    delay_order: int | None = None):
+        """The model as a python-control ``StateSpace`` (continuous time, SI units).
+
+        Inputs are the plant FMU's: ``v_<actuator>`` (V), ``base_<c>`` (m, rad) and
+        ``base_<c>_dot`` (m/s, rad/s) for c in x, y, z, phi_x, phi_y, phi_z. The base rate
+        is an independent input (the FMU's ramp hold needs both); for a physical base
+        motion feed s times the position. Outputs: as :meth:`linear_realisation` (default
+        every FMU output: ``acc1`` .. ``acc8`` m/s2, ``disp_M1_x`` .. m, ``acc_M1_x`` ..
+        m/s2, ``x`` .. ``phi_z``), sensor filters included. States are named.
+        ``friction``: see :meth:`linear_realisation`.
+
+        ``delay_order``: a ``time_delay`` on the voltages has no finite state space.
+        None (default) raises :class:`ModelError` for such a model; an order N >= 1
+        puts ``control.pade(tau, N)`` in series with each voltage input (phase right
+        to a few degrees while 2 pi f tau < N).
+
+        >>> from avis.physics import TableModel, reference_table
+        >>> plant = TableModel(reference_table()).state_space(["acc1", "disp_M1_z"])
+        >>> plant.ninputs, plant.noutputs, plant.nstates, plant.output_labels
+        (20, 2, 12, ['acc1', 'disp_M1_z'])
+        """
+        import control as ct  # lazily: the core the plant FMU embeds needs only numpy/scipy
+
+        r = self.linear_realisation(outputs, output_names, friction=friction)
+        A, B, C, D = r.A, r.B, r.C, r.D
+        states = list(r.state_names)
+        if r.delay and r.delayed_inputs:
+            if delay_order is None:
+                raise ModelError([("effect time_delay", f"a delay of {r.delay:g} s on the "
+                                   "voltages has no finite state space; pass delay_order=N for "
+                                   "a Pade approximation of order N")], source=self.table.name)
+            if int(delay_order) < 1:
+                raise ValueError(f"delay_order must be a positive integer, got {delay_order!r}")
+            num, den = ct.pade(r.delay, int(delay_order))
+            pade = ct.ss(ct.tf(num, den))
+            a, b, c, d = (np.atleast_2d(np.asarray(m, dtype=float)) for m in
+                          (pade.A, pade.B, pade.C, pade.D))
+            delayed = list(r.delayed_inputs)
+            k, q, n = len(delayed), a.shape[0], A.shape[0]
+            # u_delayed = C_p z + D_p u for the delayed columns; z' = A_p z + B_p u
+            Ap, Bp = np.kron(np.eye(k), a), np.zeros((k * q, B.shape[1]))
+            Cp = np.kron(np.eye(k), c)
+            for j, col in enumerate(delayed):
+                Bp[j * q:(j + 1) * q, col] = b[:, 0]
+            Bd, Dd = B[:, delayed], D[:, delayed]
+            Dp = np.zeros((k, B.shape[1]))
+            for j, col in enumerate(delayed):
+                Dp[j, col] = d[0, 0]
+            B_rest, D_rest = B.copy(), D.copy()
+            B_rest[:, delayed] = 0.0
+            D_rest[:, delayed] = 0.0
+            A = np.block([[A, Bd @ Cp], [np.zeros((k * q, n)), Ap]])
+            B = np.vstack([B_rest + Bd @ Dp, Bp])
+            C = np.hstack([C, Dd @ Cp])
+            D = D_rest + Dd @ Dp
+            states += [f"pade_{r.input_names[col]}_{i + 1}" for col in delayed for i in range(q)]
+        return ct.ss(A, B, C, D, inputs=list(r.input_names), outputs=list(r.output_names),
+                     states=states, name=self.table.name)
+
     # -- modes -----------------------------------------------------------------------------
     def modes(self) -> Modes:
         """Undamped modes from (K, M) and damped frequencies and ratios from A (one per
