@@ -514,18 +514,28 @@ class LoopMargins:
 _MARGIN_OMEGA = np.logspace(-3, 5, 2001)  # rad/s: well past every pole of plant and laws
 
 
-def _loop_response(plant: LoopPlant, law: ControllerLaw, r: int, others: str,
-                   omega: np.ndarray) -> np.ndarray:
-    """L(jw) = -(controller output r)/(plant input r) with the loop broken at input r:
-    plant input v = S vc + e u, vc = K a, a = Gav v (delay included exactly)."""
+def _voltage_loop_gain(plant: LoopPlant, law: ControllerLaw, omega: np.ndarray) -> np.ndarray:
+    """K(jw) Gav(jw) per frequency (n_f, na, na): the controller after the plant's
+    accelerometer response to the voltages (delay included exactly)."""
     s = 1j * np.asarray(omega, dtype=float)
-    (Gav, _), _ = _plant_responses(plant, s)
-    K = _controller_response(law, s)
+    n = plant.n_states
+    Z = s[:, None, None] * np.eye(n)[None] - plant.A[None]
+    Bv = plant.B_voltage
+    X = np.linalg.solve(Z, np.broadcast_to(Bv, (len(s),) + Bv.shape))
     na = plant.n_actuators
+    Gav = (plant.C_acc[None] @ X + plant.D_acc[None, :, :na]) * np.exp(-s * plant.delay)[:, None, None]
+    return _controller_response(law, s) @ Gav
+
+
+def _loop_response(KG: np.ndarray, r: int, others: str) -> np.ndarray:
+    """L(jw) = -(controller output r)/(plant input r) with the loop broken at input r:
+    plant input v = S vc + e u, vc = K a, a = Gav v; ``KG`` from :func:`_voltage_loop_gain`."""
+    na = KG.shape[1]
+    if others == "open":
+        return -KG[:, r, r]
     e = np.eye(na)[:, r]
-    S = (np.eye(na) - np.outer(e, e)) if others == "closed" else np.zeros((na, na))
-    KG = K @ Gav
-    vc = np.linalg.solve(np.eye(na)[None] - KG @ S[None], (KG @ e)[..., None])[..., 0]
+    S = np.eye(na) - np.outer(e, e)
+    vc = np.linalg.solve(np.eye(na)[None] - KG @ S[None], KG[:, :, r][..., None])[..., 0]
     return -vc[:, r]
 
 
@@ -543,16 +553,19 @@ def loop_margins(model, design, others: Literal["open", "closed"] = "open"
     if others not in ("open", "closed"):
         raise ValueError(f"others must be 'open' or 'closed', got {others!r}")
     plant, law = _loop(model, design)
+    coarse = _voltage_loop_gain(plant, law, _MARGIN_OMEGA)
     out = []
     for r, name in enumerate(plant.actuators):
         # A coarse grid finds the crossovers; a dense grid around each refines them.
-        omega = _MARGIN_OMEGA
-        margins = _margins_on_grid(_loop_response(plant, law, r, others, omega), omega)
+        omega, L = _MARGIN_OMEGA, _loop_response(coarse, r, others)
+        margins = _margins_on_grid(L, omega)
         near = [w for w in (margins[3], margins[4], margins[5]) if np.isfinite(w) and w > 0]
         if near:
-            omega = np.unique(np.concatenate([omega] + [np.linspace(0.98 * w, 1.02 * w, 801)
-                                                        for w in near]))
-            margins = _margins_on_grid(_loop_response(plant, law, r, others, omega), omega)
+            dense = np.concatenate([np.linspace(0.98 * w, 1.02 * w, 801) for w in near])
+            L_dense = _loop_response(_voltage_loop_gain(plant, law, dense), r, others)
+            omega, index = np.unique(np.concatenate([omega, dense]), return_index=True)
+            L = np.concatenate([L, L_dense])[index]
+            margins = _margins_on_grid(L, omega)
         gm, pm, sm, wpc, wgc, _ = margins
         out.append(LoopMargins(name, others, float(gm), float(pm), float(sm),
                                float(wgc) / (2 * np.pi), float(wpc) / (2 * np.pi)))

@@ -49,6 +49,10 @@ __all__ = [
     "vc_velocity_psd",
     "third_octave_bands",
     "third_octave_rms_velocity",
+    "excited_band",
+    "read_psd_csv",
+    "PSD_COLUMNS",
+    "MEETS_TOLERANCE_DB",
 ]
 
 Quantity = Literal["displacement", "velocity", "acceleration"]
@@ -76,6 +80,8 @@ VC_CURVES: dict[str, float] = {
     "VC-E": 3.12e-6,
 }
 VC_FIRST_BAND_HZ, VC_LAST_BAND_HZ = 1.0, 80.0
+#: tolerance of :meth:`ThirdOctaveSpectrum.meets` for the rounding of a band on the curve
+MEETS_TOLERANCE_DB = 1e-6
 # Bandwidth of a third-octave band relative to its centre frequency.
 _THIRD_OCTAVE_RELATIVE_BANDWIDTH = 2.0 ** (1 / 6) - 2.0 ** (-1 / 6)
 
@@ -165,6 +171,36 @@ class BaseMotion:
         dt = (t_arr - self.time[k])[..., None]
         return self.position[k] + dt * self.rate[k]
 
+    @property
+    def periodic(self) -> bool:
+        """True if the record closes on itself (last sample equal to the first, position
+        and rate): the records of :func:`band_limited_random` and :func:`floor_motion`."""
+        return bool(np.array_equal(self.position[0], self.position[-1])
+                    and np.array_equal(self.rate[0], self.rate[-1]))
+
+    def third_octave(self, axis: str = "z", *, f_lo: float = VC_FIRST_BAND_HZ,
+                     f_hi: float = VC_LAST_BAND_HZ) -> ThirdOctaveSpectrum:
+        """One-third-octave rms velocity (m/s) of a translation, from the record itself.
+
+        A :attr:`periodic` record is analysed by its periodogram over one period (the
+        closing sample left out): its cosines fall on the FFT's lines, so the band
+        levels are exact (no window, no leakage, no estimator variance). Any other
+        record goes through :func:`third_octave_rms_velocity` (Welch)."""
+        if axis not in _TRANSLATIONS:
+            raise DisturbanceError(f"axis: {axis!r}; VC curves define translational velocity "
+                                   "(x, y, z)")
+        velocity = self.axis(axis)[1]
+        fs = 1.0 / self.step
+        if self.periodic:
+            return third_octave_rms_velocity(velocity[:-1], fs, f_lo=f_lo, f_hi=f_hi,
+                                             method="periodogram")
+        return third_octave_rms_velocity(velocity, fs, f_lo=f_lo, f_hi=f_hi)
+
+    def meets(self, curve: str, axis: str = "z") -> bool:
+        """True if the motion along ``axis`` meets the VC ``curve`` in every band
+        (:meth:`third_octave`, :meth:`ThirdOctaveSpectrum.meets`)."""
+        return self.third_octave(axis).meets(curve)
+
     def __add__(self, other: BaseMotion) -> BaseMotion:
         """Superpose two motions on the same time grid (e.g. random x plus sine z)."""
         if not isinstance(other, BaseMotion):
@@ -233,11 +269,25 @@ class ThirdOctaveSpectrum:
 
     def margin_db(self, curve: str) -> np.ndarray:
         """20 log10(limit / measured) per band: positive where the floor meets ``curve``."""
-        return 20.0 * np.log10(_vc_limit(curve) / self.rms_velocity)
+        with np.errstate(divide="ignore"):
+            return 20.0 * np.log10(_vc_limit(curve) / self.rms_velocity)
 
-    def meets(self, curve: str) -> bool:
-        """True if every band is at or below the curve's limit."""
-        return bool(np.all(self.margin_db(curve) >= 0.0))
+    def meets(self, curve: str, tolerance_db: float = MEETS_TOLERANCE_DB) -> bool:
+        """True if every band is at or below the curve's limit (within ``tolerance_db``,
+        default 1e-6 dB: a band exactly on the curve, as :func:`floor_motion` makes
+        them, sums to it within floating-point rounding, ~1e-12 dB)."""
+        return bool(np.all(self.margin_db(curve) >= -tolerance_db))
+
+    def best_class(self) -> str | None:
+        """The strictest VC curve every band meets (``"VC-E"`` .. ``"VC-A"``), or None."""
+        for name in sorted(VC_CURVES, key=VC_CURVES.get):
+            if self.meets(name):
+                return name
+        return None
+
+    def total_rms(self) -> float:
+        """rms velocity (m/s) over all the bands together."""
+        return float(np.sqrt(np.sum(self.rms_velocity ** 2)))
 
 
 # ------------------------------------------------------------------------ generators
@@ -316,8 +366,25 @@ def band_limited_random(psd: Callable[[np.ndarray], np.ndarray] | np.ndarray | S
     displacement_psd = target / omega ** (2 * _DERIVATIVE_ORDER[quantity])
     amplitude = np.sqrt(2.0 * displacement_psd * df)
 
+    position, rate = _random_lines(n_periodic, step, frequency, in_band, amplitude, weights, seed)
+    metadata = {
+        "kind": "band_limited_random",
+        "parameters": {"psd": psd_record, "quantity": quantity, "duration_s": duration,
+                       "step_s": step, "t0_s": t0, "f_lo_hz": f_lo, "f_hi_hz": f_hi,
+                       "axes": _weights_record(weights), "frequency_resolution_hz": df},
+        "seed": seed,
+    }
+    return BaseMotion(grid, position, rate, metadata)
+
+
+def _random_lines(n_periodic: int, step: float, frequency: np.ndarray, in_band: np.ndarray,
+                  amplitude: np.ndarray, weights: np.ndarray, seed: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Position and exact rate (n_periodic + 1, 6) of sums of cosines on the grid lines
+    ``frequency[in_band]`` with displacement amplitudes ``amplitude`` times the axis
+    weights and independent uniform phases (drawn for all six axes)."""
     rng = np.random.default_rng(seed)
-    phases = rng.uniform(0.0, 2.0 * np.pi, size=(len(COORDINATES), f_band.size))
+    phases = rng.uniform(0.0, 2.0 * np.pi, size=(len(COORDINATES), int(in_band.sum())))
     spectrum = np.zeros((len(COORDINATES), frequency.size), dtype=complex)
     # numpy's irfft: x_k = (1/N) sum X_j e^{2 pi i j k / N}; a cosine of amplitude A
     # and phase theta has X_j = N A e^{i theta} / 2.
@@ -327,14 +394,7 @@ def band_limited_random(psd: Callable[[np.ndarray], np.ndarray] | np.ndarray | S
     # Periodic over N h: the closing sample equals the first one exactly.
     position = np.concatenate([position, position[:, :1]], axis=1).T
     rate = np.concatenate([rate, rate[:, :1]], axis=1).T
-    metadata = {
-        "kind": "band_limited_random",
-        "parameters": {"psd": psd_record, "quantity": quantity, "duration_s": duration,
-                       "step_s": step, "t0_s": t0, "f_lo_hz": f_lo, "f_hi_hz": f_hi,
-                       "axes": _weights_record(weights), "frequency_resolution_hz": df},
-        "seed": seed,
-    }
-    return BaseMotion(grid, position, rate, metadata)
+    return position, rate
 
 
 def sine(amplitude: float, frequency: float, duration: float, step: float, *,
@@ -537,6 +597,70 @@ def recorded_floor_motion(path: str | Path, step: float, *,
     return BaseMotion(grid + t0, position, rate, metadata)
 
 
+def excited_band(motion: BaseMotion) -> tuple[float, float] | None:
+    """(f_lo, f_hi) in Hz: the band in which the generator put the motion's power, from
+    its metadata (random and VC floors: their band; a sine: its frequency twice; a
+    sweep: its start and stop; a recorded floor: its high-pass corner to its low-pass
+    or Nyquist; a sum: the span of its parts). None when the metadata does not say
+    (a motion read from a file of another origin). Outside this band an H1 estimate
+    divides noise by noise."""
+    return _band_of(motion.metadata)
+
+
+def _band_of(metadata: Mapping[str, Any]) -> tuple[float, float] | None:
+    kind = metadata.get("kind")
+    p = metadata.get("parameters", {}) or {}
+    if kind in ("band_limited_random", "floor_motion"):
+        return float(p["f_lo_hz"]), float(p["f_hi_hz"])
+    if kind == "sine":
+        return float(p["frequency_hz"]), float(p["frequency_hz"])
+    if kind == "swept_sine":
+        lo, hi = sorted((float(p["f_start_hz"]), float(p["f_stop_hz"])))
+        return lo, hi
+    if kind == "recorded_floor_motion":
+        top = p.get("lowpass_hz") or 0.5 / float(p["record_step_s"])
+        return float(p["highpass_hz"]), float(top)
+    if kind == "sum":
+        bands = [b for b in (_band_of(c) for c in metadata.get("components", [])) if b]
+        if bands:
+            return min(b[0] for b in bands), max(b[1] for b in bands)
+    return None
+
+
+#: PSD columns a PSD file may hold (one of them), and the quantity each describes
+PSD_COLUMNS = {"displacement_psd_m2_per_hz": "displacement",
+               "velocity_psd_m2_per_s2_per_hz": "velocity",
+               "acceleration_psd_m2_per_s4_per_hz": "acceleration"}
+
+
+def read_psd_csv(path: str | Path) -> tuple[np.ndarray, str]:
+    """A one-sided base-motion PSD from a CSV file: ``(table, quantity)`` for
+    :func:`band_limited_random` (``psd=table, quantity=quantity``).
+
+    Lines starting with ``#`` are skipped; the header names ``frequency_hz`` and exactly
+    one of ``displacement_psd_m2_per_hz``, ``velocity_psd_m2_per_s2_per_hz``,
+    ``acceleration_psd_m2_per_s4_per_hz`` (SI units in the name); frequencies positive
+    and increasing, values positive (interpolated log-log between rows)."""
+    path = Path(path)
+    lines = _read_lines(path)
+    body = 0
+    while body < len(lines) and (lines[body].startswith("#") or not lines[body].strip()):
+        body += 1
+    if body >= len(lines):
+        raise DisturbanceError(f"{path}: no header line with column names")
+    header = [name.strip() for name in next(csv.reader([lines[body]]))]
+    found = [c for c in PSD_COLUMNS if c in header]
+    if "frequency_hz" not in header or len(found) != 1:
+        raise DisturbanceError(f"{path}: a PSD file needs the columns frequency_hz and one of "
+                               f"{', '.join(PSD_COLUMNS)}; header has {', '.join(header)}")
+    table, _ = _parse_numbers(path, lines, body, header, ["frequency_hz", found[0]])
+    try:
+        _psd_function(table)
+    except DisturbanceError as exc:
+        raise DisturbanceError([f"{path}: {p}" for p in exc.problems]) from None
+    return table, PSD_COLUMNS[found[0]]
+
+
 # -------------------------------------------------------------- vibration criteria
 
 def vc_velocity_psd(curve: str) -> Callable[[np.ndarray], np.ndarray]:
@@ -562,18 +686,30 @@ def floor_motion(curve: str, duration: float, step: float, *,
                  axes: Mapping[str, float] | Sequence[str] = ("z",),
                  seed: int | None = None, f_lo: float | None = None,
                  f_hi: float | None = None, t0: float = 0.0) -> BaseMotion:
-    """Random floor motion whose third-octave rms velocity follows a VC curve.
+    """Random floor motion whose third-octave rms velocity lies on a VC curve.
 
-    Band-limited random velocity with :func:`vc_velocity_psd` (curve), by default over
-    the VC range: from the lower edge of the 1 Hz band to the upper edge of the 80 Hz
-    band (0.891 .. 89.1 Hz). Only translations (x, y, z) may be given; a weight scales
-    the level of that axis (1 = on the curve).
+    By default (no ``f_lo``, ``f_hi``) the band levels are deterministic: the record is
+    a sum of cosines on the grid lines j / (N h) with random phases, and the lines whose
+    frequency falls in each third-octave band from 1 to 80 Hz (base-10 edges,
+    0.891 .. 89.1 Hz) share exactly the curve's band power v^2, in proportion to 1/f
+    (the :func:`vc_velocity_psd` shape within the band). So the record meets its own
+    curve with every seed: :meth:`BaseMotion.third_octave` measures each band at the
+    curve's level to rounding (relative 1e-12), and the velocity is on the curve in
+    every band. Every band needs at least one line: the duration must be at least
+    1 / (width of the 1 Hz band) = 4.3 s. A Welch estimate of a finite record
+    (:func:`third_octave_rms_velocity`) still scatters around the curve: that is the
+    estimator's variance, not the floor's.
+
+    With ``f_lo`` or ``f_hi`` the motion is instead :func:`band_limited_random` with
+    the VC velocity PSD over [f_lo, f_hi] (band levels then random, within about 1 dB
+    above 8 Hz for 60 s). Only translations (x, y, z) may be given; a weight scales the
+    level of that axis (1 = on the curve).
 
     Examples
     --------
     >>> motion = floor_motion("VC-C", duration=20.0, step=1e-3, axes=("x", "z"), seed=7)
-    >>> motion.metadata["parameters"]["curve"]
-    'VC-C'
+    >>> motion.metadata["parameters"]["curve"], motion.meets("VC-C", axis="z")
+    ('VC-C', True)
     """
     name = _vc_name(curve)
     weights = _axis_weights(axes)
@@ -581,16 +717,56 @@ def floor_motion(curve: str, duration: float, step: float, *,
     if rotational:
         raise DisturbanceError(f"axes: {', '.join(rotational)} rotational; VC curves define "
                                f"translational velocity (x, y, z only)")
-    _, lower, upper = third_octave_bands(VC_FIRST_BAND_HZ, VC_LAST_BAND_HZ)
-    motion = band_limited_random(
-        vc_velocity_psd(name), duration, step, quantity="velocity", axes=axes,
-        f_lo=float(lower[0]) if f_lo is None else f_lo,
-        f_hi=float(upper[-1]) if f_hi is None else f_hi, seed=seed, t0=t0)
-    metadata = dict(motion.metadata)
+    centre, lower, upper = third_octave_bands(VC_FIRST_BAND_HZ, VC_LAST_BAND_HZ)
+    if f_lo is not None or f_hi is not None:
+        motion = band_limited_random(
+            vc_velocity_psd(name), duration, step, quantity="velocity", axes=axes,
+            f_lo=float(lower[0]) if f_lo is None else f_lo,
+            f_hi=float(upper[-1]) if f_hi is None else f_hi, seed=seed, t0=t0)
+        metadata = dict(motion.metadata)
+        levels = "random (band_limited_random with the VC velocity PSD)"
+    else:
+        grid = _grid(duration, step, t0)
+        _check_band(float(lower[0]), float(upper[-1]), step, None)
+        seed = _seed(seed)
+        n_periodic = grid.size - 1
+        df = 1.0 / (n_periodic * step)
+        frequency = np.fft.rfftfreq(n_periodic, step)
+        band = _band_index(frequency, lower, upper)
+        in_band = band >= 0
+        empty = [f"{c:.3g}" for k, c in enumerate(centre) if not np.any(band == k)]
+        if empty:
+            raise DisturbanceError(
+                f"duration: {duration} s gives lines every {df:.3g} Hz, none in the "
+                f"{', '.join(empty)} Hz band(s); at least {1.0 / (upper[0] - lower[0]):.3g} s "
+                "are needed for the 1 Hz band")
+        f_band, k_band = frequency[in_band], band[in_band]
+        # velocity amplitude a_j of each line: sum over the band of a_j^2 / 2 = v^2
+        shape = 1.0 / f_band
+        totals = np.bincount(k_band, weights=shape, minlength=centre.size)
+        velocity_amplitude = np.sqrt(2.0 * VC_CURVES[name] ** 2 * shape / totals[k_band])
+        amplitude = velocity_amplitude / (2.0 * np.pi * f_band)
+        position, rate = _random_lines(n_periodic, step, frequency, in_band, amplitude, weights,
+                                       seed)
+        motion = BaseMotion(grid, position, rate)
+        metadata = {"kind": "floor_motion",
+                    "parameters": {"duration_s": duration, "step_s": step, "t0_s": t0,
+                                   "f_lo_hz": float(lower[0]), "f_hi_hz": float(upper[-1]),
+                                   "axes": _weights_record(weights),
+                                   "frequency_resolution_hz": df},
+                    "seed": seed}
+        levels = "deterministic: every band on the curve"
     metadata["kind"] = "floor_motion"
     metadata["parameters"] = {"curve": name, "rms_velocity_m_per_s": VC_CURVES[name],
-                              **metadata["parameters"]}
+                              "band_levels": levels, **metadata["parameters"]}
     return BaseMotion(motion.time, motion.position, motion.rate, metadata)
+
+
+def _band_index(frequency: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Index of the band [lower, upper) holding each frequency, -1 outside every band."""
+    k = np.searchsorted(lower, frequency, side="right") - 1
+    inside = (k >= 0) & (frequency < upper[np.clip(k, 0, upper.size - 1)])
+    return np.where(inside, k, -1)
 
 
 def third_octave_bands(f_lo: float = VC_FIRST_BAND_HZ, f_hi: float = VC_LAST_BAND_HZ
@@ -613,15 +789,20 @@ def third_octave_bands(f_lo: float = VC_FIRST_BAND_HZ, f_hi: float = VC_LAST_BAN
 
 def third_octave_rms_velocity(values: np.ndarray, fs: float, *,
                               quantity: Quantity = "velocity",
-                              f_lo: float = VC_FIRST_BAND_HZ, f_hi: float = VC_LAST_BAND_HZ
+                              f_lo: float = VC_FIRST_BAND_HZ, f_hi: float = VC_LAST_BAND_HZ,
+                              method: Literal["welch", "periodogram"] = "welch"
                               ) -> ThirdOctaveSpectrum:
     """One-third-octave band rms velocity (m/s) of a measured or simulated signal.
 
-    The velocity PSD is estimated with ``scipy.signal.welch`` (Hann window, 50 %
-    overlap, segments long enough for a resolution of a quarter of the narrowest
-    band) and integrated over each band, bins cut by a band edge counted by their
-    overlap. ``quantity`` says what ``values`` is (m, m/s or m/s^2); displacement
-    and acceleration are converted by (2 pi f)^(+/-2) in the PSD.
+    ``method="welch"`` (default, for measured signals): the velocity PSD is estimated
+    with ``scipy.signal.welch`` (Hann window, 50 % overlap, segments long enough for a
+    resolution of a quarter of the narrowest band) and integrated over each band, bins
+    cut by a band edge counted by their overlap. ``method="periodogram"``: one FFT of
+    the whole record without a window, each line counted in the band [lower, upper)
+    that holds it; exact for a record that is one period of a sum of cosines on the
+    FFT's lines (the generated floors: :meth:`BaseMotion.third_octave`), leaky for
+    anything else. ``quantity`` says what ``values`` is (m, m/s or m/s^2);
+    displacement and acceleration are converted by (2 pi f)^(+/-2).
 
     Examples
     --------
@@ -642,6 +823,22 @@ def third_octave_rms_velocity(values: np.ndarray, fs: float, *,
     if upper[-1] >= 0.5 * fs:
         raise DisturbanceError(f"f_hi: the {centre[-1]:.3g} Hz band reaches {upper[-1]:.3g} Hz, "
                                f"above the Nyquist frequency {0.5 * fs:.6g} Hz of fs")
+    if method == "periodogram":
+        frequency = np.fft.rfftfreq(values.size, 1.0 / fs)
+        spectrum = np.fft.rfft(values)
+        power = 2.0 * np.abs(spectrum) ** 2 / values.size ** 2
+        power[0] = 0.0
+        if values.size % 2 == 0:
+            power[-1] *= 0.5  # the Nyquist line appears once
+        with np.errstate(divide="ignore"):
+            power = power * (2.0 * np.pi * frequency) ** (2 * (1 - _DERIVATIVE_ORDER[quantity]))
+        power[0] = 0.0
+        band = _band_index(frequency, lower, upper)
+        rms = np.sqrt(np.bincount(band[band >= 0], weights=power[band >= 0],
+                                  minlength=centre.size))
+        return ThirdOctaveSpectrum(centre, lower, upper, rms)
+    if method != "welch":
+        raise DisturbanceError(f"method must be 'welch' or 'periodogram', got {method!r}")
     resolution = (upper[0] - lower[0]) / 4.0
     nperseg = int(math.ceil(fs / resolution))
     if values.size < nperseg:

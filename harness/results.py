@@ -31,7 +31,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["RESULT_FORMAT_VERSION", "RunResult", "sha256_of_file"]
+__all__ = ["RESULT_FORMAT_VERSION", "RunResult", "sha256_of_file", "matlab_names",
+           "load_run"]
 
 #: Version of the .npz layout written by :meth:`RunResult.save`.
 RESULT_FORMAT_VERSION = 1
@@ -44,6 +45,26 @@ def sha256_of_file(path: str | Path) -> str:
         for block in iter(lambda: handle.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+def matlab_names(names: list[str]) -> list[str]:
+    """MATLAB variable names for signal names: letters, digits and underscores, starting
+    with a letter, at most 63 characters, unique (a suffix ``_2`` .. where two clash),
+    never ``time``, ``names``, ``variables``, ``units`` or ``metadata``."""
+    import re
+
+    reserved = {"time", "names", "variables", "units", "metadata"}
+    out: list[str] = []
+    for name in names:
+        base = re.sub(r"[^0-9A-Za-z_]", "_", name)
+        if not base or not base[0].isalpha():
+            base = "s_" + base
+        base = base[:60]
+        candidate, k = base, 2
+        while candidate in out or candidate in reserved:
+            candidate, k = f"{base}_{k}", k + 1
+        out.append(candidate)
+    return out
 
 
 def _jsonable(value: Any) -> Any:
@@ -127,6 +148,39 @@ class RunResult:
             signals = {name: values[:, i].copy() for i, name in enumerate(header["names"])}
             return cls(data["time"].copy(), signals, header["metadata"])
 
+    def select(self, names: list[str] | tuple[str, ...]) -> RunResult:
+        """A result with only the signals ``names`` (in that order); a KeyError names
+        the unknown ones and lists the recorded signals."""
+        unknown = [n for n in names if n not in self.signals]
+        if unknown:
+            raise KeyError(f"signal(s) {', '.join(unknown)} not recorded; the run has "
+                           f"{', '.join(self.names)}")
+        return RunResult(self.time, {n: self.signals[n] for n in names}, self.metadata)
+
+    def unit(self, name: str) -> str | None:
+        """The unit of signal ``name`` from the metadata (None if not known)."""
+        return (self.metadata.get("units") or {}).get(name)
+
+    def to_mat(self, path: str | Path) -> Path:
+        """Write a MATLAB .mat file (scipy.io.savemat, format 5): ``time`` (n x 1, s), one
+        column per signal under a MATLAB-safe name (``plant.disp_M1_z`` becomes
+        ``plant_disp_M1_z``), ``names`` (the original names, a cell array), ``variables``
+        (the MATLAB names, same order), ``units`` (a cell array, "" where unknown) and
+        ``metadata`` (the JSON text). Returns the path."""
+        from scipy.io import savemat
+
+        path = Path(path)
+        variables = matlab_names(self.names)
+        data: dict[str, Any] = {"time": self.time[:, None]}
+        for name, variable in zip(self.names, variables):
+            data[variable] = self.signals[name][:, None]
+        data["names"] = np.array(self.names, dtype=object)
+        data["variables"] = np.array(variables, dtype=object)
+        data["units"] = np.array([self.unit(n) or "" for n in self.names], dtype=object)
+        data["metadata"] = json.dumps(self.metadata, allow_nan=True)
+        savemat(path, data, do_compression=True)
+        return path
+
     def to_csv(self, path: str | Path | None = None) -> str:
         """CSV text (header ``time,<names>``, values with 17 significant digits); written to
         ``path`` if given. Metadata is not included: use :meth:`save` to keep it."""
@@ -141,3 +195,24 @@ class RunResult:
         if path is not None:
             Path(path).write_text(text)
         return text
+
+
+def load_run(path: str | Path) -> RunResult:
+    """A saved run: an ``.npz`` written by :meth:`RunResult.save`, or a folder holding
+    ``result.npz`` (what ``avis cosim --out DIR`` writes). Raises
+    :class:`avis.errors.InputError` naming the path."""
+    from avis.errors import InputError
+
+    path = Path(path)
+    if path.is_dir():
+        candidate = path / "result.npz"
+        if not candidate.is_file():
+            raise InputError(f"{path}: a run folder holds result.npz (avis cosim --out); "
+                             "none found")
+        path = candidate
+    if not path.is_file():
+        raise InputError(f"{path}: no such run file")
+    try:
+        return RunResult.load(path)
+    except Exception as exc:  # noqa: BLE001 - any reader failure means a bad file
+        raise InputError(f"{path}: not an avis run result ({exc})") from None

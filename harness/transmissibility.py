@@ -28,13 +28,13 @@ from typing import Sequence
 import numpy as np
 
 from ..spectra import FrfEstimate, h1_estimate
-from .disturbances import BaseMotion, band_limited_random
+from .disturbances import BaseMotion, band_limited_random, excited_band
 from .master import Master, Ordering
 from .results import RunResult
 from .system import Component, Connection, ExternalInput, System
 
 __all__ = ["TransmissibilityRun", "closed_loop_system", "vertical_test_motion",
-           "plant_base_rate", "cosimulate_transmissibility"]
+           "plant_base_rate", "drive_base", "cosimulate_transmissibility"]
 
 BASE_COORDINATES = ("x", "y", "z", "phi_x", "phi_y", "phi_z")
 
@@ -103,15 +103,60 @@ def plant_base_rate(base_motion: BaseMotion, base_rate: str = "secant") -> np.nd
     return rate
 
 
+def drive_base(system: System, base_motion: BaseMotion, *, plant: str = "plant",
+               base_rate: str = "secant") -> System:
+    """``system`` with the base inputs of component ``plant`` driven by ``base_motion``.
+
+    The coordinates the motion moves (a non-zero column) and those the system already
+    drives externally get the motion's position and rate (:func:`plant_base_rate`);
+    every other base input keeps its start value. External inputs that drove the
+    plant's base (e.g. the placeholders of :func:`closed_loop_system` or of an SSP
+    written by avis) are replaced; ``keep_start`` entries of driven base inputs are
+    dropped. Other external inputs are kept as they are."""
+    moved = {c for i, c in enumerate(BASE_COORDINATES) if np.any(base_motion.position[:, i])
+             or np.any(base_motion.rate[:, i])}
+    base_names = {f"{plant}.base_{c}" for c in BASE_COORDINATES} | \
+        {f"{plant}.base_{c}_dot" for c in BASE_COORDINATES}
+    kept, already = [], set()
+    for external in system.external_inputs:
+        if set(external.targets) <= base_names:
+            already |= {t.split(".", 1)[1].removeprefix("base_").removesuffix("_dot")
+                        for t in external.targets}
+        else:
+            kept.append(external)
+    axes = [c for c in BASE_COORDINATES if c in moved or c in already]
+    rates = plant_base_rate(base_motion, base_rate)
+    columns = []
+    for c in axes:
+        columns.append(base_motion.position[:, BASE_COORDINATES.index(c)])
+    for c in axes:
+        columns.append(rates[:, BASE_COORDINATES.index(c)])
+    targets = tuple(f"{plant}.base_{c}" for c in axes) + tuple(f"{plant}.base_{c}_dot" for c in axes)
+    driven = set(targets)
+    keep = [k for k in system.keep_start if k not in driven]
+    keep += sorted(base_names - driven - set(keep))
+    inputs = tuple(kept) + ((ExternalInput(targets, np.column_stack(columns)),) if targets else ())
+    return System(system.components, system.connections, inputs, tuple(keep), system.name)
+
+
 def cosimulate_transmissibility(system: System, base_motion: BaseMotion, *, axis: str = "z",
                                 point: str = "M1", ordering: Ordering = "jacobi",
                                 segment_s: float = 4.0, settle_s: float = 2.0,
                                 progress: bool | None = None,
                                 ssp_path: str | Path | None = None,
-                                base_rate: str = "secant") -> TransmissibilityRun:
+                                base_rate: str = "secant", plant: str = "plant",
+                                record: Sequence[str] = (), stop_time: float | None = None,
+                                band_hz: tuple[float, float] | None = None
+                                ) -> TransmissibilityRun:
     """Run ``system`` under ``base_motion`` and estimate Z2/Z1 along ``axis`` at ``point``.
 
-    The first ``settle_s`` seconds (start transient) are dropped before the estimate.
+    The base inputs of component ``plant`` are driven by :func:`drive_base`; the plant's
+    ``disp_<point>_<axis>`` and ``base_<axis>`` are recorded, with ``record`` (more
+    ``"component.variable"`` names). The run lasts the motion's span, or ``stop_time``
+    (s from its start, at most that span). The first ``settle_s`` seconds (start
+    transient) are dropped before the estimate, which is cut to ``band_hz``: by default
+    the band the motion excites (:func:`~avis.harness.disturbances.excited_band`, e.g.
+    0.891-89.1 Hz for a VC floor), because outside it the H1 divides noise by noise.
     ``ssp_path``: also write the system as an SSP archive (the base motion stays outside it).
     """
     if axis not in BASE_COORDINATES[:3]:
@@ -119,22 +164,25 @@ def cosimulate_transmissibility(system: System, base_motion: BaseMotion, *, axis
     i = BASE_COORDINATES.index(axis)
     t = base_motion.time
     step = float(t[1] - t[0])
-    targets = system.external_inputs[0].targets
-    columns = {f"plant.base_{c}": base_motion.position[:, BASE_COORDINATES.index(c)]
-               for c in BASE_COORDINATES}
-    rates = plant_base_rate(base_motion, base_rate)
-    columns.update({f"plant.base_{c}_dot": rates[:, BASE_COORDINATES.index(c)]
-                    for c in BASE_COORDINATES})
-    signal = np.column_stack([columns[name] for name in targets])
-    system = system.with_signals({targets: signal})
-    response = f"plant.disp_{point}_{axis}"
+    system = drive_base(system, base_motion, plant=plant, base_rate=base_rate)
+    response = f"{plant}.disp_{point}_{axis}"
+    base_input = f"{plant}.base_{axis}"
+    names = [response] + [n for n in (base_input, *record) if n != response]
+    names = list(dict.fromkeys(names))
+    end = float(t[-1]) if stop_time is None else float(t[0]) + float(stop_time)
+    if end > float(t[-1]) * (1 + 1e-12) + 1e-12:
+        raise ValueError(f"stop_time {stop_time} s is longer than the base motion "
+                         f"({t[-1] - t[0]:g} s)")
     with Master(system) as master:
-        result = master.run(float(t[-1]), step, start_time=float(t[0]), ordering=ordering,
-                            record=[response], progress=progress,
+        result = master.run(min(end, float(t[-1])), step, start_time=float(t[0]),
+                            ordering=ordering, record=names, progress=progress,
                             seeds={"base_motion": base_motion.metadata.get("seed")},
                             ssp_path=ssp_path)
     keep = result.time >= t[0] + settle_s
     z1 = base_motion.position[: len(result.time), i][keep]
     z2 = result[response][keep]
     estimate = h1_estimate(z1, z2, 1.0 / step, segment_s=segment_s)
+    band = excited_band(base_motion) if band_hz is None else band_hz
+    if band is not None:
+        estimate = estimate.band(*band)
     return TransmissibilityRun(estimate, result, base_motion, response, base_rate)

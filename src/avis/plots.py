@@ -8,7 +8,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["Curve", "bode_figure", "save_figure"]
+__all__ = ["Curve", "bode_figure", "save_figure", "signals_figure"]
 
 
 def save_figure(fig, path: str | Path, dpi: int = 100) -> Path:
@@ -63,3 +63,32 @@ def bode_figure(curves: Sequence[Curve], path: str | Path, *, title: str,
         mag_ax.set_xlim(*f_range)
     fig.tight_layout()
     return save_figure(fig, path, dpi=120)
+
+
+def signals_figure(result, path: str | Path, *, start: float | None = None,
+                   stop: float | None = None, title: str = "") -> Path:
+    """One panel per signal of a run result against time (s), units from its metadata;
+    ``start``/``stop`` (s) limit the time shown."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = result.names
+    keep = np.ones(len(result.time), dtype=bool)
+    if start is not None:
+        keep &= result.time >= start
+    if stop is not None:
+        keep &= result.time <= stop
+    fig, axes = plt.subplots(len(names), 1, sharex=True, squeeze=False,
+                             figsize=(9, 1.6 + 1.5 * len(names)))
+    for ax, name in zip(axes[:, 0], names):
+        unit = result.unit(name)
+        ax.plot(result.time[keep], result[name][keep], lw=0.8)
+        ax.set_ylabel(f"{name}\n({unit})" if unit else name, fontsize=8)
+        ax.grid(True, alpha=0.3)
+    axes[-1, 0].set_xlabel("time (s)")
+    if title:
+        axes[0, 0].set_title(title)
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=110)

@@ -20,6 +20,7 @@ Examples
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from typing import TextIO
@@ -93,7 +94,9 @@ class Progress:
         if fraction + 1e-12 < self._next_line:
             return
         self.shown = True
-        while self._next_line <= fraction + 1e-12:
+        # the next line at the next tenth, but never within half a tenth of this one
+        self._next_line = (math.floor(fraction / LOG_FRACTION + 1e-9) + 1) * LOG_FRACTION
+        if self._next_line - fraction < 0.5 * LOG_FRACTION:
             self._next_line += LOG_FRACTION
         self.stream.write(self._text(done, elapsed) + "\n")
         self.stream.flush()

@@ -29,8 +29,9 @@ __all__ = ["main", "build_parser", "COMMANDS", "EXIT_OK", "EXIT_FAILED", "EXIT_I
 EXIT_OK, EXIT_FAILED, EXIT_INPUT, EXIT_BUG, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
 #: command modules of this package, in help order
-COMMANDS = ("build", "modes", "frf", "build_controller", "check_controller", "measure",
-            "identify", "compare", "diagnose", "main_job")
+COMMANDS = ("build", "modes", "frf", "table", "effects", "state_space", "build_controller",
+            "check_controller", "cosim", "plot", "export", "measure", "identify", "compare",
+            "diagnose", "main_job")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -11,7 +11,7 @@ import numpy as np
 from ..plots import save_figure
 from .compare import Comparison, TestComparison
 
-__all__ = ["overlay_figure", "residual_map_figure"]
+__all__ = ["overlay_figure", "make_overlay_figure", "residual_map_figure"]
 
 
 def _plt():
@@ -27,13 +27,24 @@ def overlay_figure(tests: Sequence[TestComparison], path: str | Path, *, title: 
                    others: Sequence[tuple[str, Sequence[TestComparison]]] = (),
                    columns: int = 3) -> Path:
     """Measured (with a +-2 sigma band) and model magnitude and phase, one panel pair
-    per test; ``others`` adds further models (e.g. after an effect was added)."""
+    per test; ``others`` adds further models (e.g. after an effect was added). Saved as
+    PNG (see :func:`make_overlay_figure`)."""
+    return save_figure(make_overlay_figure(tests, title=title, others=others, columns=columns),
+                       path)
+
+
+def make_overlay_figure(tests: Sequence[TestComparison], *, title: str,
+                        others: Sequence[tuple[str, Sequence[TestComparison]]] = (),
+                        columns: int = 3):
+    """The matplotlib figure of :func:`overlay_figure`. Laid out by matplotlib's
+    constrained layout, which (unlike ``tight_layout``) makes room for the figure title
+    above the panel titles, so no title overlaps another or a panel."""
     plt = _plt()
     n = len(tests)
     cols = min(columns, n)
     rows = int(np.ceil(n / cols))
-    fig, axes = plt.subplots(2 * rows, cols, figsize=(4.2 * cols, 4.4 * rows), squeeze=False,
-                             sharex=True)
+    fig, axes = plt.subplots(2 * rows, cols, figsize=(4.2 * cols, 4.4 * rows + 0.4),
+                             squeeze=False, sharex=True, layout="constrained")
     for k, t in enumerate(tests):
         r, c = divmod(k, cols)
         am, ap = axes[2 * r, c], axes[2 * r + 1, c]
@@ -71,8 +82,7 @@ def overlay_figure(tests: Sequence[TestComparison], path: str | Path, *, title: 
     for c in range(cols):
         axes[-1, c].set_xlabel("frequency (Hz)")
     fig.suptitle(title)
-    fig.tight_layout()
-    return save_figure(fig, path)
+    return fig
 
 
 def residual_map_figure(comparison: Comparison, path: str | Path, *, title: str,
