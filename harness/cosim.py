@@ -120,13 +120,19 @@ class AxisSummary:
                         "coherence_median": float(np.median(self.coherence)),
                         "h1_lines": int(self.frequency_hz.size)})
         floor_, table = self.floor_spectrum, self.table_spectrum
+        if floor_ is None:
+            return out
         out["floor_band_rms_velocity_m_per_s"] = floor_.total_rms()
+        out["floor_bands_hz"] = [float(floor_.centre_hz[0]), float(floor_.centre_hz[-1])]
         out["floor_vc_class"] = floor_.best_class()
         if table is not None:
             out["table_band_rms_velocity_m_per_s"] = table.total_rms()
             out["table_bands_hz"] = [float(table.centre_hz[0]), float(table.centre_hz[-1])]
             out["table_vc_class"] = table.best_class()
-            out["band_rms_ratio_db"] = float(20 * np.log10(table.total_rms() / floor_.total_rms()))
+            common = np.isin(np.round(floor_.centre_hz, 6), np.round(table.centre_hz, 6))
+            floor_common = float(np.sqrt(np.sum(floor_.rms_velocity[common] ** 2)))
+            # over the bands both spectra have
+            out["band_rms_ratio_db"] = float(20 * np.log10(table.total_rms() / floor_common))
             cls = floor_.best_class()
             out["table_meets_floor_class"] = None if cls is None else bool(table.meets(cls))
         return out
@@ -156,11 +162,16 @@ class CosimRun:
                              f"{a['transmissibility_peak_db']:+.2f} dB at "
                              f"{a['transmissibility_peak_hz']:.2f} Hz (median coherence "
                              f"{a['coherence_median']:.3f})")
+            if "floor_band_rms_velocity_m_per_s" not in a:
+                lines.append(f"  along {axis}: the record is too short for a third-octave analysis")
+                continue
             floor_rms = 1e6 * a["floor_band_rms_velocity_m_per_s"]
-            text = f"  band rms velocity (1/3-octave bands 1-80 Hz) along {axis}: floor {floor_rms:.3g} um/s"
+            text = (f"  band rms velocity along {axis} (1/3-octave bands "
+                    f"{a['floor_bands_hz'][0]:.3g}-{a['floor_bands_hz'][1]:.3g} Hz): floor "
+                    f"{floor_rms:.3g} um/s")
             if "table_band_rms_velocity_m_per_s" in a:
                 text += (f", table top {1e6 * a['table_band_rms_velocity_m_per_s']:.3g} um/s "
-                         f"({a['band_rms_ratio_db']:+.1f} dB; bands {a['table_bands_hz'][0]:.3g}-"
+                         f"({a['band_rms_ratio_db']:+.1f} dB; its bands {a['table_bands_hz'][0]:.3g}-"
                          f"{a['table_bands_hz'][1]:.3g} Hz)")
             lines.append(text)
             cls = a["floor_vc_class"] or "none (above VC-A)"
@@ -328,18 +339,18 @@ def cosimulate(system: System, motion: BaseMotion | None, options: CosimOptions 
         record = list(options.record)
     record += list(responses.values()) + [f"{plant}.base_{a}" for a in axes]
     record = list(dict.fromkeys(record))
+    settle = options.settle_s
+    if motion.metadata.get("kind") == "recorded_floor_motion":
+        settle = max(settle, float(motion.metadata["parameters"].get("settling_s", 0.0)))
+    if axes and duration - settle < options.segment_s:
+        raise InputError(f"after the {settle:g} s settling only {duration - settle:g} s of the "
+                         f"run remain, less than one H1 segment ({options.segment_s:g} s); "
+                         "lengthen --stop-time or shorten --segment / --settle")
     with Master(driven) as master:
         result = master.run(stop, step, start_time=start, ordering=options.algorithm,
                             record=record, progress=options.progress,
                             seeds={"floor": motion.metadata.get("seed")})
-    settle = max(options.settle_s, float(motion.metadata.get("parameters", {}).get("settling_s", 0.0)
-                                         if motion.metadata.get("kind") == "recorded_floor_motion"
-                                         else 0.0))
     keep = result.time >= start + settle
-    if keep.sum() * step < options.segment_s:
-        raise InputError(f"after the {settle:g} s settling only {keep.sum() * step:g} s remain, "
-                         f"less than one H1 segment ({options.segment_s:g} s); lengthen "
-                         "--stop-time")
     fs = 1.0 / step
     band = excited_band(motion)
     summaries: dict[str, AxisSummary] = {}
@@ -350,9 +361,10 @@ def cosimulate(system: System, motion: BaseMotion | None, options: CosimOptions 
         est = h1_estimate(z1, z2, fs, segment_s=options.segment_s)
         if band is not None:
             est = est.band(*band)
-        floor_spectrum = motion.third_octave(a)
+        floor_spectrum = (motion.third_octave(a) if motion.periodic else
+                          _welch_spectrum(motion.position[:, i][keep], fs))
         summaries[a] = AxisSummary(a, responses[a], est.frequency_hz, est.H, est.coherence, band,
-                                   floor_spectrum, _table_spectrum(z2, fs))
+                                   floor_spectrum, _welch_spectrum(z2, fs))
     summary = {
         "system": system.name, "components": {c.name: str(c.fmu) for c in system.components},
         "plant_component": plant, "stop_time_s": duration, "start_time_s": start,
@@ -361,16 +373,16 @@ def cosimulate(system: System, motion: BaseMotion | None, options: CosimOptions 
         "options": asdict(options), "axes": {a: s.to_dict() for a, s in summaries.items()},
         "vc_curves_m_per_s": dict(VC_CURVES),
         "estimators": {"floor": "exact band levels of the generated record (periodogram of one "
-                                "period)" if motion.periodic else "Welch",
+                                "period)" if motion.periodic else "Welch, after settling",
                        "table_top": "Welch (third_octave_rms_velocity) of the displacement "
                                     "after settling: an estimate"},
     }
     return CosimRun(result, motion, summaries, summary, driven)
 
 
-def _table_spectrum(displacement: np.ndarray, fs: float):
-    """Third-octave velocity of the table top by Welch, from the lowest band the record
-    is long enough for (None if none)."""
+def _welch_spectrum(displacement: np.ndarray, fs: float):
+    """Third-octave velocity of a displacement record by Welch, from the lowest band the
+    record is long enough for (None if none)."""
     centre, lower, upper = third_octave_bands(VC_FIRST_BAND_HZ, VC_LAST_BAND_HZ)
     for k, c in enumerate(centre):
         needed = 4.0 / (upper[k] - lower[k])  # s: a resolution of a quarter band
@@ -423,6 +435,7 @@ def _transmissibility_figure(run: CosimRun, path: Path) -> Path:
     curves = [Curve(a.frequency_hz, a.transmissibility, f"{a.response} / base_{axis} (H1)")
               for axis, a in run.axes.items() if a.frequency_hz.size]
     band = next(iter(run.axes.values())).band_hz
+    band = band if band is not None and band[1] > band[0] else None
     return bode_figure(curves, path, title=f"Transmissibility, {run.summary['system']} under "
                                            f"{run.summary['floor']}",
                        magnitude_label="|Z2/Z1| (dB)", f_range=band)
@@ -439,7 +452,8 @@ def _vc_figure(run: CosimRun, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(8, 5))
     for axis, a in run.axes.items():
         f = a.floor_spectrum
-        ax.loglog(f.centre_hz, 1e6 * f.rms_velocity, "o-", label=f"floor, {axis}")
+        if f is not None:
+            ax.loglog(f.centre_hz, 1e6 * f.rms_velocity, "o-", label=f"floor, {axis}")
         if a.table_spectrum is not None:
             t = a.table_spectrum
             ax.loglog(t.centre_hz, 1e6 * t.rms_velocity, "s-", label=f"table top, {axis} (Welch)")

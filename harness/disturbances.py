@@ -695,8 +695,8 @@ def floor_motion(curve: str, duration: float, step: float, *,
     (the :func:`vc_velocity_psd` shape within the band). So the record meets its own
     curve with every seed: :meth:`BaseMotion.third_octave` measures each band at the
     curve's level to rounding (relative 1e-12), and the velocity is on the curve in
-    every band. Every band needs at least one line: the duration must be at least
-    1 / (width of the 1 Hz band) = 4.3 s. A Welch estimate of a finite record
+    every band. Every band needs at least one line (lines are 1/duration apart; 4.3 s,
+    the inverse width of the 1 Hz band, guarantees it). A Welch estimate of a finite record
     (:func:`third_octave_rms_velocity`) still scatters around the curve: that is the
     estimator's variance, not the floor's.
 
