@@ -61,7 +61,7 @@ __all__ = [
     "ControllerDesign", "PassiveDesign", "SisoDesign", "MimoDesign",
     "passive_design", "siso_design", "mimo_design",
     "controller_names", "closed_loop_outputs", "closed_loop_continuous",
-    "closed_loop_transmissibility", "LoopMargins", "loop_margins",
+    "closed_loop_transmissibility", "LoopMargins", "loop_margins", "grid_margins",
     "StabilityReport", "stability_report", "loop_check", "DesignError", "PADE_ORDER",
 ]
 
@@ -539,16 +539,55 @@ def _loop_response(KG: np.ndarray, r: int, others: str) -> np.ndarray:
     return -vc[:, r]
 
 
-def _margins_on_grid(resp: np.ndarray, omega: np.ndarray):
-    phase = np.degrees(np.unwrap(np.angle(resp)))
-    return ct.stability_margins((np.abs(resp), phase, omega))
+def grid_margins(L: np.ndarray, omega: np.ndarray) -> tuple[float, float, float, float, float, float]:
+    """Margins of a loop from its frequency response ``L`` on the grid ``omega`` (rad/s,
+    increasing), with the reduction rules of python-control's ``stability_margins``:
+    ``(gm, pm_deg, sm, w_pc, w_gc, w_sm)`` with gm the gain margin closest to 1 (factor;
+    inf without a phase crossover), pm the phase margin of smallest magnitude (deg; inf
+    without a gain crossover), sm the least |1 + L|. Crossings are interpolated between
+    grid points (phase crossover: Im L = 0 with Re L < 0, linear in L; gain crossover:
+    |L| = 1, linear in log |L| against log w), so a fine grid near them makes them exact;
+    vectorised, unlike the spline root-finding of python-control (seconds per loop for a
+    delayed loop whose phase wraps hundreds of times)."""
+    L = np.asarray(L, dtype=complex)
+    w = np.asarray(omega, dtype=float)
+    a, b = L[:-1], L[1:]
+    # phase crossovers: the Nyquist curve crosses the negative real axis
+    cross = (np.sign(a.imag) != np.sign(b.imag)) & (a.imag != b.imag)
+    t = np.where(cross, a.imag / np.where(cross, a.imag - b.imag, 1.0), 0.0)
+    Lc = a + t * (b - a)
+    phase_cross = cross & (Lc.real < 0)
+    if np.any(phase_cross):
+        with np.errstate(divide="ignore"):
+            gms = 1.0 / np.abs(Lc.real[phase_cross])
+        k = int(np.argmin(np.abs(np.log(gms))))
+        wpc_all = (w[:-1] + t * (w[1:] - w[:-1]))[phase_cross]
+        gm, wpc = float(gms[k]), float(wpc_all[k])
+    else:
+        gm, wpc = float("inf"), float("nan")
+    # gain crossovers: |L| passes 1
+    with np.errstate(divide="ignore"):
+        la, lb = np.log(np.abs(a)), np.log(np.abs(b))
+    gain_cross = (np.sign(la) != np.sign(lb)) & np.isfinite(la) & np.isfinite(lb)
+    if np.any(gain_cross):
+        tg = la[gain_cross] / (la[gain_cross] - lb[gain_cross])
+        lw = np.log(w[:-1][gain_cross]) + tg * (np.log(w[1:][gain_cross]) - np.log(w[:-1][gain_cross]))
+        Lg = a[gain_cross] + tg * (b[gain_cross] - a[gain_cross])
+        pms = np.remainder(np.degrees(np.angle(Lg)), 360.0) - 180.0
+        k = int(np.argmin(np.abs(pms)))
+        pm, wgc = float(pms[k]), float(np.exp(lw[k]))
+    else:
+        pm, wgc = float("inf"), float("nan")
+    distance = np.abs(1.0 + L)
+    k = int(np.argmin(distance))
+    return gm, pm, float(distance[k]), wpc, wgc, float(w[k])
 
 
 def loop_margins(model, design, others: Literal["open", "closed"] = "open"
                  ) -> list[LoopMargins]:
-    """Gain and phase margins of each actuator loop, computed by python-control's
-    ``stability_margins`` on the loop's frequency response over 1e-3 .. 1e5 rad/s
-    (a voltage delay exactly). ``model`` and ``design`` as for
+    """Gain and phase margins of each actuator loop (:func:`grid_margins`) on the loop's
+    frequency response over 1e-3 .. 1e5 rad/s, refined on a fine grid around each
+    crossing (a voltage delay exactly). ``model`` and ``design`` as for
     :func:`closed_loop_continuous`."""
     if others not in ("open", "closed"):
         raise ValueError(f"others must be 'open' or 'closed', got {others!r}")
@@ -558,14 +597,14 @@ def loop_margins(model, design, others: Literal["open", "closed"] = "open"
     for r, name in enumerate(plant.actuators):
         # A coarse grid finds the crossovers; a dense grid around each refines them.
         omega, L = _MARGIN_OMEGA, _loop_response(coarse, r, others)
-        margins = _margins_on_grid(L, omega)
+        margins = grid_margins(L, omega)
         near = [w for w in (margins[3], margins[4], margins[5]) if np.isfinite(w) and w > 0]
         if near:
             dense = np.concatenate([np.linspace(0.98 * w, 1.02 * w, 801) for w in near])
             L_dense = _loop_response(_voltage_loop_gain(plant, law, dense), r, others)
             omega, index = np.unique(np.concatenate([omega, dense]), return_index=True)
             L = np.concatenate([L, L_dense])[index]
-            margins = _margins_on_grid(L, omega)
+            margins = grid_margins(L, omega)
         gm, pm, sm, wpc, wgc, _ = margins
         out.append(LoopMargins(name, others, float(gm), float(pm), float(sm),
                                float(wgc) / (2 * np.pi), float(wpc) / (2 * np.pi)))
