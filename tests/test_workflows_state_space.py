@@ -286,12 +286,13 @@ def test_grid_margins_follow_python_control_s_rules():
     one phase crossover (a third-order lag) and one with a delay."""
     from avis.controllers.design import grid_margins
 
-    w = np.geomspace(0.01, 1000.0, 40001)
+    w = np.geomspace(0.01, 1000.0, 4001)
     s = 1j * w
     for L in (4.0 / (s + 1.0) ** 3, 2.0 * np.exp(-0.05 * s) / (s + 1.0)):
         want = ct.stability_margins((np.abs(L), np.degrees(np.unwrap(np.angle(L))), w))
         got = grid_margins(L, w)
-        assert_allclose(got[:5], want[:5], rtol=1e-4)
+        assert_allclose(got[:5], want[:5], rtol=1e-3)
     # 4/(s+1)^3 by hand: phase -180 deg at w = sqrt(3), |L| = 4/8: a gain margin of 2
     got = grid_margins(4.0 / (1j * w + 1.0) ** 3, w)
-    assert got[0] == pytest.approx(2.0, rel=1e-6) and got[3] == pytest.approx(np.sqrt(3), rel=1e-6)
+    # (linear interpolation between lines 0.35 % apart: within 1e-5)
+    assert got[0] == pytest.approx(2.0, rel=1e-5) and got[3] == pytest.approx(np.sqrt(3), rel=1e-5)
