@@ -81,7 +81,7 @@ def make_overlay_figure(tests: Sequence[TestComparison], *, title: str,
         axes[2 * r + 1, c].axis("off")
     for c in range(cols):
         axes[-1, c].set_xlabel("frequency (Hz)")
-    fig.suptitle(title)
+    fig.suptitle(title, wrap=True)
     return fig
 
 
