@@ -272,3 +272,23 @@ def test_master_progress_to_a_log(plant_fmu, capsys):
     run(system, 5.0, STEP, record=["plant.disp_M1_z"], progress=True)
     err = capsys.readouterr().err
     assert "\r" not in err and 1 <= len(err.splitlines()) <= 11
+
+
+def test_master_md_example_runs(plant_fmu, siso_fmu, tmp_path):
+    """docs/master.md's first example, as written, with the FMUs of this test session and
+    2 s instead of 60 s: its variable names are the plant's and the contract's."""
+    text = (Path(__file__).resolve().parents[1] / "docs" / "master.md").read_text()
+    start = text.index("```python\nimport numpy as np")
+    code = text[start + len("```python\n"):text.index("```", start + 10)]
+    assert "step, stop = 1e-3, 60.0" in code
+    code = (code.replace("step, stop = 1e-3, 60.0", "step, stop = 1e-3, 2.0")
+            .replace("dist/IsolationTable.fmu", str(plant_fmu))
+            .replace("dist/SisoController.fmu", str(siso_fmu))
+            .replace("out/closed_loop", str(tmp_path / "closed_loop")))
+    namespace: dict = {}
+    exec(compile(code, "docs/master.md", "exec"), namespace)  # noqa: S102 - the doc's code
+    result = RunResult.load(tmp_path / "closed_loop.npz")
+    assert result.completed and result.names == ["plant.disp_M1_z", "plant.base_z",
+                                                 "controller.v_A1"]
+    assert np.max(np.abs(result["controller.v_A1"])) > 0   # the loop is closed
+    assert (tmp_path / "closed_loop.ssp").is_file()
