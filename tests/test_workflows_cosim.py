@@ -292,3 +292,23 @@ def test_master_md_example_runs(plant_fmu, siso_fmu, tmp_path):
                                                  "controller.v_A1"]
     assert np.max(np.abs(result["controller.v_A1"])) > 0   # the loop is closed
     assert (tmp_path / "closed_loop.ssp").is_file()
+
+
+def test_a_diverging_run_keeps_its_rows_and_prints_plain_numbers(plant_fmu, tmp_path, capsys):
+    """40 times the SISO gain diverges at 1 ms; the message names the variable with a
+    plain number (not np.float64(...)) and the partial run is written."""
+    import control as ct
+
+    from avis.controllers.build import build_controller_fmu
+    from avis.controllers.design import siso_design
+
+    ss = siso_design(TableModel(reference_table())).controller_ss()
+    fmu = build_controller_fmu(ct.ss(ss.A, ss.B, 40.0 * ss.C, ss.D), tmp_path / "Loud.fmu")
+    out = tmp_path / "diverged"
+    assert main(["cosim", "--plant", str(plant_fmu), "--controller", str(fmu), "--floor", "VC-C",
+                 "--stop-time", "8", "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "divergence at t = " in err and "np.float64" not in err
+    partial = RunResult.load(out / "result_partial.npz")
+    assert partial.metadata["status"] == "diverged" and 0 < len(partial) < 8001
+    assert (out / "result_partial.csv").read_text().startswith("time,")

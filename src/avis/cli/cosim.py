@@ -8,7 +8,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from avis.errors import InputError
+from avis.errors import CosimulationError, InputError
 
 NAME = "cosim"
 HELP = ("co-simulate SYSTEM.ssp or --plant P.fmu [--controller C.fmu] under a floor "
@@ -76,7 +76,17 @@ def run(args: argparse.Namespace) -> int:
             axes = tuple(a.strip() for a in args.axes.split(",") if a.strip())
             motion = floor(args.floor, stop - start, step, axes=axes, seed=args.seed,
                            quantity=args.floor_quantity, scale=args.floor_scale)
-        result = cosimulate(system, motion, options, experiment=experiment)
+        try:
+            result = cosimulate(system, motion, options, experiment=experiment)
+        except CosimulationError as exc:
+            # nothing computed is lost: the rows recorded before the stop go to DIR
+            if getattr(exc, "result", None) is not None and len(exc.result):
+                args.out.mkdir(parents=True, exist_ok=True)
+                exc.result.save(args.out / "result_partial.npz")
+                exc.result.to_csv(args.out / "result_partial.csv")
+                raise CosimulationError(f"{exc} Written: {args.out / 'result_partial.npz'} and "
+                                        ".csv.", exc.result, exc.time, exc.component) from exc
+            raise
         files = write_run(result, args.out, command=_command(args))
     finally:
         if workdir is not None:
