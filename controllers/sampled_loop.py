@@ -51,6 +51,18 @@ over [t_k, t_{k+1}].
 Composing the maps gives z_{k+1} = F z_k + G b_k, and the recorded signals at
 t_k are y_k = H z_k (D = 0: nothing recorded at t_k depends on b_k).
 
+*Effects.* The plant is the linear realisation of the table model
+(:class:`avis.controllers.systems.LoopPlant`), so reaction masses, plate modes, drive
+lags and sensor filters are states of x. A voltage delay tau = d h + eps
+(0 <= eps < h) is the plant FMU's delay line: over step k the plant holds
+u_{k-d-1} for eps, then u_{k-d} (the held voltages shifted by tau), so
+
+    x' = Phi x + Phi(h - eps) Gamma(eps) u_{k-d-1} + Gamma(h - eps) u_{k-d} + G_b b,
+
+and the accelerometers at the end of the step carry D_v u_{k-d}. The loop state then
+holds the voltages of the last d (eps = 0) or d + 1 steps, zero at the start (the
+FMU's line starts empty).
+
 Sampled transmissibility
 ------------------------
 For a base motion wd(t) = g e^{j w t} sampled at t_k (wd_k = g e^{j w k h},

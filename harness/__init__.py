@@ -2,15 +2,16 @@
 
 The master co-simulates FMI 2.0 co-simulation FMUs loaded with fmpy (docs/master.md);
 :mod:`.disturbances` generates six-coordinate base motion (docs/disturbances.md);
-:mod:`.transmissibility` measures Z2/Z1 by co-simulation as the paper did.
+:mod:`.transmissibility` measures Z2/Z1 by co-simulation as the paper did; :mod:`.cosim`
+runs a system under a floor disturbance and summarises it (``avis cosim``).
 """
 
 from .master import (CosimulationError, DivergenceError, DivergenceRule, FmuStatusError, Master,
                      run)
-from .results import RunResult
+from .results import RunResult, load_run
 from .ssp import SspExperiment, read_ssp, write_ssp
 from .system import (Component, Connection, ExternalInput, Problem, System, SystemCheckError)
 
 __all__ = ["CosimulationError", "DivergenceError", "DivergenceRule", "FmuStatusError", "Master",
-           "run", "RunResult", "SspExperiment", "read_ssp", "write_ssp", "Component", "Connection",
+           "run", "RunResult", "load_run", "SspExperiment", "read_ssp", "write_ssp", "Component", "Connection",
            "ExternalInput", "Problem", "System", "SystemCheckError"]
