@@ -493,8 +493,8 @@ class _Plan:
         arrays, callables = self.external
         for values, slots in arrays:
             z[slots] = values[k]
-        for signal, slots, discrete in callables:
-            z[slots] = signal(k, t)
+        for source, slots, discrete in callables:
+            z[slots] = source(k, t)
             for j, target, kind in discrete:
                 problems = _discrete_problems(z[slots][j:j + 1], target, kind)
                 if problems:

@@ -24,7 +24,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from avis.harness.master import DivergenceError, DivergenceRule, FmuStatusError, Master, run
+from avis.harness.master import DivergenceError, DivergenceRule, FmuStatusError, run
 from avis.harness.results import RunResult
 from avis.harness.ssp import read_ssp, write_ssp
 from avis.harness.system import Component, Connection, ExternalInput, System, SystemCheckError

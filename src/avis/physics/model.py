@@ -27,6 +27,7 @@ from .effects.base import Effect
 from .effects.entries import EffectEntry, effect_parameter_names, parse_effects, table_effects
 from .effects.system import ExtendedSystem, nominal_system
 from .errors import EffectError, ModelError
+from .plant_variables import plant_variables
 from .responses import Modes, Response, base_pattern, direction_vector, drive_weights
 from .rigid_body import COORDINATES
 from .table import TableDescription
@@ -712,8 +713,6 @@ class TableModel:
     def _named_outputs(self, outputs, output_names):
         """(targets for :meth:`descriptor`, names) from Responses, state indices or FMU
         output names; default every FMU output."""
-        from .plant_interface import plant_variables  # it imports this module
-
         by_name = {v.name: v.output for v in plant_variables(self.table) if v.causality == "output"}
         if outputs is None:
             return list(by_name.values()), list(by_name) if output_names is None else output_names
