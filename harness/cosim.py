@@ -29,7 +29,6 @@ Examples
 
 from __future__ import annotations
 
-import json
 import math
 import tempfile
 from dataclasses import asdict, dataclass, field
@@ -37,6 +36,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+from avis.physics.files import write_json
 
 from avis.errors import DisturbanceError, InputError
 
@@ -423,8 +423,7 @@ def write_run(run: CosimRun, out: str | Path, *, command: Sequence[str] | None =
     metadata = {"format": "avis-cosim/1", "command": list(command) if command else None,
                 "summary": run.summary, "run": run.result.metadata,
                 "files": {k: str(Path(v).name) for k, v in files.items()}}
-    (out / "metadata.json").write_text(json.dumps(metadata, indent=2, allow_nan=True) + "\n",
-                                       encoding="utf-8")
+    write_json(out / "metadata.json", metadata)
     files["metadata"] = out / "metadata.json"
     return files
 

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any, Callable, Literal, Mapping, Sequence
 
 import numpy as np
+from avis.physics.files import atomic_write
 from scipy import fft as scipy_fft, interpolate, signal
 
 from avis.physics.rigid_body import COORDINATES, COORDINATE_UNITS
@@ -221,11 +222,12 @@ class BaseMotion:
         path = Path(path)
         data = np.column_stack([self.time, self.position, self.rate])
         header = f"{_CSV_MAGIC}\n# metadata: {json.dumps(self.metadata, sort_keys=True)}\n"
-        with path.open("w", encoding="utf-8", newline="\n") as stream:
-            stream.write(header)
-            stream.write(",".join(COLUMNS) + "\n")
-            np.savetxt(stream, data, fmt="%.17g", delimiter=",")
-        return path
+        def write(tmp: Path) -> None:
+            with tmp.open("w", encoding="utf-8", newline="\n") as stream:
+                stream.write(header)
+                stream.write(",".join(COLUMNS) + "\n")
+                np.savetxt(stream, data, fmt="%.17g", delimiter=",")
+        return atomic_write(path, write)
 
     @classmethod
     def from_csv(cls, path: str | Path) -> BaseMotion:

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from avis.physics.files import atomic_write, atomic_write_text
 
 __all__ = ["RESULT_FORMAT_VERSION", "RunResult", "sha256_of_file", "matlab_names",
            "load_run"]
@@ -130,9 +131,11 @@ class RunResult:
             else np.empty((len(self.time), 0))
         header = {"format": "avis.RunResult", "format_version": RESULT_FORMAT_VERSION,
                   "names": names, "metadata": self.metadata}
-        np.savez(path, time=self.time, values=values,
-                 header=np.array(json.dumps(header, allow_nan=True)))
-        return path
+        def write(tmp: Path) -> None:
+            with open(tmp, "wb") as stream:  # a file object: savez adds no suffix of its own
+                np.savez(stream, time=self.time, values=values,
+                         header=np.array(json.dumps(header, allow_nan=True)))
+        return atomic_write(path, write)
 
     @classmethod
     def load(cls, path: str | Path) -> RunResult:
@@ -178,8 +181,7 @@ class RunResult:
         data["variables"] = np.array(variables, dtype=object)
         data["units"] = np.array([self.unit(n) or "" for n in self.names], dtype=object)
         data["metadata"] = json.dumps(self.metadata, allow_nan=True)
-        savemat(path, data, do_compression=True)
-        return path
+        return atomic_write(path, lambda tmp: savemat(tmp, data, do_compression=True))
 
     def to_csv(self, path: str | Path | None = None) -> str:
         """CSV text (header ``time,<names>``, values with 17 significant digits); written to
@@ -193,7 +195,7 @@ class RunResult:
             writer.writerow([format(float(v), ".17g") for v in row])
         text = buffer.getvalue()
         if path is not None:
-            Path(path).write_text(text)
+            atomic_write_text(path, text)
         return text
 
 

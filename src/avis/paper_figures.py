@@ -16,11 +16,14 @@ design is not run.
 from __future__ import annotations
 
 import csv
+import io
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
+
+from avis.physics.files import atomic_write_text
 
 __all__ = ["DesignResult", "ControlComparison", "compare_controllers"]
 
@@ -149,11 +152,13 @@ def compare_controllers(out: Path, *, step: float = 5e-4, duration: float = 120.
                                    title="Fig. 10: vertical transmissibility, passive, SISO, MIMO",
                                    magnitude_label="|Z2/Z1| (dB)")
     comparison = ControlComparison(step, duration, ordering, seed, results, pngs)
-    (out / "stability.txt").write_text("\n\n".join(r.stability for r in results.values()) + "\n")
+    atomic_write_text(out / "stability.txt",
+                      "\n\n".join(r.stability for r in results.values()) + "\n")
     rows = comparison.peak_table()
-    with open(out / "transmissibility_peaks.csv", "w", newline="") as fh:
-        keys = sorted({k for r in rows for k in r}, key=lambda k: (k != "design", k))
-        writer = csv.DictWriter(fh, fieldnames=keys)
-        writer.writeheader()
-        writer.writerows(rows)
+    keys = sorted({k for r in rows for k in r}, key=lambda k: (k != "design", k))
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=keys, lineterminator="\r\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(out / "transmissibility_peaks.csv", buffer.getvalue())
     return comparison

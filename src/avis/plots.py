@@ -7,18 +7,20 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+from .physics.files import atomic_write
 
 __all__ = ["Curve", "bode_figure", "save_figure", "signals_figure"]
 
 
 def save_figure(fig, path: str | Path, dpi: int = 100) -> Path:
-    """Write a matplotlib figure as PNG (creating the folder), close it, return the path."""
+    """Write a matplotlib figure as PNG (creating the folder; atomically, so an error leaves no
+    partial PNG), close it, return the path."""
     import matplotlib.pyplot as plt
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
+    try:
+        path = atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png"))
+    finally:
+        plt.close(fig)
     return path
 
 

@@ -52,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
     from avis.identification.fit import identify
     from avis.identification.table1 import IDENTIFIED_PARAMETERS
     from avis.physics import save_table
+    from avis.physics.files import atomic_write_text, write_json
 
     campaign = load_campaign(args.campaign)
     if args.table is not None:
@@ -69,9 +70,9 @@ def run(args: argparse.Namespace) -> int:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         written["table"] = str(save_table(result.table, out / "identified_table.toml"))
-        (out / "result.json").write_text(result.to_json(indent=2) + "\n", encoding="utf-8")
+        write_json(out / "result.json", result.to_dict())
         written["result"] = str(out / "result.json")
-        (out / "report.txt").write_text(result.report() + "\n", encoding="utf-8")
+        atomic_write_text(out / "report.txt", result.report() + "\n")
         from avis.controllers.systems import save_plant_state_space
         from avis.physics import TableModel
 

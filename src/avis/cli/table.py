@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from avis.errors import InputError
+from avis.physics.files import atomic_write_text
 
 NAME = "table"
 HELP = "print the reference table description, or --write it to a file to edit"
@@ -29,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
     if args.write.exists() and not args.force:
         raise InputError(f"{args.write} exists; pass --force to overwrite it")
     args.write.parent.mkdir(parents=True, exist_ok=True)
-    args.write.write_text(text, encoding="utf-8")
+    atomic_write_text(args.write, text)
     print(f"wrote {args.write}: edit it (docs/table-format.md), then check it with "
           f"avis modes --table {args.write} and build it with avis build --table {args.write}")
     return 0
