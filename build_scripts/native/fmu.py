@@ -1,0 +1,264 @@
+"""Assemble a native FMU: modelDescription.xml, the C sources, the compiled binaries.
+
+:func:`build_native_fmu` is the generator's one entry point: a NativeModelSpec in, a
+validated FMI 2.0 or 3.0 co-simulation FMU out.
+
+* The model is the spec's descriptor, verified affine in the settable parameters
+  (:mod:`.affine`); the parameters that are not become ``calculatedParameter`` with
+  ``variability="fixed"`` and say so in their description.
+* ``sources/`` holds everything needed to rebuild the binary: the runtime
+  (fmu_src/native), the generated model data, the FMI headers (from fmpy's copy of the
+  standard's headers); FMI 2 lists them in ``<SourceFiles>``, FMI 3 in
+  ``sources/buildDescription.xml``. Compile with
+  ``cc -shared -fPIC -Isources sources/*.c -lm``.
+* Binaries: see :mod:`.compiler`.
+* The result passes ``fmpy.validation.validate_fmu`` (checked; ModelDescriptionError
+  otherwise).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+import tempfile
+import uuid
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from xml.dom.minidom import parseString
+from xml.etree import ElementTree as ET
+
+from avis.errors import ModelDescriptionError
+
+from ..model_description import parse_unit
+from .affine import AffineModel, affine_model
+from .codegen import model_data_source
+from .compiler import compile_binaries
+from .spec import NativeModelSpec
+
+__all__ = ["NativeBuild", "build_native_fmu", "runtime_dir", "STRUCTURAL_NOTE",
+           "fmu_platforms"]
+
+STRUCTURAL_NOTE = "(structural: fixed at build time; rebuild with avis build --table to change it)"
+_RUNTIME = ("avis_model.h", "avis_model.c", "avis_linalg.h", "avis_linalg.c")
+_HEADERS = {2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
+            3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")}
+_CATEGORIES = (("logStatusError", "errors: bad values, a model that does not build "
+                                  "(always logged)"),
+               ("logStatusWarning", "warnings"),
+               ("logAll", "everything else, e.g. when step matrices are computed"))
+
+
+@dataclass(frozen=True)
+class NativeBuild:
+    """What :func:`build_native_fmu` wrote."""
+
+    path: Path
+    fmi_version: int
+    platforms: tuple[str, ...]
+    settable: tuple[str, ...]
+    structural: dict[str, str]
+    max_affine_error: float
+
+
+def runtime_dir() -> Path:
+    """fmu_src/native: the C runtime installed with the package."""
+    from avis import fmu_src
+
+    return Path(fmu_src.__file__).parent / "native"
+
+
+def _headers_dir() -> Path:
+    import fmpy
+
+    return Path(fmpy.__file__).parent / "c-code"
+
+
+def _token(text: str) -> str:
+    return "{" + str(uuid.UUID(hashlib.sha256(text.encode()).hexdigest()[:32])) + "}"
+
+
+def _number(x: float) -> str:
+    return repr(float(x))
+
+
+def _variable_rows(model: AffineModel):
+    """(value reference, variable, causality, variability, initial, description)."""
+    for vr, v in enumerate(model.spec.variables):
+        if v.name in model.structural:
+            yield vr, v, "calculatedParameter", "fixed", "calculated", \
+                f"{v.description} = {v.start!r} {STRUCTURAL_NOTE}"
+        elif v.causality == "parameter":
+            yield vr, v, "parameter", "fixed", "exact", v.description
+        elif v.causality == "input":
+            yield vr, v, "input", "continuous", None, v.description
+        else:
+            yield vr, v, "output", "continuous", "calculated", v.description
+
+
+def _units(model: AffineModel) -> dict[str, dict[str, int]]:
+    out = {}
+    for v in model.spec.variables:
+        if v.unit:
+            name, exps = parse_unit(v.unit)
+            out[name] = exps
+    return dict(sorted(out.items()))
+
+
+def _common(root: ET.Element, model: AffineModel, version: int) -> None:
+    units = _units(model)
+    if units:
+        defs = ET.SubElement(root, "UnitDefinitions")
+        for name, exps in units.items():
+            u = ET.SubElement(defs, "Unit", name=name)
+            ET.SubElement(u, "BaseUnit", {b: str(e) for b, e in exps.items()})
+    cats = ET.SubElement(root, "LogCategories")
+    for name, text in _CATEGORIES:
+        ET.SubElement(cats, "Category", name=name, description=text)
+    ET.SubElement(root, "DefaultExperiment", startTime="0", stopTime=_number(model.spec.stop_time),
+                  stepSize=_number(model.spec.step_size))
+
+
+def _model_description(model: AffineModel, version: int, token: str, sources: list[str],
+                       tool: str) -> bytes:
+    spec = model.spec
+    root = ET.Element("fmiModelDescription", {
+        "fmiVersion": "2.0" if version == 2 else "3.0", "modelName": spec.model_identifier,
+        ("guid" if version == 2 else "instantiationToken"): token,
+        "description": spec.description, "generationTool": tool,
+        "variableNamingConvention": "flat"})
+    if version == 2:
+        root.set("numberOfEventIndicators", "0")
+        cs = ET.SubElement(root, "CoSimulation", {
+            "modelIdentifier": spec.model_identifier,
+            "canHandleVariableCommunicationStepSize": "true", "canInterpolateInputs": "false",
+            "maxOutputDerivativeOrder": "0", "canNotUseMemoryManagementFunctions": "true",
+            "canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true",
+            "providesDirectionalDerivative": "false"})
+        files = ET.SubElement(cs, "SourceFiles")
+        for name in sources:
+            ET.SubElement(files, "File", name=name)
+    else:
+        ET.SubElement(root, "CoSimulation", {
+            "modelIdentifier": spec.model_identifier,
+            "canHandleVariableCommunicationStepSize": "true", "canGetAndSetFMUState": "true",
+            "canSerializeFMUState": "true", "providesDirectionalDerivatives": "false",
+            "hasEventMode": "false", "providesIntermediateUpdate": "false",
+            "canReturnEarlyAfterIntermediateUpdate": "false", "maxOutputDerivativeOrder": "0"})
+    _common(root, model, version)
+    variables = ET.SubElement(root, "ModelVariables")
+    rows = list(_variable_rows(model))
+    if version == 3:
+        ET.SubElement(variables, "Float64", name="time", valueReference=str(len(rows)),
+                      causality="independent", variability="continuous",
+                      description="Simulation time")
+    for vr, v, causality, variability, initial, text in rows:
+        attrs = {"name": v.name, "valueReference": str(vr), "causality": causality,
+                 "variability": variability}
+        if version == 2 and initial and causality != "output":
+            attrs["initial"] = initial
+        if version == 3 and initial and causality != "output":
+            attrs["initial"] = initial
+        attrs["description"] = text
+        real = {}
+        if causality in ("input", "parameter"):
+            real["start"] = _number(v.start)
+        if v.unit:
+            real["unit"] = parse_unit(v.unit)[0]
+        if version == 2:
+            sv = ET.SubElement(variables, "ScalarVariable", attrs)
+            ET.SubElement(sv, "Real", real)
+        else:
+            ET.SubElement(variables, "Float64", {**attrs, **real})
+    structure = ET.SubElement(root, "ModelStructure")
+    outputs = [r for r in rows if r[2] == "output"]
+    initial = [r for r in rows if r[2] in ("output", "calculatedParameter")]
+    if version == 2:
+        # ModelStructure indices are 1-based positions in ModelVariables (= vr + 1).
+        node = ET.SubElement(structure, "Outputs")
+        for vr, *_ in outputs:
+            ET.SubElement(node, "Unknown", index=str(vr + 1), dependencies="")
+        node = ET.SubElement(structure, "InitialUnknowns")
+        for vr, *_ in initial:
+            ET.SubElement(node, "Unknown", index=str(vr + 1))
+    else:
+        for vr, *_ in outputs:
+            ET.SubElement(structure, "Output", valueReference=str(vr), dependencies="")
+        for vr, *_ in initial:
+            ET.SubElement(structure, "InitialUnknown", valueReference=str(vr))
+    return parseString(ET.tostring(root, encoding="UTF-8")).toprettyxml(indent="  ",
+                                                                       encoding="UTF-8")
+
+
+def _build_description(model_identifier: str, sources: list[str]) -> bytes:
+    root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
+    bc = ET.SubElement(root, "BuildConfiguration", modelIdentifier=model_identifier)
+    files = ET.SubElement(bc, "SourceFileSet", language="C99")
+    for name in sources:
+        ET.SubElement(files, "SourceFile", name=name)
+    ET.SubElement(bc, "Library", name="m", description="the C math library (libm)")
+    return parseString(ET.tostring(root, encoding="UTF-8")).toprettyxml(indent="  ",
+                                                                       encoding="UTF-8")
+
+
+def fmu_platforms(fmu: str | Path) -> list[str]:
+    """The platform folders under binaries/ of an FMU."""
+    with zipfile.ZipFile(fmu) as zf:
+        return sorted({n.split("/")[1] for n in zf.namelist()
+                       if n.startswith("binaries/") and n.count("/") >= 2 and not n.endswith("/")})
+
+
+def build_native_fmu(spec: NativeModelSpec, dest: str | Path, *, fmi_version: int = 2,
+                     cross: bool | None = None, model: AffineModel | None = None) -> NativeBuild:
+    """Generate, compile and package a native co-simulation FMU of ``spec``.
+
+    ``cross``: also build Windows and macOS binaries (default: when ziglang is installed).
+    ``model``: a precomputed :func:`affine_model` of ``spec`` (FMI 2 and 3 share one).
+    """
+    from avis import __version__
+
+    if fmi_version not in (2, 3):
+        raise ValueError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
+    dest = Path(dest)
+    if dest.suffix != ".fmu":
+        raise ValueError(f"dest must be a .fmu file path, got {str(dest)!r}")
+    model = affine_model(spec) if model is None else model
+    wrapper = f"fmi{fmi_version}_cs.c"
+    sources = ["model_data.c", "avis_model.c", "avis_linalg.c", wrapper]
+    draft = model_data_source(model, "TOKEN")
+    token = _token(f"{fmi_version}\n{draft}")
+    data_source = model_data_source(model, token)
+    tool = f"avis {__version__} (native C runtime)"
+    description = _model_description(model, fmi_version, token, sources, tool)
+    with tempfile.TemporaryDirectory(prefix="avis_native_") as tmp:
+        root = Path(tmp)
+        src = root / "sources"
+        src.mkdir()
+        for name in (*_RUNTIME, wrapper):
+            shutil.copyfile(runtime_dir() / name, src / name)
+        for name in _HEADERS[fmi_version]:
+            shutil.copyfile(_headers_dir() / name, src / name)
+        (src / "model_data.c").write_text(data_source, encoding="utf-8")
+        if fmi_version == 3:
+            (src / "buildDescription.xml").write_bytes(
+                _build_description(spec.model_identifier, sources))
+        binaries = compile_binaries([src / s for s in sources], src, spec.model_identifier,
+                                    fmi_version, root / "binaries", cross)
+        (root / "modelDescription.xml").write_bytes(description)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        partial = dest.with_suffix(".fmu.part")
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+            zf.write(root / "modelDescription.xml", "modelDescription.xml")
+            for folder, binary in sorted(binaries.items()):
+                zf.write(binary, f"binaries/{folder}/{binary.name}")
+            for path in sorted(src.iterdir()):
+                zf.write(path, f"sources/{path.name}")
+        from fmpy.validation import validate_fmu  # lazy: fmpy is only needed here
+
+        problems = validate_fmu(str(partial))
+        if problems:
+            partial.unlink()
+            raise ModelDescriptionError(dest, problems)
+        partial.replace(dest)
+    return NativeBuild(dest, fmi_version, tuple(sorted(binaries)), tuple(model.settable),
+                       dict(model.structural), model.max_error)
