@@ -9,10 +9,17 @@
 
 Platform folders: FMI 2 ``linux64``, ``win64``, ``darwin64``; FMI 3 ``x86_64-linux``,
 ``x86_64-windows``, ``x86_64-darwin``, ``aarch64-darwin``.
+
+The targets compile in parallel, and each binary is kept in a content-addressed cache
+(``$AVIS_NATIVE_CACHE``, default ``~/.cache/avis/native``; ``off`` disables it) under the
+hash of its compiler command and sources: the same FMU built again (the tests, the main
+job) links nothing. zig's first build for Windows compiles its MinGW C runtime (minutes;
+zig keeps it in its own cache).
 """
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import os
 import shutil
@@ -26,7 +33,7 @@ from typing import Sequence
 from avis.errors import BuildError
 
 __all__ = ["Target", "TARGETS", "compile_binaries", "fat_macho", "zig_available",
-           "platform_folders"]
+           "platform_folders", "cache_dir"]
 
 _WARNINGS = ["-Wall", "-Wextra"]
 
@@ -58,29 +65,73 @@ def _system_cc() -> str | None:
     return os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
 
 
-def _run(cmd: Sequence[str], what: str) -> str:
-    run = subprocess.run(list(cmd), capture_output=True, text=True)
-    if run.returncode != 0:
-        raise BuildError(f"compiling {what} failed ({' '.join(cmd[:4])} ...):\n"
-                         f"{(run.stderr or run.stdout).strip()}")
-    return run.stderr.strip()
+def cache_dir() -> Path | None:
+    """Where compiled binaries are kept (None: no cache)."""
+    value = os.environ.get("AVIS_NATIVE_CACHE")
+    if value == "off":
+        return None
+    if value:
+        return Path(value)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "avis" / "native"
 
 
-def _compile(target: Target, sources: Sequence[Path], include: Path, out: Path,
-             use_zig: bool) -> str:
+def _command(target: Target, sources: Sequence[Path], include: Path, out: Path,
+             use_zig: bool) -> list[str]:
     common = ["-shared", "-O2", "-std=c99", "-I", str(include), *_WARNINGS,
               "-o", str(out), *map(str, sources)]
     if target.key == "linux" and not use_zig:
         cc = _system_cc()
         if cc is None:
             raise BuildError("no C compiler: install one (cc) or the ziglang package")
-        return _run([cc, "-fPIC", "-fvisibility=hidden", "-Werror", *common, "-lm"],
-                    f"{out.name} for {target.key}")
+        return [cc, "-fPIC", "-fvisibility=hidden", "-Werror", *common, "-lm"]
     flags = ["-fvisibility=hidden"] if target.key != "windows" else []
     if target.key == "linux":
         flags += ["-fPIC", "-lm"]
-    return _run([sys.executable, "-m", "ziglang", "cc", "-target", target.zig_triple, *flags,
-                 *common], f"{out.name} for {target.key}")
+    return [sys.executable, "-m", "ziglang", "cc", "-target", target.zig_triple, *flags, *common]
+
+
+def _cache_key(cmd: Sequence[str], sources: Sequence[Path], include: Path, out: Path) -> str:
+    digest = hashlib.sha256()
+    for part in cmd:  # the command without its file paths (temporary folders)
+        if part not in map(str, sources) and part not in (str(include), str(out)):
+            digest.update(part.encode() + b"\0")
+    for path in sorted(Path(include).iterdir()):
+        if path.suffix in (".c", ".h"):
+            digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()[:32]
+
+
+def _compile_all(jobs: Sequence[tuple[Target, Path, bool]], sources: Sequence[Path],
+                 include: Path) -> None:
+    """Compile every (target, output, use zig) job, from the cache where possible, the
+    others in parallel."""
+    cache = cache_dir()
+    running = []
+    for target, out, use_zig in jobs:
+        cmd = _command(target, sources, include, out, use_zig)
+        cached = cache / _cache_key(cmd, sources, include, out) / out.name if cache else None
+        if cached is not None and cached.is_file():
+            shutil.copyfile(cached, out)
+            continue
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        running.append((target, out, cmd, proc, cached))
+    problems = []
+    for target, out, cmd, proc, cached in running:
+        stdout, stderr = proc.communicate()
+        if proc.returncode != 0:
+            problems.append(f"compiling {out.name} for {target.key} failed ({' '.join(cmd[:5])} "
+                            f"...):\n{(stderr or stdout).strip()}")
+        elif cached is not None:
+            try:
+                cached.parent.mkdir(parents=True, exist_ok=True)
+                tmp = cached.with_suffix(cached.suffix + f".{os.getpid()}")
+                shutil.copyfile(out, tmp)
+                os.replace(tmp, cached)
+            except OSError:  # a read-only cache only costs time
+                pass
+    if problems:
+        raise BuildError("\n".join(problems))
 
 
 def fat_macho(thin: Sequence[Path], out: Path) -> None:
@@ -122,6 +173,7 @@ def compile_binaries(sources: Sequence[Path], include: Path, model_identifier: s
     by_key = {t.key: t for t in TARGETS}
     built: dict[str, Path] = {}
     thin_mac: list[Path] = []
+    jobs = []
     scratch = out_dir / "_thin"
     scratch.mkdir(parents=True, exist_ok=True)
     for key in keys:
@@ -129,14 +181,14 @@ def compile_binaries(sources: Sequence[Path], include: Path, model_identifier: s
         folder = target.fmi2_folder if fmi_version == 2 else target.fmi3_folder
         if fmi_version == 2 and key.startswith("macos"):
             out = scratch / f"{key}{target.suffix}"
-            _compile(target, sources, include, out, use_zig=True)
+            jobs.append((target, out, True))
             thin_mac.append(out)
             continue
         dest = out_dir / folder / f"{model_identifier}{target.suffix}"
         dest.parent.mkdir(parents=True, exist_ok=True)
-        use_zig = key != "linux" or _system_cc() is None
-        _compile(target, sources, include, dest, use_zig=use_zig)
+        jobs.append((target, dest, key != "linux" or _system_cc() is None))
         built[folder] = dest
+    _compile_all(jobs, sources, include)
     if thin_mac:
         dest = out_dir / "darwin64" / f"{model_identifier}.dylib"
         dest.parent.mkdir(parents=True, exist_ok=True)
