@@ -1,13 +1,22 @@
 """Build the plant FMU (dist/IsolationTable.fmu) from a table description.
 
-The FMU is self-contained: its resources hold a copy of the physics core under a
-name that carries a hash of its source (``avis_physics_<8 hex>``), the slave module
-under a hashed name too (``avis_isolation_table_<8 hex>``), pythonfmu itself and the
-table description (``table.toml``). Several pythonfmu FMUs in one process share one
-interpreter and one ``sys.modules``; hashed names mean two FMUs only ever share a
-module when its source is byte-for-byte the same.
+Two backends make the same FMU interface (docs/interfaces.md):
 
-Usage: ``python -m avis.build_scripts.build_plant [--table FILE] [--out PATH]``.
+* ``native`` (the default): generated C over one C runtime (:mod:`.native`), FMI 2.0 or
+  3.0, binaries for linux (and Windows and macOS when ziglang is installed); it loads in
+  any FMI host, without Python. Parameters on which the model does not depend affinely
+  (the reference table's L1, L2, L3) are structural: fixed at build time.
+* ``pythonfmu``: FMI 2.0 only, the Python slave fmu_src/isolation_table.py; every
+  parameter settable; the host process must provide Python with numpy and scipy. Its
+  resources hold a copy of the physics core under a name that carries a hash of its
+  source (``avis_physics_<8 hex>``), the slave module under a hashed name too
+  (``avis_isolation_table_<8 hex>``), pythonfmu itself and the table description
+  (``table.toml``). Several pythonfmu FMUs in one process share one interpreter and one
+  ``sys.modules``; hashed names mean two FMUs only ever share a module when its source
+  is byte-for-byte the same.
+
+Usage: ``python -m avis.build_scripts.build_plant [--table FILE] [--out PATH]
+[--backend native|pythonfmu] [--fmi-version 2|3]``.
 """
 
 from __future__ import annotations
@@ -22,9 +31,10 @@ from pathlib import Path
 from typing import Sequence
 
 __all__ = ["build_plant_fmu", "source_hash", "stage_plant_sources", "PLANT_MODEL_NAME",
-           "main"]
+           "BACKENDS", "default_plant_path", "main"]
 
 PLANT_MODEL_NAME = "IsolationTable"
+BACKENDS = ("native", "pythonfmu")
 _PHYSICS_LINE = re.compile(r'^PHYSICS_PACKAGE = "avis\.physics".*$', re.MULTILINE)
 
 
@@ -65,17 +75,60 @@ def stage_plant_sources(staging: Path, table_text: str) -> tuple[Path, list[Path
     return script, [staging / package, table_file]
 
 
+def default_plant_path(fmi_version: int = 2) -> Path:
+    """dist/IsolationTable.fmu (FMI 2) or dist/IsolationTable_fmi3.fmu (FMI 3)."""
+    return Path("dist") / (f"{PLANT_MODEL_NAME}.fmu" if fmi_version == 2
+                           else f"{PLANT_MODEL_NAME}_fmi3.fmu")
+
+
 def build_plant_fmu(table_path: str | Path | None = None,
-                    dest: str | Path = "dist/IsolationTable.fmu") -> Path:
+                    dest: str | Path | None = None, *, backend: str = "native",
+                    fmi_version: int = 2, cross: bool | None = None) -> Path:
     """Build the plant FMU for a table description (``None``: the reference table).
 
     The description is validated first (:class:`avis.physics.TableError` lists every
     problem); its ``[[effect]]`` entries too (:class:`avis.physics.effects.EffectError`),
-    and the FMU then models them (see fmu_src/isolation_table.py and docs/effects.md). The modelDescription.xml is completed with units, descriptions and the
-    ModelStructure (see :mod:`avis.build_scripts.model_description`) and checked
-    with fmpy's validator. Returns the path of the written .fmu.
+    and the FMU then models them (docs/effects.md). ``dest`` defaults to
+    :func:`default_plant_path`. ``backend`` is ``native`` (generated C, FMI 2 or 3;
+    ``cross``: also Windows and macOS binaries, default when ziglang is installed) or
+    ``pythonfmu`` (FMI 2 only). Either FMU passes fmpy's validator. Returns the path of
+    the written .fmu; :func:`avis.build_scripts.native.fmu_platforms` lists its binaries.
     """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if fmi_version not in (2, 3):
+        raise ValueError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
+    if backend == "pythonfmu" and fmi_version != 2:
+        raise ValueError("the pythonfmu backend builds FMI 2.0 only; use --backend native "
+                         "for FMI 3.0")
+    dest = default_plant_path(fmi_version) if dest is None else Path(dest)
+    if backend == "native":
+        return _build_native(table_path, dest, fmi_version, cross)
+    return _build_pythonfmu(table_path, dest)
 
+
+def _load(table_path):
+    from avis import physics
+
+    if table_path is None:
+        return physics.reference_table()
+    return physics.load_table(table_path)
+
+
+def _build_native(table_path, dest: Path, fmi_version: int, cross: bool | None) -> Path:
+    from avis.physics import TableModel
+
+    from .native import build_native_fmu, plant_spec
+
+    table = _load(table_path)
+    TableModel(table)  # every [[effect]] problem, before building
+    if dest.suffix != ".fmu":
+        raise ValueError(f"dest must be a .fmu file path, got {str(dest)!r}")
+    return build_native_fmu(plant_spec(table, PLANT_MODEL_NAME), dest,
+                            fmi_version=fmi_version, cross=cross).path
+
+
+def _build_pythonfmu(table_path, dest: Path) -> Path:
     from avis import physics
     from avis.physics.plant_interface import plant_variables
 
@@ -116,14 +169,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                                      description="Build the plant FMU of an isolation table.")
     parser.add_argument("--table", type=Path, default=None,
                         help="table description (TOML); default: the reference table")
-    parser.add_argument("--out", type=Path, default=Path("dist/IsolationTable.fmu"),
-                        help="path of the .fmu to write (default: %(default)s)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="path of the .fmu to write (default: dist/IsolationTable.fmu, "
+                             "with --fmi-version 3 dist/IsolationTable_fmi3.fmu)")
+    parser.add_argument("--backend", choices=BACKENDS, default="native")
+    parser.add_argument("--fmi-version", type=int, choices=(2, 3), default=2)
     args = parser.parse_args(argv)
     from avis.physics import TableError
     from avis.physics.effects import EffectError
 
     try:
-        path = build_plant_fmu(args.table, args.out)
+        path = build_plant_fmu(args.table, args.out, backend=args.backend,
+                               fmi_version=args.fmi_version)
     except (TableError, EffectError) as exc:
         print(exc, file=sys.stderr)
         return 1

@@ -25,27 +25,46 @@ _INTRO = """\
 
 `dist/IsolationTable.fmu` (built by `avis build` or
 `python -m avis.build_scripts.build_plant [--table FILE] [--out PATH]`) is an FMI 2.0
-co-simulation FMU of the six-degree-of-freedom isolation table, made with pythonfmu. This
+co-simulation FMU of the six-degree-of-freedom isolation table; `avis build
+--fmi-version 3` writes the same model as FMI 3.0 (`dist/IsolationTable_fmi3.fmu`). This
 page is the contract: it is generated from the built FMU's modelDescription.xml by
 `python -m avis.build_scripts.interfaces_doc` (a test checks it is current). It lists the
 variables of the reference table; another table description gives the same groups, named
 after its own actuators, accelerometers, measurement points and lengths.
 
-The FMU is self-contained: its resources hold the table description (`table.toml`), a
-private copy of the physics core (`avis_physics_<hash>`, the hash is of its source), the
-slave module (`avis_isolation_table_<hash>`) and pythonfmu; it never imports an installed
-avis. It needs a Python 3.11+ with numpy and scipy in the host process (pythonfmu runs
-the slave in the importer's interpreter). Several instances, and other pythonfmu FMUs,
-may run in one process.
+## Which backend
+
+| | `--backend native` (default) | `--backend pythonfmu` |
+| --- | --- | --- |
+| what runs | C generated from the physics core over one C runtime (`sources/` in the FMU) | the Python slave `fmu_src/isolation_table.py` over an embedded copy of the physics core |
+| hosts | any FMI host: Simulink, Dymola, OpenModelica, Amesim, fmusim, fmuCheck, fmpy, libcosim; no Python needed | hosts that provide Python 3.11+ with numpy and scipy in their process (fmpy, libcosimpy) |
+| FMI | 2.0 and 3.0 | 2.0 |
+| binaries | linux64 (system `cc`); with the `ziglang` package also win64 and darwin64 (x86_64 + arm64); FMI 3: `x86_64-linux`, `x86_64-windows`, `x86_64-darwin`, `aarch64-darwin` | linux64, win64 (pythonfmu's) |
+| parameters | settable where the model is affine in them (verified at build time); the others are structural: `causality="calculatedParameter"`, fixed at build time (the reference table's L1, L2, L3, which enter the stiffness quadratically) | all settable |
+| bad values | `fmi2Error` / `fmi3Error`, message naming the variable | `fmi2Fatal` (pythonfmu cannot return `fmi2Error` from Python) |
+
+Use the native FMU for everything that leaves this project (another team's simulator,
+a C host, a system simulator). Use the pythonfmu backend when a geometry length must be
+set without rebuilding, or to step the Python core itself inside an FMI host.
+
+The native FMU is self-contained: `sources/` holds the generated model data
+(`model_data.c`), the runtime (`avis_model.c`, `avis_linalg.c`, `fmi2_cs.c` or
+`fmi3_cs.c`) and the FMI headers; `cc -shared -fPIC -Isources sources/*.c -lm` rebuilds
+the binary (FMI 2: `<SourceFiles>`; FMI 3: `sources/buildDescription.xml`). Its binary
+needs only the C library.
 
 ## Step semantics
+
+Both backends step the same model with the same rule (the native runtime does in C what
+`avis.physics.PlantStepper` does; tests hold the two to 1e-12 of each output's peak).
 
 * `fmi2DoStep(t_k, h)` advances the exact discretisation of the linear model over the
   step, with no integration error: the voltages are held constant (zero-order hold); the
   base position moves as the ramp `base_q(t) = base_q(t_k) + (t - t_k) base_q_dot(t_k)`
   with the rate `base_q_dot` held, so position and rate never contradict each other
   inside a step and a base moving at constant velocity is reproduced exactly.
-* The step matrices are cached per step size: a variable communication step is exact
+* The step matrices (one matrix exponential of the augmented system) are cached per step
+  size: a variable communication step is exact
   (`canHandleVariableCommunicationStepSize="true"`).
 * After `fmi2DoStep` to `t_{k+1}` every output is its value at `t_{k+1}`, computed from the
   new state and the inputs as held over that step (for the base: the ramp end
@@ -58,6 +77,10 @@ may run in one process.
   carry the direct effect of start voltages and base motion.
 * Parameters (`variability="fixed"`) may be set until `fmi2ExitInitializationMode`,
   where the model is rebuilt and validated.
+* Effects listed in the table (`[[effect]]`): linear ones in the state space, the time
+  delay as a delay line (exact for any delay and step), friction with its forces held
+  over sub-steps; the state (`fmi2GetFMUstate`, `fmi2SerializeFMUstate`) holds the
+  state vector, the time, every value and the delay line.
 * Voltage drive reaches the sampled outputs through the hold: against the continuous
   X/V, a sampled sine response carries the hold's half-step delay (`-180 f h` degrees,
   3.6 degrees at 20 Hz and 1 ms). The held base rate delays the damping force the same
@@ -66,24 +89,25 @@ may run in one process.
 
 ## Errors
 
-pythonfmu 0.7 turns a Python exception raised by the slave into the status `fmi2Fatal`
-and logs the exception text through the FMI logger callback; it cannot return
-`fmi2Error` from Python (a `do_step` returning False would give `fmi2Discard`). So:
+Native FMU (every message goes to the FMI logger, category `logStatusError`, also with
+logging off; `fmi3Error` for FMI 3):
 
 | cause | function | status | log message names |
 | --- | --- | --- | --- |
-| non-physical parameter (`ks = -1`, `m = 0`, negative damping, singular stiffness) | `fmi2ExitInitializationMode` | `fmi2Fatal` | the parameter, its value and the rule (`parameter ks = -1.0 is not physical: must be positive and finite, got -1.0 (suspension.ks)`) |
-| NaN or infinite input or parameter | `fmi2SetReal` | `fmi2Fatal` | the variable and value (`base_z = nan is not a finite number`); nothing of the call is stored |
-| parameter set after initialisation, output set | `fmi2SetReal` | `fmi2Fatal` | the variable and why |
+| non-physical parameter (`ks = -1`, `m = 0`, negative damping, an effect parameter outside its bounds, singular stiffness) | `fmi2ExitInitializationMode` | `fmi2Error` | the parameter, its value and the rule (`parameter ks = -1.0 is not physical: must be positive and finite, got -1.0`); the instance stays in initialisation mode |
+| NaN or infinite input or parameter | `fmi2SetReal` | `fmi2Error` | the variable and value (`base_z = nan is not a finite number`); nothing of the call is stored |
+| parameter set after initialisation, output or structural parameter set | `fmi2SetReal` | `fmi2Error` | the variable and why |
 
-After `fmi2Fatal` the FMI standard allows no further call on the instance (pythonfmu has
-released its Python object). fmpy reports the status as `FMICallException` and keeps
-running; in the test suite, instances created after a fatal error in another one work normally.
-Known issue: an importer that still calls `fmi2FreeInstance` after `fmi2Fatal` (fmpy's
-`simulate_fmu` does) makes pythonfmu 0.7 release its Python object twice, and the process
-may then abort at interpreter exit ("corrupted double-linked list", about 1 run in 3 here),
-after the importer's own code has finished. An importer that makes no call after the fatal
-status, as FMI 2.0 requires (the avis master does so), exits cleanly.
+pythonfmu FMU: pythonfmu 0.7 turns a Python exception raised by the slave into the status
+`fmi2Fatal` and logs the exception text; it cannot return `fmi2Error` from Python. The
+same causes give `fmi2Fatal` with the same messages; after it the FMI standard allows no
+further call on the instance. Known issue, measured with the C hosts of shared/tools
+(fmuCheck, fmusim) and with fmpy: a pythonfmu FMU needs libpython from the host (neither
+C host loads it: `undefined symbol: _Py_NoneStruct`), and pythonfmu 0.7's export library
+frees its interpreter state twice at unload, so with libpython preloaded fmuCheck aborts
+at exit (`free(): corrupted unsorted chunks`) in 30 of 30 runs and `fmpy simulate` of the
+plant in 11 of 20 runs, also after runs in which every call returned `fmi2OK`: the abort
+is not tied to `fmi2Fatal`. The native FMU has neither problem.
 """
 
 _GROUPS = (("input", "Inputs"), ("output", "Outputs"), ("parameter", "Parameters"))
@@ -100,13 +124,16 @@ def interfaces_markdown(fmu_path: str | Path) -> str:
     other: list[str] = []
     for sv in root.find("ModelVariables").findall("ScalarVariable"):
         real = sv.find("Real")
+        if sv.get("causality") == "independent":
+            continue
         causality = sv.get("causality", "local")
         cells = [f"`{sv.get('name')}`", sv.get("valueReference"), causality,
                  sv.get("variability", "continuous"),
                  _cell(real.get("unit") if real is not None else ""),
                  _cell(sv.get("description")),
                  _cell(real.get("start", "") if real is not None else "")]
-        (rows[causality] if causality in rows else other).append("| " + " | ".join(cells) + " |")
+        group = "parameter" if causality == "calculatedParameter" else causality
+        (rows[group] if group in rows else other).append("| " + " | ".join(cells) + " |")
     co_sim = root.find("CoSimulation")
     out = [_INTRO, "## Variables", "",
            f"Model `{root.get('modelName')}` (modelIdentifier "

@@ -1,4 +1,6 @@
-"""The plant FMU through real importers (fmpy and libcosim) against the physics core.
+"""The pythonfmu plant FMU (``avis build --backend pythonfmu``) through real importers
+(fmpy and libcosim) against the physics core; tests/test_native_plant.py holds the native
+FMU to the same references and to this one.
 
 Ground truth is the core's continuous model (TableModel.frequency_response and
 transmissibility, or its A and B matrices) or hand formulas; the FMU's own code path
@@ -143,6 +145,15 @@ def db_deg(measured: complex, expected: complex) -> tuple[float, float]:
 @pytest.fixture(scope="module")
 def model() -> TableModel:
     return TableModel(reference_table())
+
+
+@pytest.fixture(scope="module")
+def plant_fmu(tmp_path_factory) -> Path:
+    """The pythonfmu backend's plant (the session fixture of conftest is the native one)."""
+    from avis.build_scripts.build_plant import build_plant_fmu
+
+    return build_plant_fmu(None, tmp_path_factory.mktemp("pythonfmu") / "IsolationTable.fmu",
+                           backend="pythonfmu")
 
 
 # --------------------------------------------------------------------------- structure
@@ -628,7 +639,7 @@ def test_non_reference_table_builds_and_is_used(tmp_path, model):
     table = table_from_dict(data)
     path = tmp_path / "heavier.toml"
     path.write_text(table_to_toml(table))
-    fmu = build_plant_fmu(path, tmp_path / "Heavier.fmu")
+    fmu = build_plant_fmu(path, tmp_path / "Heavier.fmu", backend="pythonfmu")
     assert validate_fmu(str(fmu)) == []
     md = read_model_description(str(fmu))
     by_name = {v.name: v for v in md.modelVariables}
@@ -644,12 +655,3 @@ def test_non_reference_table_builds_and_is_used(tmp_path, model):
     at_m4 = Response((0.0, 0.0, -0.054), "z")  # M4 on the reference table
     ref_db, _ = db_deg(measured, zoh_expectation(model, drive, at_m4, 10.0))
     assert abs(ref_db) > 1.0
-
-
-# --------------------------------------------------------------------------- docs
-def test_interfaces_doc_is_current(plant_fmu):
-    from avis.build_scripts.interfaces_doc import interfaces_markdown
-
-    committed = Path(__file__).resolve().parents[1] / "docs" / "interfaces.md"
-    assert committed.read_text(encoding="utf-8") == interfaces_markdown(plant_fmu), (
-        "docs/interfaces.md is stale: run python -m avis.build_scripts.interfaces_doc")

@@ -86,7 +86,7 @@ static double norm1(int n, const double *A) {
     return best;
 }
 
-/* Pade coefficients b_0..b_m of degree m (Higham 2005, Table 2.3 / scipy). */
+/* Pade coefficients b_0..b_m of degree m (Higham 2005, Table 2.3). */
 static const double PADE3[] = {120.0, 60.0, 12.0, 1.0};
 static const double PADE5[] = {30240.0, 15120.0, 3360.0, 420.0, 30.0, 1.0};
 static const double PADE7[] = {17297280.0, 8648640.0, 1995840.0, 277200.0, 25200.0, 1512.0,
@@ -97,74 +97,129 @@ static const double PADE13[] = {64764752532480000.0, 32382376266240000.0,
                                 7771770303897600.0, 1187353796428800.0, 129060195264000.0,
                                 10559470521600.0, 670442572800.0, 33522128640.0,
                                 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0};
-/* theta_m: the largest 1-norm for which degree m is accurate to double precision. */
+/* Al-Mohy & Higham 2009, Algorithm 5.1 (the choice scipy.linalg.expm makes): theta_m for
+ * m = 3, 5, 7, 9, 13, and the constants of the backward-error bound ell(A, m). */
 static const double THETA[] = {1.495585217958292e-2, 2.539398330063230e-1,
-                               9.504178996162932e-1, 2.097847961257068e0,
-                               5.371920351148152e0};
+                               9.504178996162932e-1, 2.097847961257068e0, 4.25};
+static const double ELL[] = {1.1191048088221578e-11, 1.1167770708198077e-06,
+                             4.9826124310493469e-01, 6.5662862500000000e+05,
+                             1.2573361865339437e+19};
+
+/* v <- |A|^T v, `times` times (v, w: n each; the result ends in v). */
+static void spin(int n, const double *A, double *v, double *w, int times) {
+    for (int t = 0; t < times; t++) {
+        for (int j = 0; j < n; j++) w[j] = 0.0;
+        for (int i = 0; i < n; i++) {
+            const double vi = v[i];
+            for (int j = 0; j < n; j++) w[j] += fabs(A[(size_t)i * n + j]) * vi;
+        }
+        memcpy(v, w, (size_t)n * sizeof(double));
+    }
+}
+
+static double vmax(int n, const double *v) {
+    double m = 0.0;
+    for (int i = 0; i < n; i++) if (v[i] > m) m = v[i];
+    return m;
+}
+
+/* ell(A, m) of Al-Mohy & Higham from ||  |A|^(2m+1) ||_1 (exact: spun from ones). */
+static int ell(double power_norm, double normA, double coeff, int m) {
+    if (!(normA > 0.0) || !(power_norm > 0.0)) return 0;
+    const double value = ceil(log2(power_norm / normA / coeff) / (2 * m));
+    return value > 0.0 ? (int)value : 0;
+}
 
 void avis_expm(int n, const double *A, double *E, double *work, int *ipiv) {
     const size_t nn = (size_t)n * n;
     if (n == 0) return;
-    double *As = work, *A2 = work + nn, *A4 = work + 2 * nn, *A6 = work + 3 * nn;
-    double *U = work + 4 * nn, *V = work + 5 * nn, *T = work + 6 * nn, *P = work + 7 * nn,
-           *Q = work + 8 * nn;
-    const double nrm = norm1(n, A);
-    const double *b = NULL;
+    double *A1 = work, *A2 = work + nn, *A4 = work + 2 * nn, *A6 = work + 3 * nn;
+    double *P = work + 4 * nn, *U = work + 5 * nn, *V = work + 6 * nn, *T = work + 7 * nn,
+           *Q = work + 8 * nn, *v = work + 9 * nn, *w = v + n;
+    memcpy(A1, A, nn * sizeof(double));
+    for (int i = 0; i < n; i++) v[i] = 1.0;
+    spin(n, A1, v, w, 1);
+    double normA = vmax(n, v);
+    avis_matmul(n, n, n, A1, A1, A2);
+    avis_matmul(n, n, n, A2, A2, A4);
+    avis_matmul(n, n, n, A4, A2, A6);
+    const double d4 = pow(norm1(n, A4), 0.25), d6 = pow(norm1(n, A6), 1.0 / 6.0);
+    const double eta1 = fmax(d4, d6);
     int m = 13, s = 0;
-    if (nrm <= THETA[0]) { b = PADE3; m = 3; }
-    else if (nrm <= THETA[1]) { b = PADE5; m = 5; }
-    else if (nrm <= THETA[2]) { b = PADE7; m = 7; }
-    else if (nrm <= THETA[3]) { b = PADE9; m = 9; }
-    else {
-        b = PADE13;
-        m = 13;
-        if (nrm > THETA[4]) s = (int)ceil(log2(nrm / THETA[4]));
-        if (s < 0) s = 0;
+    const double *b = PADE13;
+    spin(n, A1, v, w, 6);                                       /* |A|^7 */
+    if (eta1 < THETA[0] && ell(vmax(n, v), normA, ELL[0], 3) == 0) { m = 3; b = PADE3; }
+    if (m == 13) {
+        spin(n, A1, v, w, 4);                                   /* |A|^11 */
+        if (eta1 < THETA[1] && ell(vmax(n, v), normA, ELL[1], 5) == 0) { m = 5; b = PADE5; }
     }
-    const double scale = ldexp(1.0, -s);
-    for (size_t i = 0; i < nn; i++) As[i] = A[i] * scale;
-    avis_matmul(n, n, n, As, As, A2);
-    memset(U, 0, nn * sizeof(double));
-    memset(V, 0, nn * sizeof(double));
-    if (m < 13) {
-        /* U = A * sum_k b_{2k+1} A^{2k}, V = sum_k b_{2k} A^{2k} */
-        double *Pk = A4;  /* current even power */
-        for (size_t i = 0; i < nn; i++) Pk[i] = 0.0;
-        for (int i = 0; i < n; i++) Pk[(size_t)i * n + i] = 1.0;
-        for (int k = 0; 2 * k <= m; k++) {
-            for (size_t i = 0; i < nn; i++) {
-                V[i] += b[2 * k] * Pk[i];
-                if (2 * k + 1 <= m) U[i] += b[2 * k + 1] * Pk[i];
-            }
-            if (2 * k + 2 <= m) {
-                avis_matmul(n, n, n, Pk, A2, A6);
-                memcpy(Pk, A6, nn * sizeof(double));
-            }
+    double d8 = 0.0;
+    if (m == 13) {
+        avis_matmul(n, n, n, A4, A4, P);
+        d8 = pow(norm1(n, P), 0.125);
+        const double eta2 = fmax(d6, d8);
+        spin(n, A1, v, w, 4);                                   /* |A|^15 */
+        if (eta2 < THETA[2] && ell(vmax(n, v), normA, ELL[2], 7) == 0) { m = 7; b = PADE7; }
+        if (m == 13) {
+            spin(n, A1, v, w, 4);                               /* |A|^19 */
+            if (eta2 < THETA[3] && ell(vmax(n, v), normA, ELL[3], 9) == 0) { m = 9; b = PADE9; }
         }
-        memcpy(T, U, nn * sizeof(double));
-        avis_matmul(n, n, n, As, T, U);
-    } else {
-        avis_matmul(n, n, n, A2, A2, A4);
-        avis_matmul(n, n, n, A4, A2, A6);
-        /* U = A [A6 (b13 A6 + b11 A4 + b9 A2) + b7 A6 + b5 A4 + b3 A2 + b1 I] */
+        if (m == 13) {
+            avis_matmul(n, n, n, A6, A4, T);
+            const double d10 = pow(norm1(n, T), 0.1);
+            const double eta4 = fmin(eta2, fmax(d8, d10));
+            const double sv = ceil(log2(eta4 / THETA[4]));
+            s = sv > 0.0 ? (int)sv : 0;
+            const double scale = ldexp(1.0, -s);
+            for (int i = 0; i < n; i++) v[i] *= ldexp(1.0, -19 * s);
+            normA *= scale;
+            for (size_t i = 0; i < nn; i++) T[i] = A1[i] * scale;  /* |A| 2^-s */
+            spin(n, T, v, w, 8);                                 /* |A 2^-s|^27 */
+            s += ell(vmax(n, v), normA, ELL[4], 13);
+        }
+    }
+    if (s) {
+        const double s1 = ldexp(1.0, -s), s2 = ldexp(1.0, -2 * s), s4 = ldexp(1.0, -4 * s),
+                     s6 = ldexp(1.0, -6 * s);
+        for (size_t i = 0; i < nn; i++) {
+            A1[i] *= s1; A2[i] *= s2; A4[i] *= s4; A6[i] *= s6;
+        }
+    }
+    /* U (odd part) and V (even part) of the Pade approximant */
+    if (m == 13) {
         for (size_t i = 0; i < nn; i++) T[i] = b[13] * A6[i] + b[11] * A4[i] + b[9] * A2[i];
         avis_matmul(n, n, n, A6, T, P);
         for (size_t i = 0; i < nn; i++) P[i] += b[7] * A6[i] + b[5] * A4[i] + b[3] * A2[i];
         for (int i = 0; i < n; i++) P[(size_t)i * n + i] += b[1];
-        avis_matmul(n, n, n, As, P, U);
-        /* V = A6 (b12 A6 + b10 A4 + b8 A2) + b6 A6 + b4 A4 + b2 A2 + b0 I */
+        avis_matmul(n, n, n, A1, P, U);
         for (size_t i = 0; i < nn; i++) T[i] = b[12] * A6[i] + b[10] * A4[i] + b[8] * A2[i];
         avis_matmul(n, n, n, A6, T, V);
         for (size_t i = 0; i < nn; i++) V[i] += b[6] * A6[i] + b[4] * A4[i] + b[2] * A2[i];
         for (int i = 0; i < n; i++) V[(size_t)i * n + i] += b[0];
+    } else {
+        const double *pw[5] = {NULL, A2, A4, A6, NULL};
+        if (m == 9) { avis_matmul(n, n, n, A4, A4, P); pw[4] = P; }
+        for (size_t i = 0; i < nn; i++) { T[i] = 0.0; V[i] = 0.0; }
+        for (int i = 0; i < n; i++) {
+            T[(size_t)i * n + i] = b[1];
+            V[(size_t)i * n + i] = b[0];
+        }
+        for (int k = 1; 2 * k <= m; k++)
+            for (size_t i = 0; i < nn; i++) {
+                T[i] += b[2 * k + 1] * pw[k][i];
+                V[i] += b[2 * k] * pw[k][i];
+            }
+        avis_matmul(n, n, n, A1, T, U);
     }
-    /* (V - U) E = (V + U) */
-    for (size_t i = 0; i < nn; i++) { Q[i] = V[i] - U[i]; E[i] = V[i] + U[i]; }
+    /* E = I + 2 (V - U)^-1 U */
+    for (size_t i = 0; i < nn; i++) { Q[i] = V[i] - U[i]; E[i] = U[i]; }
     if (avis_lu_factor(n, Q, ipiv) >= 0) {
         for (size_t i = 0; i < nn; i++) E[i] = NAN;
         return;
     }
     avis_lu_solve(n, Q, ipiv, E, n);
+    for (size_t i = 0; i < nn; i++) E[i] *= 2.0;
+    for (int i = 0; i < n; i++) E[(size_t)i * n + i] += 1.0;
     for (int k = 0; k < s; k++) {
         avis_matmul(n, n, n, E, E, T);
         memcpy(E, T, nn * sizeof(double));

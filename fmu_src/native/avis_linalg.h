@@ -2,7 +2,7 @@
  *
  * Only what the model core needs: products, LU with partial pivoting (the rule
  * numpy.linalg.solve applies: a pivot that is exactly zero means singular), the matrix
- * exponential (Pade 13 with scaling and squaring, Higham 2005) and the extreme
+ * exponential (Pade with scaling and squaring, Al-Mohy & Higham 2009) and the extreme
  * eigenvalues of a symmetric matrix (cyclic Jacobi).
  */
 #ifndef AVIS_LINALG_H
@@ -20,7 +20,9 @@ int avis_lu_factor(int n, double *A, int *piv);
 /* Solve (LU) X = B in place for B (n x ncols). */
 void avis_lu_solve(int n, const double *LU, const int *piv, double *B, int ncols);
 
-/* E = expm(A) for A (n x n). work must hold 9 n^2 doubles, ipiv n ints. */
+/* E = expm(A) for A (n x n): Pade approximant with scaling and squaring, the degree and
+ * scaling chosen as Al-Mohy & Higham 2009 (scipy.linalg.expm's choice). work must hold
+ * 9 n^2 + 2 n doubles, ipiv n ints. */
 void avis_expm(int n, const double *A, double *E, double *work, int *ipiv);
 
 /* Smallest and largest eigenvalue of the symmetric part of A (n x n); work: n^2 doubles. */

@@ -186,7 +186,7 @@ avis_instance *avis_new(const avis_model_data *md, avis_log_fn log, void *env,
     inst->x = zalloc((size_t)n, sizeof(double));
     inst->aug = zalloc((size_t)N * N, sizeof(double));
     inst->expo = zalloc((size_t)N * N, sizeof(double));
-    inst->expm_work = zalloc(9 * (size_t)N * N, sizeof(double));
+    inst->expm_work = zalloc(9 * (size_t)N * N + 2 * (size_t)N, sizeof(double));
     inst->work = zalloc(work + 16, sizeof(double));
     inst->ipiv = zalloc((size_t)big, sizeof(int));
     inst->xu = zalloc((size_t)(n + p + q), sizeof(double));
