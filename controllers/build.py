@@ -16,9 +16,21 @@ state of a foreign realisation has no defined meaning or unit and its entries ar
 not independent tuning knobs (rebuild the FMU to change it).
 
 Every FMU has the inputs and outputs of the controller contract
-(:mod:`avis.controllers.contract`: ``acc1 .. acc8`` in m/s2, ``v_A1 .. v_A8`` in V),
-is self-contained (hashed embedded copies of :mod:`avis.controllers.laws` and the
-slave template, plus ``controller.npz``) and passes ``fmpy.validation.validate_fmu``.
+(:mod:`avis.controllers.contract`: ``acc1 .. acc8`` in m/s2, ``v_A1 .. v_A8`` in V) and
+passes ``fmpy.validation.validate_fmu``. Two backends build it:
+
+* ``native`` (default): C generated from the law's descriptor form
+  (:func:`avis.controllers.laws.descriptor_from_parameters`, every gain an affine entry, so
+  every gain stays an FMU parameter) over the native runtime, FMI 2.0 or 3.0; it loads in
+  any FMI host without Python. ``resources/controller.npz`` describes the law for
+  ``avis check-controller``.
+* ``pythonfmu``: FMI 2.0, self-contained (hashed embedded copies of
+  :mod:`avis.controllers.laws` and the slave template, plus ``controller.npz``); the host
+  must provide Python with numpy and scipy.
+
+:func:`build_python_controller_fmu` packages a controller a user writes in Python (a
+pythonfmu ``Fmi2Slave``), with units and the ModelStructure completed so that it
+validates.
 
 Example
 -------
@@ -45,11 +57,14 @@ from avis.errors import ControllerBuildError, ControllerDimensionError, Controll
 
 __all__ = ["ControllerBuildError", "ControllerFileError", "ControllerDimensionError",
            "ControllerSpec", "controller_spec", "system_matrices", "load_matrices",
-           "build_controller_fmu", "DEFAULT_MODEL_NAMES"]
+           "build_controller_fmu", "build_python_controller_fmu", "native_spec",
+           "default_controller_path", "DEFAULT_MODEL_NAMES", "BACKENDS"]
 
 #: modelName (= modelIdentifier) of each kind; the default FMU is dist/<name>.fmu.
 DEFAULT_MODEL_NAMES = {"passive": "PassiveController", "siso": "SisoController",
                        "mimo": "MimoController", "lti": "LtiController"}
+
+BACKENDS = ("native", "pythonfmu")
 
 _LAWS_LINE = re.compile(r'^LAWS_MODULE = "avis\.controllers\.laws".*$', re.MULTILINE)
 _CLASS_LINE = re.compile(r"^class ControllerSlave\(Fmi2Slave\):$", re.MULTILINE)
@@ -324,8 +339,45 @@ def stage_controller_sources(staging: Path, spec: ControllerSpec) -> tuple[Path,
     return script, [staging / f"{laws_module}.py", resource]
 
 
+def default_controller_path(model_name: str, fmi_version: int = 2) -> Path:
+    """dist/<name>.fmu (FMI 2) or dist/<name>_fmi3.fmu (FMI 3)."""
+    return Path("dist") / (f"{model_name}.fmu" if fmi_version == 2 else f"{model_name}_fmi3.fmu")
+
+
+def native_spec(spec: ControllerSpec):
+    """The NativeModelSpec of a controller: its law's descriptor form, its parameters
+    (``wc`` positive, every other gain finite) and the contract's variables."""
+    from avis.build_scripts.native import NativeModelSpec, NativeVariable
+    from avis.physics.descriptor import Descriptor
+
+    names = [p[0] for p in spec.parameters]
+    defaults = dict(zip(names, map(float, spec.parameter_values)))
+    n_in, n_out = len(spec.inputs), len(spec.outputs)
+
+    def descriptor(values):
+        blocks = laws.descriptor_from_parameters(spec.kind, {**defaults, **dict(values)},
+                                                 spec.data, n_in, n_out)
+        n, m = blocks["A_xx"].shape[0], blocks["A_aa"].shape[0]
+        return Descriptor(E=np.eye(n), **blocks, F_x=np.zeros((n, 0)), F_a=np.zeros((m, 0)),
+                          F_y=np.zeros((n_out, 0)), J_x=np.zeros((0, n)),
+                          J_u=np.zeros((0, n_in)), contact_force=np.zeros(0),
+                          contact_scale=np.zeros(0), delay=np.zeros(1),
+                          input_names=tuple(spec.inputs), output_names=tuple(spec.outputs))
+
+    variables = ([NativeVariable(a, "input", "m/s2", f"accelerometer {a} (m/s2)")
+                  for a in spec.inputs]
+                 + [NativeVariable(v, "output", "V", f"voltage command {v} (V)")
+                    for v in spec.outputs]
+                 + [NativeVariable(name, "parameter", unit, text, defaults[name],
+                                   "positive" if name == "wc" else "finite")
+                    for name, unit, text in spec.parameters])
+    return NativeModelSpec(spec.model_name, spec.description, tuple(variables), descriptor,
+                           kind=f"controller:{spec.kind}")
+
+
 def build_controller_fmu(design_or_system, dest: str | Path | None = None, *,
-                         name: str | None = None) -> Path:
+                         name: str | None = None, backend: str = "native",
+                         fmi_version: int = 2, cross: bool | None = None) -> Path:
     """Build a controller FMU; returns the path of the .fmu written.
 
     Parameters
@@ -335,9 +387,12 @@ def build_controller_fmu(design_or_system, dest: str | Path | None = None, *,
         (A, B, C, D, optional input_names/output_names) or .mat file (A, B, C, D).
         Unnamed systems must have 8 inputs and 8 outputs, taken in contract order
         (acc1 .. acc8 -> v_A1 .. v_A8); named ones are reordered to it.
-    dest : the .fmu path; default ``dist/<name>.fmu``.
+    dest : the .fmu path; default :func:`default_controller_path`.
     name : modelName and modelIdentifier (an identifier); default by kind:
         PassiveController, SisoController, MimoController, LtiController.
+    backend : ``native`` (default; FMI 2 or 3) or ``pythonfmu`` (FMI 2).
+    fmi_version : 2 or 3 (native only).
+    cross : native: also Windows and macOS binaries (default: when ziglang is installed).
 
     Raises :class:`ControllerFileError` (bad file: names the file and field),
     :class:`ControllerDimensionError` (inputs/outputs vs the contract),
@@ -345,15 +400,33 @@ def build_controller_fmu(design_or_system, dest: str | Path | None = None, *,
     ``avis.build_scripts.model_description.ModelDescriptionError`` if fmpy's validator
     rejects the result.
     """
-    from avis.build_scripts.model_description import finalize_model_description
-    from avis.build_scripts.pythonfmu_build import build_with_pythonfmu
-
+    if backend not in BACKENDS:
+        raise ControllerBuildError(f"backend must be one of {', '.join(BACKENDS)}, got "
+                                   f"{backend!r}")
+    if fmi_version not in (2, 3):
+        raise ControllerBuildError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
+    if backend == "pythonfmu" and fmi_version != 2:
+        raise ControllerBuildError("the pythonfmu backend builds FMI 2.0 only; use the "
+                                   "native backend for FMI 3.0")
     spec = controller_spec(design_or_system, name)
     spec.matrices()  # the law must build from the defaults before anything is written
-    dest = Path("dist") / f"{spec.model_name}.fmu" if dest is None else Path(dest)
+    dest = default_controller_path(spec.model_name, fmi_version) if dest is None else Path(dest)
     if dest.suffix != ".fmu":
         raise ValueError(f"dest must be a .fmu file path, got {str(dest)!r}")
     dest.parent.mkdir(parents=True, exist_ok=True)
+    if backend == "native":
+        from avis.build_scripts.native import build_native_fmu
+        from .controller_slave import CONTROLLER_RESOURCE
+
+        with tempfile.TemporaryDirectory(prefix="avis_controller_") as tmp:
+            law = Path(tmp) / CONTROLLER_RESOURCE
+            spec.to_npz(law)
+            return build_native_fmu(native_spec(spec), dest, fmi_version=fmi_version,
+                                    cross=cross,
+                                    resources={CONTROLLER_RESOURCE: law.read_bytes()}).path
+
+    from avis.build_scripts.model_description import finalize_model_description
+    from avis.build_scripts.pythonfmu_build import build_with_pythonfmu
 
     with tempfile.TemporaryDirectory(prefix="avis_controller_") as tmp:
         script, project_files = stage_controller_sources(Path(tmp), spec)
@@ -365,3 +438,46 @@ def build_controller_fmu(design_or_system, dest: str | Path | None = None, *,
         # on an input at a communication point: no algebraic loop with the plant.
         output_dependencies={n: () for n in spec.outputs})
     return Path(fmu)
+
+
+def build_python_controller_fmu(script: str | Path, dest: str | Path | None = None,
+                                project_files: tuple[str | Path, ...] = ()) -> Path:
+    """Package a controller written in Python: ``script`` defines one pythonfmu
+    ``Fmi2Slave`` subclass with the contract's inputs and outputs (see
+    docs/controller-contract.md; it must follow the held-input rule: outputs change only
+    in ``do_step``). The model description gets the contract's units (m/s2, V), outputs
+    without direct feedthrough (``dependencies=""``) and InitialUnknowns, and must then
+    pass fmpy's validator. The FMU needs Python in the host (pythonfmu). ``dest``
+    defaults to dist/<class name>.fmu."""
+    from avis.build_scripts.model_description import (finalize_model_description,
+                                                      read_model_description_xml)
+    from avis.build_scripts.pythonfmu_build import build_with_pythonfmu
+
+    script = Path(script)
+    if not script.is_file():
+        raise ControllerFileError(f"{script}: no such file")
+    with tempfile.TemporaryDirectory(prefix="avis_python_controller_") as tmp:
+        out_dir = Path(tmp)
+        try:
+            built = build_with_pythonfmu(script, out_dir, [Path(p) for p in project_files],
+                                         (script.stem,))
+        except Exception as exc:  # noqa: BLE001 - pythonfmu reports anything wrong in the script
+            raise ControllerFileError(f"{script}: pythonfmu could not build it: {exc}") from None
+        root = read_model_description_xml(built)
+        variables = {sv.get("name"): sv.get("causality")
+                     for sv in root.find("ModelVariables").findall("ScalarVariable")}
+        inputs = [n for n, c in variables.items() if c == "input"]
+        outputs = [n for n, c in variables.items() if c == "output"]
+        _check_contract(sorted(set(inputs) & set(CONTROLLER_INPUTS)) if len(inputs) >= 8
+                        else inputs, sorted(set(outputs) & set(CONTROLLER_OUTPUTS))
+                        if len(outputs) >= 8 else outputs, str(script))
+        units = {n: "m/s2" for n in inputs if n in CONTROLLER_INPUTS}
+        units.update({n: "V" for n in outputs if n in CONTROLLER_OUTPUTS})
+        finalize_model_description(built, units=units,
+                                   output_dependencies={n: () for n in outputs})
+        dest = Path("dist") / built.name if dest is None else Path(dest)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        import shutil
+
+        shutil.move(str(built), dest)
+    return dest

@@ -20,6 +20,18 @@ law returns the continuous-time matrices of
 :class:`ZohStep` discretises a law exactly for a step h (s), with the input held
 over the step, and caches the result per step size.
 
+Descriptor forms (for the native controller FMUs, whose gains must stay settable):
+:func:`descriptor_from_parameters` writes each law as
+
+    xc' = A_xx xc + A_xa w + B_x a,   0 = A_ax xc + A_aa w + B_a a,   v = C_x xc + C_a w + D a
+
+with algebraic variables w chosen so that every entry is an affine function of one
+parameter: SISO as two cascaded leaky integrators and an algebraic rate
+(``q1' = -wc q1 + a``, ``q2' = -wc q2 + q1``, ``0 = q1 - wc q2 - r``,
+``v = -kp q2 - kd r``: ``r = s q2``), MIMO with the control as the algebraic variable
+(``0 = -v - K xhat``, ``xhat' = (A - L C) xhat + (B - L D) v + L a``, ``y = v``). Eliminating
+w gives the same law as the ``*_matrices`` functions (another realisation for SISO).
+
 Example
 -------
 >>> import numpy as np
@@ -42,7 +54,8 @@ from scipy.linalg import expm
 
 __all__ = ["LawError", "KINDS", "passive_matrices", "siso_matrices", "mimo_matrices",
            "lti_matrices", "siso_parameter_names", "mimo_parameter_names",
-           "matrices_from_parameters", "ZohStep", "zoh_matrices"]
+           "matrices_from_parameters", "descriptor_from_parameters", "DESCRIPTOR_BLOCKS",
+           "ZohStep", "zoh_matrices"]
 
 #: The controller kinds an avis controller FMU can carry.
 KINDS = ("passive", "siso", "mimo", "lti")
@@ -208,6 +221,60 @@ def matrices_from_parameters(kind: str, values: Mapping[str, float],
     if kind == "lti":
         return lti_matrices(data["A"], data["B"], data["C"], data["D"], n_inputs, n_outputs)
     raise LawError(f"unknown controller kind {kind!r}; known: {', '.join(KINDS)}")
+
+
+# ----------------------------------------------------------------------------- descriptor forms
+#: the blocks :func:`descriptor_from_parameters` returns
+DESCRIPTOR_BLOCKS = ("A_xx", "A_xa", "A_ax", "A_aa", "B_x", "B_a", "C_x", "C_a", "D")
+
+
+def _blocks(n: int, m: int, p: int, q: int) -> dict[str, np.ndarray]:
+    shapes = {"A_xx": (n, n), "A_xa": (n, m), "A_ax": (m, n), "A_aa": (m, m), "B_x": (n, p),
+              "B_a": (m, p), "C_x": (q, n), "C_a": (q, m), "D": (q, p)}
+    return {k: np.zeros(v) for k, v in shapes.items()}
+
+
+def descriptor_from_parameters(kind: str, values: Mapping[str, float],
+                               data: Mapping[str, np.ndarray], n_inputs: int,
+                               n_outputs: int) -> dict[str, np.ndarray]:
+    """The law of ``kind`` in the descriptor form of the module docstring, as the blocks
+    of :data:`DESCRIPTOR_BLOCKS` (arguments as :func:`matrices_from_parameters`; the
+    same checks and errors)."""
+    Ac, Bc, Cc, Dc = matrices_from_parameters(kind, values, data, n_inputs, n_outputs)
+    if kind == "siso":
+        acts = [str(a) for a in data["actuators"]]
+        kp = [values[f"kp_{a}"] for a in acts]
+        kd = [values[f"kd_{a}"] for a in acts]
+        wc = float(values["wc"])
+        r = len(acts)
+        out = _blocks(2 * r, r, n_inputs, n_outputs)
+        for c in range(r):  # channel c: states q1 = 2c, q2 = 2c + 1, rate c
+            q1, q2 = 2 * c, 2 * c + 1
+            out["A_xx"][q1, q1] = -wc
+            out["A_xx"][q2, q2] = -wc
+            out["A_xx"][q2, q1] = 1.0
+            out["B_x"][q1, c] = 1.0
+            out["A_ax"][c, q1] = 1.0
+            out["A_ax"][c, q2] = -wc
+            out["A_aa"][c, c] = -1.0
+            out["C_x"][c, q2] = -kp[c]
+            out["C_a"][c, c] = -kd[c]
+        return out
+    if kind == "mimo":
+        A, B, C, D = (np.asarray(data[k], dtype=float) for k in "ABCD")
+        n, m = A.shape[0], B.shape[1]
+        K, L = -Cc, Bc  # as checked by mimo_matrices
+        out = _blocks(n, m, n_inputs, n_outputs)
+        out["A_xx"] = A - L @ C
+        out["A_xa"] = B - L @ D
+        out["B_x"] = L.copy()
+        out["A_ax"] = -K
+        out["A_aa"] = -np.eye(m)
+        out["C_a"] = np.eye(m)
+        return out
+    out = _blocks(Ac.shape[0], 0, n_inputs, n_outputs)  # passive, lti: no algebraic part
+    out.update(A_xx=Ac, B_x=Bc, C_x=Cc, D=Dc)
+    return out
 
 
 # ----------------------------------------------------------------------------- discretisation

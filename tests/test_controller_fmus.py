@@ -55,8 +55,11 @@ def designs(model):
 
 @pytest.fixture(scope="session")
 def controller_fmus(designs, tmp_path_factory) -> dict[str, Path]:
+    """The native controller FMUs (the default backend); tests/test_native_controllers.py
+    holds them to the pythonfmu ones."""
     folder = tmp_path_factory.mktemp("controllers")
-    return {kind: build_controller_fmu(d, folder / f"{kind}.fmu") for kind, d in designs.items()}
+    return {kind: build_controller_fmu(d, folder / f"{kind}.fmu", cross=False)
+            for kind, d in designs.items()}
 
 
 # --------------------------------------------------------------------------- fmpy helpers
@@ -291,9 +294,13 @@ def test_nan_input_is_rejected_naming_the_input(controller_fmus):
                                                ("wc", -1.0, "wc = -1.0"),
                                                ("K[3,5]", math.nan, "K[3,5] = nan")])
 def test_bad_gain_is_rejected_at_initialisation(name, value, text, controller_fmus):
+    """A non-finite gain is refused when set (native: fmi2Error) or at the end of
+    initialisation (pythonfmu, fatal), naming it; a non-positive wc at the end of
+    initialisation."""
     fmu = controller_fmus["mimo" if name.startswith("K") else "siso"]
-    slave = Slave(fmu, {name: value}, initialize=False)
+    slave = Slave(fmu, initialize=False)
     with pytest.raises(FMICallException) as info:
+        slave.fmu.setReal([slave.vr[name]], [value])
         slave.fmu.exitInitializationMode()
     assert info.value.status >= 3
     assert any(text in m for m in slave.messages), slave.messages

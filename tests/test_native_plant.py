@@ -469,15 +469,17 @@ def test_effects_match_the_python_stepper(tmp_path):
 
 
 # --------------------------------------------------------------------------- C hosts
-def _fmucheck(fmu: Path, workdir: Path, *extra: str) -> subprocess.CompletedProcess:
-    return subprocess.run([str(TOOLS / "fmuCheck.linux64"), "-h", "1e-3", "-s", "1", "-o",
-                           str(workdir / "check.csv"), *extra, str(fmu)], capture_output=True,
+def _fmucheck(fmu: Path, workdir: Path, stop: float, *extra: str) -> subprocess.CompletedProcess:
+    # -n: output points, one per step (its default of 500 would decimate)
+    return subprocess.run([str(TOOLS / "fmuCheck.linux64"), "-h", "1e-3", "-s", repr(stop),
+                           "-n", str(round(stop / 1e-3)), "-o", str(workdir / "check.csv"),
+                           *extra, str(fmu)], capture_output=True,
                           text=True, env=NO_PYTHON_ENV, cwd=workdir, timeout=120)
 
 
-def _fmusim(fmu: Path, workdir: Path, *extra: str) -> subprocess.CompletedProcess:
+def _fmusim(fmu: Path, workdir: Path, stop: float, *extra: str) -> subprocess.CompletedProcess:
     return subprocess.run([str(TOOLS / "fmusim"), "--interface-type", "cs", "--output-interval",
-                           "1e-3", "--stop-time", "1", *extra, "--output-file",
+                           "1e-3", "--stop-time", repr(stop), *extra, "--output-file",
                            str(workdir / "sim.csv"), str(fmu)], capture_output=True, text=True,
                           env=NO_PYTHON_ENV, cwd=workdir, timeout=120)
 
@@ -489,7 +491,7 @@ def read_csv(path: Path) -> tuple[list[str], np.ndarray]:
 
 
 def check_in_hosts(fmu: Path, workdir: Path, runs: int, fmi_version: int,
-                   fmusim_args=(), fmucheck_args=()) -> dict[str, np.ndarray]:
+                   fmusim_args=(), fmucheck_args=(), stop: float = 1.0) -> dict[str, np.ndarray]:
     """fmuCheck (FMI 2 only) and fmusim, ``runs`` times each, in an environment without
     Python: every run exits 0 (no abort), fmuCheck reports no error; returns the last
     CSV of each host by column."""
@@ -497,12 +499,12 @@ def check_in_hosts(fmu: Path, workdir: Path, runs: int, fmi_version: int,
     workdir.mkdir(parents=True, exist_ok=True)
     for _ in range(runs):
         if fmi_version == 2:
-            run = _fmucheck(fmu, workdir, *fmucheck_args)
+            run = _fmucheck(fmu, workdir, stop, *fmucheck_args)
             assert run.returncode == 0, (run.returncode, run.stdout[-2000:], run.stderr[-2000:])
             report = run.stdout + run.stderr
             assert "0 Error(s)" in report and "0 warning(s) and error(s)" in report, report[-1500:]
             assert "Simulation finished successfully" in report
-        run = _fmusim(fmu, workdir, *fmusim_args)
+        run = _fmusim(fmu, workdir, stop, *fmusim_args)
         assert run.returncode == 0, (run.returncode, run.stdout[-2000:], run.stderr[-2000:])
     if fmi_version == 2:
         header, data = read_csv(workdir / "check.csv")

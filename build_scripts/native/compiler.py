@@ -164,9 +164,10 @@ def compile_binaries(sources: Sequence[Path], include: Path, model_identifier: s
                      cross: bool | None = None) -> dict[str, Path]:
     """Compile ``sources`` for every available platform into ``out_dir/<folder>/``;
     returns {FMI platform folder: binary}. ``cross``: also Windows and macOS (default:
-    when ziglang is installed)."""
+    when ziglang is installed, unless the environment sets ``AVIS_NATIVE_CROSS=0``)."""
     zig = zig_available()
-    cross = zig if cross is None else cross
+    if cross is None:  # automatic: with ziglang, unless AVIS_NATIVE_CROSS=0 says otherwise
+        cross = zig and os.environ.get("AVIS_NATIVE_CROSS", "1") != "0"
     if cross and not zig:
         raise BuildError("cross-compiling needs the ziglang package (pip install ziglang)")
     keys = ["linux"] + (["windows", "macos-x86_64", "macos-aarch64"] if cross else [])

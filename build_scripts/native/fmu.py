@@ -209,11 +209,14 @@ def fmu_platforms(fmu: str | Path) -> list[str]:
 
 
 def build_native_fmu(spec: NativeModelSpec, dest: str | Path, *, fmi_version: int = 2,
-                     cross: bool | None = None, model: AffineModel | None = None) -> NativeBuild:
+                     cross: bool | None = None, model: AffineModel | None = None,
+                     resources: dict[str, bytes] | None = None) -> NativeBuild:
     """Generate, compile and package a native co-simulation FMU of ``spec``.
 
     ``cross``: also build Windows and macOS binaries (default: when ziglang is installed).
     ``model``: a precomputed :func:`affine_model` of ``spec`` (FMI 2 and 3 share one).
+    ``resources``: files to put under resources/ (name -> bytes), e.g. a controller's law
+    for ``avis check-controller``; the binary never reads them.
     """
     from avis import __version__
 
@@ -253,6 +256,8 @@ def build_native_fmu(spec: NativeModelSpec, dest: str | Path, *, fmi_version: in
                 zf.write(binary, f"binaries/{folder}/{binary.name}")
             for path in sorted(src.iterdir()):
                 zf.write(path, f"sources/{path.name}")
+            for name, data in sorted((resources or {}).items()):
+                zf.writestr(f"resources/{name}", data)
         from fmpy.validation import validate_fmu  # lazy: fmpy is only needed here
 
         problems = validate_fmu(str(partial))
