@@ -32,6 +32,12 @@ than the others on a small machine: its worker threads and the Python FMUs share
 and the GIL). As a self-check the script also prints how far libcosim and the
 monolithic loop are from the avis Jacobi recordings (relative to the peak).
 
+Native FMUs (issue 9): the same loop with the native plant and controller FMUs (generated
+C, ``avis build``'s default) -- rows "native: avis Jacobi" (random and base step) and
+"native: libcosim, same .ssp" -- beside the pythonfmu rows above (``--backend
+pythonfmu`` FMUs) in the same run; the goal is >= 10x the pythonfmu pair's steps per second
+in the avis master. ``--no-native`` skips them.
+
 Usage::
 
     .venv/bin/python benchmarks/cosim_throughput.py                      # 60 s, prints a table
@@ -73,6 +79,7 @@ class BenchmarkConfig:
     repeat: int = 1
     controllers: tuple[str, ...] = ("siso", "mimo")
     libcosim_driven: bool = True
+    native: bool = True
 
     @property
     def n_steps(self) -> int:
@@ -126,8 +133,9 @@ def build_fmus(folder: Path, controllers: Sequence[str]) -> tuple[Path, dict[str
 
     model = TableModel(reference_table())
     designs = {"siso": siso_design, "mimo": mimo_design}
-    plant = build_plant_fmu(None, folder / "IsolationTable.fmu")
-    fmus = {k: build_controller_fmu(designs[k](model), folder / f"{k}.fmu") for k in controllers}
+    plant = build_plant_fmu(None, folder / "IsolationTable.fmu", backend="pythonfmu")
+    fmus = {k: build_controller_fmu(designs[k](model), folder / f"{k}.fmu", backend="pythonfmu")
+            for k in controllers}
     return plant, fmus, model
 
 
@@ -279,6 +287,7 @@ def run_benchmark(cfg: BenchmarkConfig, workdir: Path, command: str,
             f"{result.real_time_factor:7.1f}x real time  (best {result.seconds:.2f} s, "
             f"worst {result.worst_seconds:.2f} s)")
 
+    pythonfmu_random: dict[str, object] = {}
     for kind in cfg.controllers:
         log(f"plant + {kind.upper()}: {n} steps of {h * 1e3:g} ms, best of {cfg.repeat}")
         rand = random_system(plant, fmus[kind], position, rate)
@@ -288,6 +297,7 @@ def run_benchmark(cfg: BenchmarkConfig, workdir: Path, command: str,
 
         seconds, ours_random = time_avis(rand, cfg, "jacobi")
         record(kind, "avis Jacobi", "random", seconds)
+        pythonfmu_random[kind] = ours_random
         seconds, _ = time_avis(rand, cfg, "gauss-seidel")
         record(kind, "avis Gauss-Seidel", "random", seconds)
         seconds, ours_step = time_avis(step_sys, cfg, "jacobi")
@@ -311,7 +321,70 @@ def run_benchmark(cfg: BenchmarkConfig, workdir: Path, command: str,
             record(kind, case, "random", seconds)
             report.agreement[f"{kind}: {case} vs avis Jacobi, random"] = deviation(
                 ours_random, dict(zip(RECORD, y.T)))  # its cost does not depend on the input
+    if cfg.native:
+        run_native_rows(cfg, workdir, report, record, position, rate, pythonfmu_random, log)
     return report
+
+
+# ---------------------------------------------------------------------------- native FMUs (issue 9)
+NATIVE_JACOBI = "native: avis Jacobi"
+
+
+def build_native_fmus(folder: Path, controllers: Sequence[str]) -> tuple[Path, dict[str, Path]]:
+    """The native plant and controller FMUs (linux binaries only: the timing needs no more)."""
+    from avis.build_scripts.build_plant import build_plant_fmu
+    from avis.controllers.build import build_controller_fmu
+    from avis.controllers.design import mimo_design, siso_design
+    from avis.physics import TableModel, reference_table
+
+    model = TableModel(reference_table())
+    designs = {"siso": siso_design, "mimo": mimo_design}
+    plant = build_plant_fmu(None, folder / "native_IsolationTable.fmu", cross=False)
+    return plant, {k: build_controller_fmu(designs[k](model), folder / f"native_{k}.fmu",
+                                           cross=False) for k in controllers}
+
+
+def run_native_rows(cfg: BenchmarkConfig, workdir: Path, report: Report, record, position,
+                    rate, pythonfmu_random: dict, log: Callable[[str], None]) -> None:
+    """The native pair: avis master (random, base step) and libcosim on the same .ssp, with
+    the deviation from the pythonfmu pair's recordings (the same loop)."""
+    from avis.harness.ssp import write_ssp
+
+    n, h = cfg.n_steps, cfg.step
+    plant, fmus = build_native_fmus(workdir, cfg.controllers)
+    for kind in cfg.controllers:
+        log(f"native plant + native {kind.upper()}: {n} steps of {h * 1e3:g} ms, best of "
+            f"{cfg.repeat}")
+        rand = random_system(plant, fmus[kind], position, rate)
+        step_sys = base_step_system(plant, fmus[kind])
+        ssp_step = write_ssp(step_sys, workdir / f"native_{kind}_step.ssp", stop_time=n * h,
+                             step=h)
+        seconds, ours = time_avis(rand, cfg, "jacobi")
+        record(kind, NATIVE_JACOBI, "random", seconds)
+        if kind in pythonfmu_random:
+            report.agreement[f"{kind}: native vs pythonfmu pair, avis Jacobi, random"] = \
+                deviation(pythonfmu_random[kind], ours)
+        seconds, ours_step = time_avis(step_sys, cfg, "jacobi")
+        record(kind, NATIVE_JACOBI, "base step", seconds)
+        seconds, theirs = time_libcosim(ssp_step, cfg, observe=True)
+        record(kind, "native: libcosim, same .ssp", "base step", seconds)
+        report.agreement[f"{kind}: native libcosim vs native avis Jacobi, base step"] = \
+            deviation(ours_step, theirs)
+
+
+def native_goals(report: Report) -> list[str]:
+    """Issue 9's goal: the native pair >= 10x the pythonfmu pair in the avis master (1 ms,
+    random base motion, best times)."""
+    lines = []
+    for kind in report.config.controllers:
+        ours, theirs = report.find(kind, NATIVE_JACOBI), report.find(kind, "avis Jacobi")
+        if ours is None or theirs is None:
+            continue
+        ratio = ours.steps_per_s / theirs.steps_per_s
+        lines.append(f"- native plant + native {kind.upper()} in the avis master: "
+                     f"{ours.steps_per_s:,.0f} steps/s, {ratio:.1f}x the pythonfmu pair "
+                     f"(goal >= 10x {'met' if ratio >= 10 else 'NOT met'}).")
+    return lines
 
 
 # ---------------------------------------------------------------------------- reporting
@@ -414,6 +487,12 @@ libcosim's unaided run, against libcosim on the same .ssp):
 
 {chr(10).join(goals(report))}
 
+Rows "native: ..." run the native FMUs (generated C, `avis build`'s default); the other
+avis and libcosim rows the pythonfmu FMUs (`--backend pythonfmu`). Goal of issue 9 (best
+times, random base motion):
+
+{chr(10).join(native_goals(report)) or "- (native rows not run)"}
+
 Self-check, largest difference from the avis Jacobi recordings relative to each signal's
 peak (the runs compute the same loop):
 
@@ -441,6 +520,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--controllers", nargs="+", choices=("siso", "mimo"), default=["siso", "mimo"])
     parser.add_argument("--no-libcosim-driven", action="store_true",
                         help="skip libcosim driven step by step from Python (the slowest case)")
+    parser.add_argument("--no-native", action="store_true",
+                        help="skip the native FMU rows (issue 9)")
     parser.add_argument("--workdir", type=Path, help="where FMUs and .ssp go (default: temporary)")
     parser.add_argument("--write-doc", type=Path, metavar="MD",
                         help="replace the issue 3 section of this Markdown file")
@@ -449,7 +530,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.repeat < 1 or args.duration <= 0 or args.step <= 0:
         parser.error("--repeat, --duration and --step must be positive")
     cfg = BenchmarkConfig(args.duration, args.step, args.repeat, tuple(args.controllers),
-                          not args.no_libcosim_driven)
+                          not args.no_libcosim_driven, not args.no_native)
     argv_used = sys.argv[1:] if argv is None else list(argv)
     command = " ".join([".venv/bin/python", "benchmarks/cosim_throughput.py",
                         *map(shlex.quote, argv_used)])
@@ -473,6 +554,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(table(report))
         print()
         print("\n".join(goals(report)))
+        print("\n".join(native_goals(report)))
     if args.write_doc:
         update_doc(args.write_doc, markdown_section(report))
         log(f"wrote the issue 3 section of {args.write_doc}")

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -107,9 +108,39 @@ def _hidden_effect_demo(out: Path, effect: str = "reaction_mass", seed: int = 1)
     return result
 
 
+def _build_native_fmus(dist: Path, model) -> dict:
+    """The plant and the passive, SISO and MIMO controllers as native FMUs, FMI 2.0 and
+    3.0, in ``dist``; pythonfmu FMUs left there by earlier runs are removed, so that dist/
+    holds only FMUs that load in any FMI host."""
+    from avis.build_scripts.build_plant import build_plant_fmu, default_plant_path
+    from avis.build_scripts.native import fmu_platforms
+    from avis.controllers.build import build_controller_fmu, default_controller_path
+    from avis.controllers.design import mimo_design, passive_design, siso_design
+
+    dist.mkdir(parents=True, exist_ok=True)
+    built = []
+    for version in (2, 3):
+        built.append(build_plant_fmu(None, dist / default_plant_path(version).name,
+                                     fmi_version=version))
+        for name, design in (("PassiveController", passive_design(model)),
+                             ("SisoController", siso_design(model)),
+                             ("MimoController", mimo_design(model))):
+            built.append(build_controller_fmu(
+                design, dist / default_controller_path(name, version).name, fmi_version=version))
+    for stale in sorted(dist.glob("*.fmu")):
+        with zipfile.ZipFile(stale) as zf:
+            if "resources/slavemodule.txt" in zf.namelist():  # a pythonfmu FMU
+                stale.unlink()
+                _say(f"      removed {stale} (a pythonfmu FMU: it needs Python in the host)")
+    out = {}
+    for path in built:
+        out[path.name] = {"path": str(path), "binaries": fmu_platforms(path)}
+        _say(f"      {path}: {', '.join(out[path.name]['binaries'])}")
+    return out
+
+
 def run_main_job(out: Path, quick: bool = False) -> int:
     """Run the main job into ``out``; returns 0 on success."""
-    from avis.build_scripts.build_plant import build_plant_fmu
     from avis.controllers.design import passive_design
     from avis.controllers.sampled_loop import sampled_transmissibility
     from avis.paper_figures import compare_controllers
@@ -126,10 +157,12 @@ def run_main_job(out: Path, quick: bool = False) -> int:
     duration = 40.0 if quick else 120.0
     segment = 4.0 if quick else 8.0
 
-    _say("[1/5] building the plant FMU of the reference table")
+    _say("[1/5] building the native FMUs of the reference table (plant and controllers, "
+         "FMI 2.0 and 3.0)")
     table = reference_table()
     model = TableModel(table)
-    plant_fmu = build_plant_fmu(None, Path("dist") / "IsolationTable.fmu")
+    summary["fmus"] = _build_native_fmus(Path("dist"), model)
+    plant_fmu = Path(summary["fmus"]["IsolationTable.fmu"]["path"])
     modes = model.modes()
     summary["plant_fmu"] = str(plant_fmu)
     summary["modes"] = [{"undamped_hz": round(float(f), 4), "damping_ratio": round(float(z), 4)}
