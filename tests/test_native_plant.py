@@ -579,3 +579,51 @@ def test_cli_build_reports_platforms_and_structural_parameters(tmp_path, capsys)
     assert "FMI 3.0, native; binaries: x86_64-linux" in out
     assert "structural parameters (fixed at build time): L1, L2, L3" in out
     assert shutil.which("cc")  # the build above used the system compiler
+
+
+def test_fmi3_errors_state_and_steps(native_fmu3):
+    """The FMI 3.0 FMU through fmpy's FMU3Slave: fmi3Error naming a bad value, the same
+    steps as the Python contract, and a serialized state that continues exactly."""
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi3 import FMU3Slave
+
+    md = read_model_description(str(native_fmu3))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    messages = []
+    s = FMU3Slave(guid=md.guid, unzipDirectory=extract(str(native_fmu3)),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="fmi3")
+    s.instantiate(logMessage=lambda env, status, category, message:
+                  messages.append((status, message.decode())))
+    s.enterInitializationMode(startTime=0.0)
+    with pytest.raises(FMICallException) as info:
+        s.setFloat64([vr["ks"]], [-math.inf])
+    assert info.value.status == 3
+    assert any("ks = -inf is not a finite number" in m for _, m in messages), messages
+    s.setFloat64([vr["ks"]], [-1.0])
+    with pytest.raises(FMICallException):
+        s.exitInitializationMode()
+    assert any("parameter ks = -1.0 is not physical" in m for _, m in messages), messages
+    s.setFloat64([vr["ks"]], [11300.0])
+    s.exitInitializationMode()
+    n = 200
+    u = random_inputs(n, 4)
+    ins, outs = [vr[x] for x in INPUTS], [vr[x] for x in OUTPUTS]
+    rows = []
+    for k in range(n):
+        if k == 100:
+            blob = s.serializeFMUState(s.getFMUState())
+        s.setFloat64(ins, u[k].tolist())
+        s.doStep(k * H, H)
+        rows.append(s.getFloat64(outs))
+    assert s.getFloat64([vr["time"]])[0] == pytest.approx(n * H, abs=1e-12)
+    assert_close_to_peak(np.array(rows), stepper_reference(reference_table(), u, [H] * n),
+                         1e-12, OUTPUTS)
+    s.setFMUState(s.deserializeFMUState(blob))
+    again = []
+    for k in range(100, n):
+        s.setFloat64(ins, u[k].tolist())
+        s.doStep(k * H, H)
+        again.append(s.getFloat64(outs))
+    assert np.array_equal(np.array(again), np.array(rows[100:]))
+    s.terminate()
+    s.freeInstance()
