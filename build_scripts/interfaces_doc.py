@@ -161,7 +161,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if fmu is None:
             from .build_plant import build_plant_fmu
 
-            fmu = build_plant_fmu(None, Path(tmp) / "IsolationTable.fmu")
+            fmu = build_plant_fmu(None, Path(tmp) / "IsolationTable.fmu", cross=False)
         text = interfaces_markdown(fmu)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text, encoding="utf-8")
