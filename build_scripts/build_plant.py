@@ -94,12 +94,14 @@ def build_plant_fmu(table_path: str | Path | None = None,
     ``pythonfmu`` (FMI 2 only). Either FMU passes fmpy's validator. Returns the path of
     the written .fmu; :func:`avis.build_scripts.native.fmu_platforms` lists its binaries.
     """
+    from avis.errors import InputError
+
     if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+        raise InputError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     if fmi_version not in (2, 3):
-        raise ValueError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
+        raise InputError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
     if backend == "pythonfmu" and fmi_version != 2:
-        raise ValueError("the pythonfmu backend builds FMI 2.0 only; use --backend native "
+        raise InputError("the pythonfmu backend builds FMI 2.0 only; use --backend native "
                          "for FMI 3.0")
     dest = default_plant_path(fmi_version) if dest is None else Path(dest)
     if backend == "native":

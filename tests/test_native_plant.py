@@ -579,6 +579,9 @@ def test_cli_build_reports_platforms_and_structural_parameters(tmp_path, capsys)
     assert "FMI 3.0, native; binaries: x86_64-linux" in out
     assert "structural parameters (fixed at build time): L1, L2, L3" in out
     assert shutil.which("cc")  # the build above used the system compiler
+    assert main(["build", "--backend", "pythonfmu", "--fmi-version", "3", "--out",
+                 str(tmp_path / "X.fmu")]) == 2
+    assert "builds FMI 2.0 only" in capsys.readouterr().err
 
 
 def test_fmi3_errors_state_and_steps(native_fmu3):
