@@ -30,7 +30,9 @@ co-simulation FMU of the six-degree-of-freedom isolation table; `avis build
 page is the contract: it is generated from the built FMU's modelDescription.xml by
 `python -m avis.build_scripts.interfaces_doc` (a test checks it is current). It lists the
 variables of the reference table; another table description gives the same groups, named
-after its own actuators, accelerometers, measurement points and lengths.
+after its own actuators, accelerometers, measurement points and lengths. The FMI 3.0 FMU
+has the same variables (`Float64`) with the same value references, plus the independent
+variable `time`, whose value reference follows the last parameter's.
 
 ## Which backend
 
