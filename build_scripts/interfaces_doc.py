@@ -50,8 +50,8 @@ a C host, a system simulator). Use the pythonfmu backend when a geometry length 
 set without rebuilding, or to step the Python core itself inside an FMI host.
 
 The native FMU is self-contained: `sources/` holds the generated model data
-(`model_data.c`), the runtime (`avis_model.c`, `avis_linalg.c`, `fmi2_cs.c` or
-`fmi3_cs.c`) and the FMI headers; `cc -shared -fPIC -Isources sources/*.c -lm` rebuilds
+(`model_data.c`), the runtime (`avis_model.c`, `avis_step.c`, `avis_state.c`,
+`avis_linalg.c`, `fmi2_cs.c` or `fmi3_cs.c`) and the FMI headers; `cc -shared -fPIC -Isources sources/*.c -lm` rebuilds
 the binary (FMI 2: `<SourceFiles>`; FMI 3: `sources/buildDescription.xml`). Its binary
 needs only the C library.
 

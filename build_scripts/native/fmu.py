@@ -7,7 +7,8 @@ validated FMI 2.0 or 3.0 co-simulation FMU out.
   (:mod:`.affine`); the parameters that are not become ``calculatedParameter`` with
   ``variability="fixed"`` and say so in their description.
 * ``sources/`` holds everything needed to rebuild the binary: the runtime
-  (fmu_src/native), the generated model data, the FMI headers (from fmpy's copy of the
+  (fmu_src/native: avis_model.c, avis_step.c, avis_state.c, avis_linalg.c and the FMI 2
+  or 3 wrapper), the generated model data, the FMI headers (from fmpy's copy of the
   standard's headers); FMI 2 lists them in ``<SourceFiles>``, FMI 3 in
   ``sources/buildDescription.xml``. Compile with
   ``cc -shared -fPIC -Isources sources/*.c -lm``.
@@ -40,7 +41,8 @@ __all__ = ["NativeBuild", "build_native_fmu", "runtime_dir", "STRUCTURAL_NOTE",
            "fmu_platforms"]
 
 STRUCTURAL_NOTE = "(structural: fixed at build time; rebuild with avis build --table to change it)"
-_RUNTIME = ("avis_model.h", "avis_model.c", "avis_linalg.h", "avis_linalg.c")
+_RUNTIME = ("avis_model.h", "avis_internal.h", "avis_model.c", "avis_step.c", "avis_state.c",
+            "avis_linalg.h", "avis_linalg.c")
 _HEADERS = {2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
             3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")}
 _CATEGORIES = (("logStatusError", "errors: bad values, a model that does not build "
@@ -227,7 +229,8 @@ def build_native_fmu(spec: NativeModelSpec, dest: str | Path, *, fmi_version: in
         raise ValueError(f"dest must be a .fmu file path, got {str(dest)!r}")
     model = affine_model(spec) if model is None else model
     wrapper = f"fmi{fmi_version}_cs.c"
-    sources = ["model_data.c", "avis_model.c", "avis_linalg.c", wrapper]
+    sources = ["model_data.c", "avis_model.c", "avis_step.c", "avis_state.c", "avis_linalg.c",
+               wrapper]
     draft = model_data_source(model, "TOKEN")
     token = _token(f"{fmi_version}\n{draft}")
     data_source = model_data_source(model, token)

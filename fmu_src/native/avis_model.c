@@ -1,76 +1,27 @@
-/* The model core of the avis native FMUs (see avis_model.h for the contract).
+/* The model core of the avis native FMUs (see avis_model.h for the contract): life cycle,
+ * parameters and the model they make, values. avis_step.c steps it, avis_state.c saves
+ * and restores it.
  *
- * Every rule here mirrors one in the Python physics core, which the tests hold this file
+ * Every rule here mirrors one in the Python physics core, which the tests hold this code
  * to: the parameter checks of PlantInterface.model, Descriptor.to_state_space for the
  * elimination, PlantStepper for the step, the delay line and the friction sub-steps.
  */
-#include "avis_model.h"
+#include "avis_internal.h"
 #include "avis_linalg.h"
 
 #include <math.h>
 #include <stdarg.h>
-#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
-#define N_CACHE 16
-#define CATEGORY_ERROR "logStatusError"
-
-enum { MODE_INSTANTIATED = 0, MODE_INITIALISING = 1, MODE_STEPPING = 2, MODE_TERMINATED = 3 };
-
-typedef struct {
-    double h;
-    int used;
-    double *Phi, *G, *Gf;   /* n x n, n x p, n x k */
-    double *S;              /* (n + q) x (n + p): the fused step and outputs, or NULL */
-} step_entry;
-
-struct avis_instance {
-    const avis_model_data *md;
-    avis_log_fn log;
-    void *env;
-    char *name;
-    int logging;
-    int mode;
-    double start_time;
-    double *values;          /* by value reference */
-    double *built;           /* parameter values of the current model */
-    int has_model, outputs_stale;
-    /* the descriptor and its realisation */
-    double *X;
-    double *A, *B, *Bf, *C, *D, *Df;
-    int use_delay, use_friction;
-    double delay, substep;
-    /* state */
-    double *x;
-    double time;
-    int hist_len, hist_cap, hist_head;
-    double *hist_t, *hist_v;
-    /* delay pieces of one step */
-    double *piece_len;
-    int *piece_src;          /* history slot, or -1 for the empty line (zeros) */
-    /* step matrices */
-    step_entry cache[N_CACHE];
-    int cache_next;
-    /* work space */
-    double *aug, *expo, *expm_work, *work, *xu, *held, *now, *xnew, *force, *velocity;
-    int *ipiv;
-};
-
-struct avis_state {
-    int mode, has_model, hist_len;
-    double time;
-    double *x, *values, *built, *hist_t, *hist_v;
-};
-
 /* ------------------------------------------------------------------------- helpers */
-static void *zalloc(size_t count, size_t size) {
+void *zalloc(size_t count, size_t size) {
     return calloc(count ? count : 1, size ? size : 1);
 }
 
 /* A double as Python's repr writes it (shortest round trip, a '.0' on integers). */
-static void format_value(double v, char *buf, size_t size) {
+void format_value(double v, char *buf, size_t size) {
     if (isnan(v)) { snprintf(buf, size, "nan"); return; }
     if (isinf(v)) { snprintf(buf, size, v > 0 ? "inf" : "-inf"); return; }
     for (int digits = 1; digits <= 17; digits++) {
@@ -81,13 +32,6 @@ static void format_value(double v, char *buf, size_t size) {
         size_t len = strlen(buf);
         if (len + 3 <= size) memcpy(buf + len, ".0", 3);
     }
-}
-
-/* Python's round(x, 15): the decimal rounded at 15 places, back to the nearest double. */
-static double round15(double x) {
-    char buf[64];
-    snprintf(buf, sizeof buf, "%.15f", x);
-    return strtod(buf, NULL);
 }
 
 void avis_log(avis_instance *inst, int status, const char *category, const char *fmt, ...) {
@@ -138,7 +82,7 @@ static void text_add(text_buf *t, const char *fmt, ...) {
 }
 
 /* ------------------------------------------------------------------------- life cycle */
-static void clear_cache(avis_instance *inst) {
+void clear_cache(avis_instance *inst) {
     for (int i = 0; i < N_CACHE; i++) {
         step_entry *e = &inst->cache[i];
         free(e->Phi); free(e->G); free(e->Gf); free(e->S);
@@ -147,13 +91,13 @@ static void clear_cache(avis_instance *inst) {
     inst->cache_next = 0;
 }
 
-static void clear_history(avis_instance *inst) {
+void clear_history(avis_instance *inst) {
     inst->hist_len = 0;
     inst->hist_head = 0;
 }
 
-static int build_model(avis_instance *inst, int quiet, const char *fn);
-static void initial_outputs(avis_instance *inst);
+int build_model(avis_instance *inst, int quiet, const char *fn);
+void initial_outputs(avis_instance *inst);
 
 avis_instance *avis_new(const avis_model_data *md, avis_log_fn log, void *env,
                         const char *instance_name) {
@@ -323,8 +267,6 @@ static int check_matrices(avis_instance *inst, const double *delta, text_buf *ms
     return problems;
 }
 
-#define FIELD(inst, f) ((inst)->X + (inst)->md->field_offset[f])
-
 /* D_out = D_in - Acoef S (rows r, cols c; Acoef r x m, S m x ld with the block at col0). */
 static void subtract_product(int r, int m, int c, const double *Acoef, const double *S, int ld,
                              int col0, const double *Din, double *Dout) {
@@ -337,7 +279,7 @@ static void subtract_product(int r, int m, int c, const double *Acoef, const dou
     }
 }
 
-static int build_model(avis_instance *inst, int quiet, const char *fn) {
+int build_model(avis_instance *inst, int quiet, const char *fn) {
     const avis_model_data *md = inst->md;
     const int n = md->n, m = md->m, p = md->p, q = md->q, k = md->k;
     text_buf msg = {0};
@@ -451,60 +393,9 @@ done:
     return status;
 }
 
-static int parameters_changed(const avis_instance *inst) {
+int parameters_changed(const avis_instance *inst) {
     return !inst->has_model
            || memcmp(inst->built, params_of(inst), (size_t)inst->md->n_params * sizeof(double)) != 0;
-}
-
-/* ------------------------------------------------------------------------- outputs */
-static void friction_forces(avis_instance *inst, const double *x, const double *u, double *f) {
-    const avis_model_data *md = inst->md;
-    const int n = md->n, p = md->p, k = md->k;
-    const double *Jx = FIELD(inst, F_J_X), *Ju = FIELD(inst, F_J_U),
-                 *Fc = FIELD(inst, F_CONTACT_FORCE), *vs = FIELD(inst, F_CONTACT_SCALE);
-    double *v = inst->velocity;
-    for (int i = 0; i < k; i++) {
-        double s = 0.0;
-        for (int j = 0; j < n; j++) s += Jx[(size_t)i * n + j] * x[j];
-        for (int j = 0; j < p; j++) s += Ju[(size_t)i * p + j] * u[j];
-        v[i] = s;
-    }
-    int row = 0;
-    for (int c = 0; c < md->n_contacts; c++) {
-        const int dim = md->contact_dims[c];
-        double sq = 0.0;
-        for (int r = 0; r < dim; r++) sq += v[row + r] * v[row + r];
-        const double speed = sqrt(sq);
-        for (int r = 0; r < dim; r++)
-            f[row + r] = speed > 0.0 ? -Fc[c] * tanh(speed / vs[c]) / speed * v[row + r] : 0.0;
-        row += dim;
-    }
-}
-
-/* y = C x + D u + D_f f(x, u) into the output values. */
-static void outputs(avis_instance *inst, const double *x, const double *u) {
-    const avis_model_data *md = inst->md;
-    const int n = md->n, p = md->p, q = md->q, k = md->k;
-    double *y = inst->values + p;
-    if (inst->use_friction) friction_forces(inst, x, u, inst->force);
-    for (int i = 0; i < q; i++) {
-        double s = 0.0;
-        for (int j = 0; j < n; j++) s += inst->C[(size_t)i * n + j] * x[j];
-        for (int j = 0; j < p; j++) s += inst->D[(size_t)i * p + j] * u[j];
-        if (inst->use_friction)
-            for (int j = 0; j < k; j++) s += inst->Df[(size_t)i * k + j] * inst->force[j];
-        y[i] = s;
-    }
-}
-
-static void initial_outputs(avis_instance *inst) {
-    const avis_model_data *md = inst->md;
-    memcpy(inst->held, inst->values, (size_t)md->p * sizeof(double));
-    if (inst->use_delay)
-        for (int i = 0; i < md->n_delayed; i++) inst->held[md->delayed[i]] = 0.0;
-    memset(inst->xnew, 0, (size_t)md->n * sizeof(double));
-    outputs(inst, inst->xnew, inst->held);
-    inst->outputs_stale = 0;
 }
 
 /* Outputs read before initialisation ends follow the values set so far; parameters that
@@ -599,403 +490,4 @@ int avis_exit_initialization(avis_instance *inst) {
     initial_outputs(inst);
     inst->mode = MODE_STEPPING;
     return AVIS_OK;
-}
-
-/* ------------------------------------------------------------------------- stepping */
-static step_entry *step_matrices(avis_instance *inst, double h) {
-    const avis_model_data *md = inst->md;
-    const int n = md->n, p = md->p, k = md->k, N = n + p + k;
-    for (int i = 0; i < N_CACHE; i++)
-        if (inst->cache[i].used && inst->cache[i].h == h) return &inst->cache[i];
-    step_entry *e = &inst->cache[inst->cache_next];
-    inst->cache_next = (inst->cache_next + 1) % N_CACHE;
-    free(e->S);
-    e->S = NULL;
-    if (!e->Phi) {
-        e->Phi = zalloc((size_t)n * n, sizeof(double));
-        e->G = zalloc((size_t)n * p, sizeof(double));
-        e->Gf = zalloc((size_t)n * k, sizeof(double));
-        if (!e->Phi || !e->G || !e->Gf) return NULL;
-    }
-    /* expm of [[A, B, B_f], [0, rate map, 0], [0, 0, 0]] h */
-    double *F = inst->aug;
-    memset(F, 0, (size_t)N * N * sizeof(double));
-    for (int i = 0; i < n; i++) {
-        for (int j = 0; j < n; j++) F[(size_t)i * N + j] = inst->A[(size_t)i * n + j] * h;
-        for (int j = 0; j < p; j++) F[(size_t)i * N + n + j] = inst->B[(size_t)i * p + j] * h;
-        for (int j = 0; j < k; j++) F[(size_t)i * N + n + p + j] = inst->Bf[(size_t)i * k + j] * h;
-    }
-    for (int r = 0; r < md->n_ramps; r++)
-        F[(size_t)(n + md->ramp_position[r]) * N + n + md->ramp_rate[r]] = 1.0 * h;
-    avis_expm(N, F, inst->expo, inst->expm_work, inst->ipiv);
-    for (int i = 0; i < n; i++) {
-        for (int j = 0; j < n; j++) e->Phi[(size_t)i * n + j] = inst->expo[(size_t)i * N + j];
-        for (int j = 0; j < p; j++) e->G[(size_t)i * p + j] = inst->expo[(size_t)i * N + n + j];
-        for (int j = 0; j < k; j++) e->Gf[(size_t)i * k + j] = inst->expo[(size_t)i * N + n + p + j];
-    }
-    e->h = h;
-    e->used = 1;
-    avis_log(inst, AVIS_OK, "logAll", "step matrices computed for h = %.17g s", h);
-    return e;
-}
-
-/* [x+; y+] = S [x; u] with S = [[Phi, G], [C Phi, C G + D end]], end = I + h rate map. */
-static double *fused_matrix(avis_instance *inst, step_entry *e) {
-    if (e->S) return e->S;
-    const avis_model_data *md = inst->md;
-    const int n = md->n, p = md->p, q = md->q, w = n + p;
-    double *S = zalloc((size_t)(n + q) * w, sizeof(double));
-    if (!S) return NULL;
-    for (int i = 0; i < n; i++) {
-        for (int j = 0; j < n; j++) S[(size_t)i * w + j] = e->Phi[(size_t)i * n + j];
-        for (int j = 0; j < p; j++) S[(size_t)i * w + n + j] = e->G[(size_t)i * p + j];
-    }
-    for (int i = 0; i < q; i++) {
-        double *row = S + (size_t)(n + i) * w;
-        for (int j = 0; j < n; j++) {
-            double s = 0.0;
-            for (int l = 0; l < n; l++) s += inst->C[(size_t)i * n + l] * e->Phi[(size_t)l * n + j];
-            row[j] = s;
-        }
-        for (int j = 0; j < p; j++) {
-            double s = 0.0;
-            for (int l = 0; l < n; l++) s += inst->C[(size_t)i * n + l] * e->G[(size_t)l * p + j];
-            row[n + j] = s + inst->D[(size_t)i * p + j];
-        }
-        for (int r = 0; r < md->n_ramps; r++)
-            row[n + md->ramp_rate[r]] += e->h * inst->D[(size_t)i * p + md->ramp_position[r]];
-    }
-    e->S = S;
-    return S;
-}
-
-static int grow_history(avis_instance *inst) {
-    const int nd = inst->md->n_delayed;
-    const int cap = inst->hist_cap ? 2 * inst->hist_cap : 16;
-    double *t = zalloc((size_t)cap, sizeof(double));
-    double *v = zalloc((size_t)cap * nd, sizeof(double));
-    double *len = zalloc((size_t)cap + 2, sizeof(double));
-    int *src = zalloc((size_t)cap + 2, sizeof(int));
-    if (!t || !v || !len || !src) {
-        free(t); free(v); free(len); free(src);
-        return 0;
-    }
-    for (int i = 0; i < inst->hist_len; i++) {  /* unroll the ring */
-        const int s = (inst->hist_head + i) % inst->hist_cap;
-        t[i] = inst->hist_t[s];
-        memcpy(v + (size_t)i * nd, inst->hist_v + (size_t)s * nd, (size_t)nd * sizeof(double));
-    }
-    free(inst->hist_t); free(inst->hist_v); free(inst->piece_len); free(inst->piece_src);
-    inst->hist_t = t;
-    inst->hist_v = v;
-    inst->piece_len = len;
-    inst->piece_src = src;
-    inst->hist_head = 0;
-    inst->hist_cap = cap;
-    return 1;
-}
-
-#define SLOT(inst, i) (((inst)->hist_head + (i)) % (inst)->hist_cap)
-
-/* The pieces of [t, t + h] over which the delayed inputs are constant (PlantStepper.
- * _delayed_pieces); returns their number, or -1 when out of memory. */
-static int delayed_pieces(avis_instance *inst, double t, double h, const double *u) {
-    const avis_model_data *md = inst->md;
-    const int nd = md->n_delayed;
-    while (inst->hist_len && inst->hist_t[SLOT(inst, inst->hist_len - 1)] >= t) inst->hist_len--;
-    if (inst->hist_len + 1 > inst->hist_cap && !grow_history(inst)) return -1;
-    const int slot = SLOT(inst, inst->hist_len);
-    inst->hist_t[slot] = t;
-    for (int i = 0; i < nd; i++) inst->hist_v[(size_t)slot * nd + i] = u[md->delayed[i]];
-    inst->hist_len++;
-    const double tau = inst->delay;
-    while (inst->hist_len > 1 && inst->hist_t[SLOT(inst, 1)] <= t - tau) {
-        inst->hist_head = (inst->hist_head + 1) % inst->hist_cap;
-        inst->hist_len--;
-    }
-    int count = 0;
-    double start = t;
-    double *len = inst->piece_len;
-    int *src = inst->piece_src;
-    for (int i = 0; i < inst->hist_len; i++) {
-        const double seg_start = inst->hist_t[SLOT(inst, i)] + tau;
-        const double seg_end = i + 1 < inst->hist_len ? inst->hist_t[SLOT(inst, i + 1)] + tau
-                                                      : INFINITY;
-        if (seg_end <= start) continue;
-        if (seg_start > start) {  /* before the line's first entry: the empty line, 0 */
-            const double end = seg_start < t + h ? seg_start : t + h;
-            len[count] = end - start;
-            src[count++] = -1;
-            start = end;
-            if (start >= t + h) break;
-        }
-        const double end = seg_end < t + h ? seg_end : t + h;
-        if (end > start) {
-            len[count] = end - start;
-            src[count++] = SLOT(inst, i);
-            start = end;
-        }
-        if (start >= t + h) break;
-    }
-    /* A sliver (a switching instant that misses a step end by rounding) joins its
-     * neighbour so that the pieces still add up to h. */
-    int merged = 0;
-    double carry = 0.0;
-    for (int i = 0; i < count; i++) {
-        if (len[i] <= 1e-9 * h) {
-            if (merged) len[merged - 1] += len[i];
-            else carry += len[i];
-            continue;
-        }
-        len[merged] = len[i] + carry;
-        src[merged] = src[i];
-        merged++;
-        carry = 0.0;
-    }
-    return merged;
-}
-
-static int piecewise_step(avis_instance *inst, double t, double h) {
-    const avis_model_data *md = inst->md;
-    const int n = md->n, p = md->p, nd = md->n_delayed;
-    double *x = inst->xu, *held = inst->held, *now = inst->now, *xn = inst->xnew;
-    memcpy(x, inst->x, (size_t)n * sizeof(double));
-    memcpy(held, inst->values, (size_t)p * sizeof(double));
-    int count = 1;
-    if (inst->use_delay) {
-        count = delayed_pieces(inst, t, h, held);
-        if (count < 0) return AVIS_FATAL;
-    }
-    double elapsed = 0.0;
-    for (int piece = 0; piece < count; piece++) {
-        double length = h;
-        if (inst->use_delay) {
-            length = inst->piece_len[piece];
-            const int s = inst->piece_src[piece];
-            for (int i = 0; i < nd; i++)
-                held[md->delayed[i]] = s < 0 ? 0.0 : inst->hist_v[(size_t)s * nd + i];
-        }
-        int n_sub = 1;
-        if (inst->use_friction) {
-            const double ratio = ceil(length / inst->substep - 1e-9);
-            n_sub = ratio > 1.0 ? (int)ratio : 1;
-        }
-        const double dt = round15(length / n_sub);
-        step_entry *e = step_matrices(inst, dt);
-        if (!e) return AVIS_FATAL;
-        for (int sub = 0; sub < n_sub; sub++) {
-            memcpy(now, held, (size_t)p * sizeof(double));
-            for (int r = 0; r < md->n_ramps; r++)
-                now[md->ramp_position[r]] = held[md->ramp_position[r]]
-                                            + elapsed * held[md->ramp_rate[r]];
-            if (inst->use_friction) friction_forces(inst, x, now, inst->force);
-            for (int i = 0; i < n; i++) {
-                double s = 0.0;
-                for (int j = 0; j < n; j++) s += e->Phi[(size_t)i * n + j] * x[j];
-                for (int j = 0; j < p; j++) s += e->G[(size_t)i * p + j] * now[j];
-                if (inst->use_friction)
-                    for (int j = 0; j < md->k; j++) s += e->Gf[(size_t)i * md->k + j] * inst->force[j];
-                xn[i] = s;
-            }
-            memcpy(x, xn, (size_t)n * sizeof(double));
-            elapsed += dt;
-        }
-    }
-    memcpy(inst->x, x, (size_t)n * sizeof(double));
-    inst->time = t + h;
-    memcpy(now, held, (size_t)p * sizeof(double));
-    for (int r = 0; r < md->n_ramps; r++)
-        now[md->ramp_position[r]] = held[md->ramp_position[r]] + h * held[md->ramp_rate[r]];
-    outputs(inst, inst->x, now);
-    return AVIS_OK;
-}
-
-int avis_do_step(avis_instance *inst, double t, double h) {
-    const avis_model_data *md = inst->md;
-    if (inst->mode != MODE_STEPPING) {
-        avis_log(inst, AVIS_ERROR, CATEGORY_ERROR, "do step: the instance is not in step mode "
-                 "(initialisation must end first)");
-        return AVIS_ERROR;
-    }
-    if (!(isfinite(h) && h > 0.0) || !isfinite(t)) {
-        char hs[64], ts[64];
-        format_value(h, hs, sizeof hs);
-        format_value(t, ts, sizeof ts);
-        avis_log(inst, AVIS_ERROR, CATEGORY_ERROR, "do step: the step size must be positive and "
-                 "finite and the time finite, got h = %s s at t = %s s", hs, ts);
-        return AVIS_ERROR;
-    }
-    if (parameters_changed(inst) && build_model(inst, 0, "do step") != AVIS_OK) return AVIS_ERROR;
-    if (inst->use_delay || inst->use_friction) return piecewise_step(inst, t, h);
-    step_entry *e = step_matrices(inst, h);
-    double *S = e ? fused_matrix(inst, e) : NULL;
-    if (!S) return AVIS_FATAL;
-    const int n = md->n, p = md->p, q = md->q, w = n + p;
-    double *xu = inst->xu, *y = inst->values + p;
-    memcpy(xu, inst->x, (size_t)n * sizeof(double));
-    memcpy(xu + n, inst->values, (size_t)p * sizeof(double));
-    for (int i = 0; i < n + q; i++) {
-        const double *row = S + (size_t)i * w;
-        double s = 0.0;
-        for (int j = 0; j < w; j++) s += row[j] * xu[j];
-        if (i < n) inst->x[i] = s;
-        else y[i - n] = s;
-    }
-    inst->time = t + h;
-    return AVIS_OK;
-}
-
-/* ------------------------------------------------------------------------- FMU state */
-void avis_free_state(avis_state *s) {
-    if (!s) return;
-    free(s->x); free(s->values); free(s->built); free(s->hist_t); free(s->hist_v);
-    free(s);
-}
-
-avis_state *avis_get_state(avis_instance *inst, avis_state *reuse) {
-    const avis_model_data *md = inst->md;
-    avis_state *s = reuse;
-    if (s) {
-        free(s->hist_t); free(s->hist_v);
-        s->hist_t = s->hist_v = NULL;
-    } else {
-        s = zalloc(1, sizeof *s);
-        if (!s) return NULL;
-        s->x = zalloc((size_t)md->n, sizeof(double));
-        s->values = zalloc((size_t)md->n_variables, sizeof(double));
-        s->built = zalloc((size_t)md->n_params, sizeof(double));
-        if (!s->x || !s->values || !s->built) { avis_free_state(s); return NULL; }
-    }
-    s->hist_t = zalloc((size_t)inst->hist_len, sizeof(double));
-    s->hist_v = zalloc((size_t)inst->hist_len * md->n_delayed, sizeof(double));
-    if (!s->hist_t || !s->hist_v) { avis_free_state(s); return NULL; }
-    s->mode = inst->mode;
-    s->has_model = inst->has_model;
-    s->time = inst->time;
-    memcpy(s->x, inst->x, (size_t)md->n * sizeof(double));
-    memcpy(s->values, inst->values, (size_t)md->n_variables * sizeof(double));
-    memcpy(s->built, inst->built, (size_t)md->n_params * sizeof(double));
-    s->hist_len = inst->hist_len;
-    for (int i = 0; i < inst->hist_len; i++) {
-        const int slot = SLOT(inst, i);
-        s->hist_t[i] = inst->hist_t[slot];
-        memcpy(s->hist_v + (size_t)i * md->n_delayed, inst->hist_v + (size_t)slot * md->n_delayed,
-               (size_t)md->n_delayed * sizeof(double));
-    }
-    return s;
-}
-
-int avis_set_state(avis_instance *inst, const avis_state *s) {
-    const avis_model_data *md = inst->md;
-    while (inst->hist_cap < s->hist_len)
-        if (!grow_history(inst)) return AVIS_FATAL;
-    memcpy(inst->values, s->values, (size_t)md->n_variables * sizeof(double));
-    memcpy(inst->x, s->x, (size_t)md->n * sizeof(double));
-    inst->time = s->time;
-    inst->mode = s->mode;
-    inst->hist_head = 0;
-    inst->hist_len = s->hist_len;
-    if (s->hist_len) {
-        memcpy(inst->hist_t, s->hist_t, (size_t)s->hist_len * sizeof(double));
-        memcpy(inst->hist_v, s->hist_v, (size_t)s->hist_len * md->n_delayed * sizeof(double));
-    }
-    if (parameters_changed(inst) && build_model(inst, inst->mode != MODE_STEPPING, "set state")
-        != AVIS_OK && inst->mode == MODE_STEPPING)
-        return AVIS_ERROR;
-    inst->outputs_stale = 0;
-    return AVIS_OK;
-}
-
-/* Serialized layout: magic, the token's hash, sizes, then the doubles of the state. */
-static const char MAGIC[8] = {'A', 'V', 'I', 'S', 'S', 'T', '0', '1'};
-
-static uint64_t token_hash(const char *token) {
-    uint64_t h = 1469598103934665603ULL;  /* FNV-1a */
-    for (const unsigned char *c = (const unsigned char *)token; *c; c++) {
-        h ^= *c;
-        h *= 1099511628211ULL;
-    }
-    return h;
-}
-
-static size_t serialized_size(const avis_model_data *md, int hist_len) {
-    return sizeof MAGIC + sizeof(uint64_t) + 5 * sizeof(int32_t)
-           + sizeof(double) * (1 + (size_t)md->n + md->n_variables + md->n_params
-                               + (size_t)hist_len * (1 + md->n_delayed));
-}
-
-size_t avis_serialized_size(const avis_instance *inst, const avis_state *s) {
-    return serialized_size(inst->md, s->hist_len);
-}
-
-int avis_serialize(avis_instance *inst, const avis_state *s, char *buf, size_t size) {
-    const avis_model_data *md = inst->md;
-    const size_t need = serialized_size(md, s->hist_len);
-    if (!buf || size < need) {
-        avis_log(inst, AVIS_ERROR, CATEGORY_ERROR, "serialize: buffer of %zu bytes, %zu needed",
-                 size, need);
-        return AVIS_ERROR;
-    }
-    char *at = buf;
-    const uint64_t hash = token_hash(md->token);
-    const int32_t ints[5] = {md->n, md->n_variables, md->n_delayed, s->hist_len,
-                             s->mode * 2 + s->has_model};
-    memcpy(at, MAGIC, sizeof MAGIC); at += sizeof MAGIC;
-    memcpy(at, &hash, sizeof hash); at += sizeof hash;
-    memcpy(at, ints, sizeof ints); at += sizeof ints;
-    memcpy(at, &s->time, sizeof(double)); at += sizeof(double);
-    memcpy(at, s->x, (size_t)md->n * sizeof(double)); at += (size_t)md->n * sizeof(double);
-    memcpy(at, s->values, (size_t)md->n_variables * sizeof(double));
-    at += (size_t)md->n_variables * sizeof(double);
-    memcpy(at, s->built, (size_t)md->n_params * sizeof(double));
-    at += (size_t)md->n_params * sizeof(double);
-    memcpy(at, s->hist_t, (size_t)s->hist_len * sizeof(double));
-    at += (size_t)s->hist_len * sizeof(double);
-    memcpy(at, s->hist_v, (size_t)s->hist_len * md->n_delayed * sizeof(double));
-    return AVIS_OK;
-}
-
-avis_state *avis_deserialize(avis_instance *inst, const char *buf, size_t size) {
-    const avis_model_data *md = inst->md;
-    const size_t head = sizeof MAGIC + sizeof(uint64_t) + 5 * sizeof(int32_t);
-    uint64_t hash;
-    int32_t ints[5];
-    if (!buf || size < head || memcmp(buf, MAGIC, sizeof MAGIC) != 0) {
-        avis_log(inst, AVIS_ERROR, CATEGORY_ERROR, "deserialize: not a serialized state of an "
-                 "avis native FMU");
-        return NULL;
-    }
-    memcpy(&hash, buf + sizeof MAGIC, sizeof hash);
-    memcpy(ints, buf + sizeof MAGIC + sizeof hash, sizeof ints);
-    if (hash != token_hash(md->token) || ints[0] != md->n || ints[1] != md->n_variables
-        || ints[2] != md->n_delayed || ints[3] < 0 || size < serialized_size(md, ints[3])) {
-        avis_log(inst, AVIS_ERROR, CATEGORY_ERROR, "deserialize: the state was saved by another "
-                 "model (token or sizes differ) or is truncated");
-        return NULL;
-    }
-    avis_state *s = zalloc(1, sizeof *s);
-    if (!s) return NULL;
-    s->hist_len = ints[3];
-    s->mode = ints[4] / 2;
-    s->has_model = ints[4] % 2;
-    s->x = zalloc((size_t)md->n, sizeof(double));
-    s->values = zalloc((size_t)md->n_variables, sizeof(double));
-    s->built = zalloc((size_t)md->n_params, sizeof(double));
-    s->hist_t = zalloc((size_t)s->hist_len, sizeof(double));
-    s->hist_v = zalloc((size_t)s->hist_len * md->n_delayed, sizeof(double));
-    if (!s->x || !s->values || !s->built || !s->hist_t || !s->hist_v) {
-        avis_free_state(s);
-        return NULL;
-    }
-    const char *at = buf + head;
-    memcpy(&s->time, at, sizeof(double)); at += sizeof(double);
-    memcpy(s->x, at, (size_t)md->n * sizeof(double)); at += (size_t)md->n * sizeof(double);
-    memcpy(s->values, at, (size_t)md->n_variables * sizeof(double));
-    at += (size_t)md->n_variables * sizeof(double);
-    memcpy(s->built, at, (size_t)md->n_params * sizeof(double));
-    at += (size_t)md->n_params * sizeof(double);
-    memcpy(s->hist_t, at, (size_t)s->hist_len * sizeof(double));
-    at += (size_t)s->hist_len * sizeof(double);
-    memcpy(s->hist_v, at, (size_t)s->hist_len * md->n_delayed * sizeof(double));
-    return s;
 }
