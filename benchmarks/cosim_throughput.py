@@ -32,6 +32,14 @@ than the others on a small machine: its worker threads and the Python FMUs share
 and the GIL). As a self-check the script also prints how far libcosim and the
 monolithic loop are from the avis Jacobi recordings (relative to the peak).
 
+Native FMUs (issue 9): the same loop with the native plant and controller FMUs (generated
+C, ``avis build``'s default) -- rows "native: avis Jacobi" (random and base step),
+"native: libcosim, same .ssp" and "native: minimal C host (Jacobi)" (the master's Jacobi
+loop written in C, compiled here with ``cc -O2``: what the FMUs themselves cost, without a
+Python master) -- beside the pythonfmu rows above (``--backend pythonfmu`` FMUs) in the
+same run; the goal is >= 10x the pythonfmu pair's steps per second in the avis master.
+``--no-native`` skips them.
+
 Isolation (issue 10, ``--isolation``): the same plant + controller loops with the FMUs in the
 master's process and in worker processes (``avis.harness.fmu_process``: one pipe round trip
 per step and FMU): both in process; the controller as a foreign FMU (a copy whose
@@ -56,6 +64,7 @@ import json
 import platform
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -84,6 +93,7 @@ class BenchmarkConfig:
     repeat: int = 1
     controllers: tuple[str, ...] = ("siso", "mimo")
     libcosim_driven: bool = True
+    native: bool = True
 
     @property
     def n_steps(self) -> int:
@@ -138,8 +148,9 @@ def build_fmus(folder: Path, controllers: Sequence[str]) -> tuple[Path, dict[str
 
     model = TableModel(reference_table())
     designs = {"siso": siso_design, "mimo": mimo_design}
-    plant = build_plant_fmu(None, folder / "IsolationTable.fmu")
-    fmus = {k: build_controller_fmu(designs[k](model), folder / f"{k}.fmu") for k in controllers}
+    plant = build_plant_fmu(None, folder / "IsolationTable.fmu", backend="pythonfmu")
+    fmus = {k: build_controller_fmu(designs[k](model), folder / f"{k}.fmu", backend="pythonfmu")
+            for k in controllers}
     return plant, fmus, model
 
 
@@ -445,6 +456,7 @@ def run_benchmark(cfg: BenchmarkConfig, workdir: Path, command: str,
             f"{result.real_time_factor:7.1f}x real time  (best {result.seconds:.2f} s, "
             f"worst {result.worst_seconds:.2f} s)")
 
+    pythonfmu_random: dict[str, object] = {}
     for kind in cfg.controllers:
         log(f"plant + {kind.upper()}: {n} steps of {h * 1e3:g} ms, best of {cfg.repeat}")
         rand = random_system(plant, fmus[kind], position, rate)
@@ -454,6 +466,7 @@ def run_benchmark(cfg: BenchmarkConfig, workdir: Path, command: str,
 
         seconds, ours_random = time_avis(rand, cfg, "jacobi")
         record(kind, "avis Jacobi", "random", seconds)
+        pythonfmu_random[kind] = ours_random
         seconds, _ = time_avis(rand, cfg, "gauss-seidel")
         record(kind, "avis Gauss-Seidel", "random", seconds)
         seconds, ours_step = time_avis(step_sys, cfg, "jacobi")
@@ -477,7 +490,191 @@ def run_benchmark(cfg: BenchmarkConfig, workdir: Path, command: str,
             record(kind, case, "random", seconds)
             report.agreement[f"{kind}: {case} vs avis Jacobi, random"] = deviation(
                 ours_random, dict(zip(RECORD, y.T)))  # its cost does not depend on the input
+    if cfg.native:
+        run_native_rows(cfg, workdir, report, record, position, rate, pythonfmu_random, log)
     return report
+
+
+# ---------------------------------------------------------------------------- native FMUs (issue 9)
+NATIVE_JACOBI = "native: avis Jacobi"
+
+
+def build_native_fmus(folder: Path, controllers: Sequence[str]) -> tuple[Path, dict[str, Path]]:
+    """The native plant and controller FMUs (linux binaries only: the timing needs no more)."""
+    from avis.build_scripts.build_plant import build_plant_fmu
+    from avis.controllers.build import build_controller_fmu
+    from avis.controllers.design import mimo_design, siso_design
+    from avis.physics import TableModel, reference_table
+
+    model = TableModel(reference_table())
+    designs = {"siso": siso_design, "mimo": mimo_design}
+    plant = build_plant_fmu(None, folder / "native_IsolationTable.fmu", cross=False)
+    return plant, {k: build_controller_fmu(designs[k](model), folder / f"native_{k}.fmu",
+                                           cross=False) for k in controllers}
+
+
+def run_native_rows(cfg: BenchmarkConfig, workdir: Path, report: Report, record, position,
+                    rate, pythonfmu_random: dict, log: Callable[[str], None]) -> None:
+    """The native pair: avis master (random, base step) and libcosim on the same .ssp, with
+    the deviation from the pythonfmu pair's recordings (the same loop)."""
+    from avis.harness.ssp import write_ssp
+
+    n, h = cfg.n_steps, cfg.step
+    plant, fmus = build_native_fmus(workdir, cfg.controllers)
+    for kind in cfg.controllers:
+        log(f"native plant + native {kind.upper()}: {n} steps of {h * 1e3:g} ms, best of "
+            f"{cfg.repeat}")
+        rand = random_system(plant, fmus[kind], position, rate)
+        step_sys = base_step_system(plant, fmus[kind])
+        ssp_step = write_ssp(step_sys, workdir / f"native_{kind}_step.ssp", stop_time=n * h,
+                             step=h)
+        seconds, ours = time_avis(rand, cfg, "jacobi")
+        record(kind, NATIVE_JACOBI, "random", seconds)
+        if kind in pythonfmu_random:
+            report.agreement[f"{kind}: native vs pythonfmu pair, avis Jacobi, random"] = \
+                deviation(pythonfmu_random[kind], ours)
+        seconds, ours_step = time_avis(step_sys, cfg, "jacobi")
+        record(kind, NATIVE_JACOBI, "base step", seconds)
+        seconds, theirs = time_libcosim(ssp_step, cfg, observe=True)
+        record(kind, "native: libcosim, same .ssp", "base step", seconds)
+        report.agreement[f"{kind}: native libcosim vs native avis Jacobi, base step"] = \
+            deviation(ours_step, theirs)
+        if shutil.which("cc"):
+            seconds, theirs = time_c_host(plant, fmus[kind], cfg, workdir / f"c_host_{kind}")
+            record(kind, "native: minimal C host (Jacobi)", "base step", seconds)
+            report.agreement[f"{kind}: native minimal C host vs native avis Jacobi, base step"] = \
+                deviation(ours_step, theirs)
+
+
+_C_HOST = r"""
+/* The plant + controller Jacobi loop of the avis master, in C: what the native FMUs cost
+ * in a compiled host. Generated by benchmarks/cosim_throughput.py. */
+#include <dlfcn.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "fmi2Functions.h"
+
+static void logger(fmi2ComponentEnvironment e, fmi2String n, fmi2Status s, fmi2String c,
+                   fmi2String m, ...) {
+    (void)e; (void)c;
+    if (s > fmi2Warning) fprintf(stderr, "%s: %s\n", n, m);
+}
+
+typedef struct {
+    fmi2Component c;
+    fmi2SetRealTYPE *set; fmi2GetRealTYPE *get; fmi2DoStepTYPE *step;
+} fmu;
+
+static fmu load(const char *lib, const char *guid, const char *name) {
+    void *h = dlopen(lib, RTLD_NOW | RTLD_LOCAL);
+    if (!h) { fprintf(stderr, "%s\n", dlerror()); exit(2); }
+    fmi2InstantiateTYPE *inst = (fmi2InstantiateTYPE *)dlsym(h, "fmi2Instantiate");
+    static fmi2CallbackFunctions cb = {logger, NULL, NULL, NULL, NULL};
+    fmu f;
+    f.c = inst(name, fmi2CoSimulation, guid, "", &cb, fmi2False, fmi2False);
+    if (!f.c) exit(3);
+    f.set = (fmi2SetRealTYPE *)dlsym(h, "fmi2SetReal");
+    f.get = (fmi2GetRealTYPE *)dlsym(h, "fmi2GetReal");
+    f.step = (fmi2DoStepTYPE *)dlsym(h, "fmi2DoStep");
+    ((fmi2SetupExperimentTYPE *)dlsym(h, "fmi2SetupExperiment"))(f.c, 0, 0, 0.0, 0, 0);
+    ((fmi2EnterInitializationModeTYPE *)dlsym(h, "fmi2EnterInitializationMode"))(f.c);
+
+    return f;
+}
+
+int main(int argc, char **argv) {
+    if (argc != 8) return 1;
+    const int n = atoi(argv[5]);
+    const double h = atof(argv[6]);
+    fmu p = load(argv[1], argv[2], "plant"), c = load(argv[3], argv[4], "controller");
+    const unsigned acc[8] = {ACC}, vin[8] = {VIN}, cin[8] = {CIN}, cout[8] = {COUT};
+    const unsigned base = BASE, rec_p[2] = {REC_P}, rec_c[1] = {REC_C};
+    const double step = BASE_STEP;
+    p.set(p.c, &base, 1, &step);
+    void *hp = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL), *hc = dlopen(argv[3], RTLD_NOW | RTLD_LOCAL);
+    ((fmi2ExitInitializationModeTYPE *)dlsym(hp, "fmi2ExitInitializationMode"))(p.c);
+    ((fmi2ExitInitializationModeTYPE *)dlsym(hc, "fmi2ExitInitializationMode"))(c.c);
+    double *out = malloc(sizeof(double) * 3 * (size_t)(n + 1)), a[8], v[8];
+    struct timespec t0, t1;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    for (int k = 0; k <= n; k++) {
+        p.get(p.c, acc, 8, a);          /* Jacobi: every output at t_k, then every step */
+        c.get(c.c, cout, 8, v);
+        p.get(p.c, rec_p, 2, &out[3 * k]);
+        out[3 * k + 2] = v[REC_C_INDEX];
+        (void)rec_c;
+        if (k == n) break;
+        c.set(c.c, cin, 8, a);
+        p.set(p.c, vin, 8, v);
+        if (p.step(p.c, k * h, h, fmi2True) > fmi2Warning || c.step(c.c, k * h, h, fmi2True) > fmi2Warning)
+            return 4;
+    }
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    printf("%.9f\n", (t1.tv_sec - t0.tv_sec) + 1e-9 * (t1.tv_nsec - t0.tv_nsec));
+    FILE *f = fopen(argv[7], "wb");
+    fwrite(out, sizeof(double), 3 * (size_t)(n + 1), f);
+    fclose(f);
+    return 0;
+}
+"""
+
+
+def time_c_host(plant: Path, controller: Path, cfg: BenchmarkConfig, folder: Path):
+    """((best, worst) loop time [s], recordings) of the native pair in a minimal C host:
+    the master's Jacobi loop (read every output at t_k, set, step) with the base held at
+    BASE_STEP_M, compiled with ``cc -O2``; recordings as RECORD."""
+    from fmpy import extract, read_model_description
+
+    folder.mkdir(parents=True, exist_ok=True)
+    mds, dirs = [], []
+    for fmu in (plant, controller):
+        mds.append(read_model_description(str(fmu)))
+        dirs.append(Path(extract(str(fmu), str(folder / fmu.stem))))
+    pv = {v.name: v.valueReference for v in mds[0].modelVariables}
+    cv = {v.name: v.valueReference for v in mds[1].modelVariables}
+    acts = [f"A{i}" for i in range(1, 9)]
+    accs = [f"acc{i}" for i in range(1, 9)]
+    source = _C_HOST
+    for key, values in (("ACC", [pv[a] for a in accs]), ("VIN", [pv[f"v_{a}"] for a in acts]),
+                        ("CIN", [cv[a] for a in accs]), ("COUT", [cv[f"v_{a}"] for a in acts]),
+                        ("REC_P", [pv["disp_M1_z"], pv["acc1"]]), ("REC_C", [cv["v_A1"]])):
+        source = source.replace("{" + key + "}", "{" + ", ".join(map(str, values)) + "}")
+    source = (source.replace("BASE_STEP;", f"{BASE_STEP_M!r};").replace("BASE,", f"{pv['base_z']},")
+              .replace("REC_C_INDEX", "0"))
+    (folder / "host.c").write_text(source)
+    exe = folder / "host"
+    headers = dirs[0] / "sources"
+    subprocess.run(["cc", "-O2", "-I", str(headers), "-o", str(exe), str(folder / "host.c"),
+                    "-ldl"], check=True)
+    libs = [d / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
+            for d, md in zip(dirs, mds)]
+    times = []
+    for _ in range(cfg.repeat):
+        run = subprocess.run([str(exe), str(libs[0]), mds[0].guid, str(libs[1]), mds[1].guid,
+                              str(cfg.n_steps), repr(cfg.step), str(folder / "out.bin")],
+                             capture_output=True, text=True, check=True)
+        times.append(float(run.stdout.strip()))
+    data = np.fromfile(folder / "out.bin").reshape(-1, 3)
+    return (min(times), max(times)), dict(zip(RECORD, data.T))
+
+
+def native_goals(report: Report) -> list[str]:
+    """Issue 9's goal: the native pair >= 10x the pythonfmu pair in the avis master (1 ms,
+    random base motion, best times)."""
+    lines = []
+    for kind in report.config.controllers:
+        ours, theirs = report.find(kind, NATIVE_JACOBI), report.find(kind, "avis Jacobi")
+        if ours is None or theirs is None:
+            continue
+        ratio = ours.steps_per_s / theirs.steps_per_s
+        host = report.find(kind, "native: minimal C host (Jacobi)")
+        extra = (f"; in a minimal C host {host.steps_per_s:,.0f} steps/s, "
+                 f"{host.steps_per_s / theirs.steps_per_s:.0f}x" if host is not None else "")
+        lines.append(f"- native plant + native {kind.upper()} in the avis master: "
+                     f"{ours.steps_per_s:,.0f} steps/s, {ratio:.1f}x the pythonfmu pair "
+                     f"(goal >= 10x {'met' if ratio >= 10 else 'NOT met'}){extra}.")
+    return lines
 
 
 # ---------------------------------------------------------------------------- reporting
@@ -580,6 +777,15 @@ libcosim's unaided run, against libcosim on the same .ssp):
 
 {chr(10).join(goals(report))}
 
+Rows "native: ..." run the native FMUs (generated C, `avis build`'s default); the other
+avis and libcosim rows the pythonfmu FMUs (`--backend pythonfmu`). "native: minimal C
+host (Jacobi)" is the master's Jacobi loop (read every output at t_k, set the inputs, step
+both FMUs) written in C and compiled by the script: the cost of the native FMUs
+themselves, with no Python in the loop (its recordings equal the avis master's, see the
+self-check). Goal of issue 9 (best times, random base motion):
+
+{chr(10).join(native_goals(report)) or "- (native rows not run)"}
+
 Self-check, largest difference from the avis Jacobi recordings relative to each signal's
 peak (the runs compute the same loop):
 
@@ -607,6 +813,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--controllers", nargs="+", choices=("siso", "mimo"), default=["siso", "mimo"])
     parser.add_argument("--no-libcosim-driven", action="store_true",
                         help="skip libcosim driven step by step from Python (the slowest case)")
+    parser.add_argument("--no-native", action="store_true",
+                        help="skip the native FMU rows (issue 9)")
     parser.add_argument("--workdir", type=Path, help="where FMUs and .ssp go (default: temporary)")
     parser.add_argument("--write-doc", type=Path, metavar="MD",
                         help="replace the issue 3 section of this Markdown file")
@@ -618,7 +826,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.repeat < 1 or args.duration <= 0 or args.step <= 0:
         parser.error("--repeat, --duration and --step must be positive")
     cfg = BenchmarkConfig(args.duration, args.step, args.repeat, tuple(args.controllers),
-                          not args.no_libcosim_driven)
+                          not args.no_libcosim_driven, not args.no_native)
     argv_used = sys.argv[1:] if argv is None else list(argv)
     command = " ".join([".venv/bin/python", "benchmarks/cosim_throughput.py",
                         *map(shlex.quote, argv_used)])
@@ -645,6 +853,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(table(report))
         print()
         print("\n".join(goals(report)))
+        print("\n".join(native_goals(report)))
     if args.write_doc and args.isolation:
         update_doc(args.write_doc, isolation_section(report), ISOLATION_SECTION)
         log(f"wrote the issue 10 section of {args.write_doc}")
