@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 
 from . import laws
+from .systems import load_matrices
 from .contract import CONTROLLER_INPUTS, CONTROLLER_OUTPUTS
 from avis.errors import ControllerBuildError, ControllerDimensionError, ControllerFileError
 
@@ -219,59 +220,6 @@ def system_matrices(system) -> tuple[laws.Matrices, list[str] | None, list[str] 
         return None if all(_DEFAULT_LABEL.match(n) for n in names) else names
 
     return matrices, labels(system.input_labels), labels(system.output_labels)
-
-
-def load_matrices(path: str | Path) -> tuple[laws.Matrices, list[str] | None, list[str] | None]:
-    """(A, B, C, D) and optional input/output names from an .npz or .mat file.
-
-    Raises :class:`ControllerFileError` naming the file and every missing field, or
-    the misshaped one.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise ControllerFileError(f"{path}: no such file")
-    suffix = path.suffix.lower()
-    try:
-        if suffix == ".npz":
-            with np.load(path, allow_pickle=False) as npz:
-                raw = {k: npz[k] for k in npz.files}
-        elif suffix == ".mat":
-            from scipy.io import loadmat
-
-            raw = {k: v for k, v in loadmat(path).items() if not k.startswith("__")}
-        else:
-            raise ControllerFileError(f"{path}: unknown file type {suffix!r}; give an .npz "
-                                      "(arrays A, B, C, D) or a MATLAB .mat file")
-    except ControllerFileError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - any reader failure means a bad file
-        raise ControllerFileError(f"{path}: cannot be read as {suffix[1:]}: {exc}") from None
-    missing = [k for k in "ABCD" if k not in raw]
-    if missing:
-        raise ControllerFileError(f"{path}: missing field(s) {', '.join(missing)} "
-                                  f"(found: {', '.join(sorted(raw)) or 'nothing'}); "
-                                  "a controller file holds A, B, C and D")
-    try:
-        matrices = tuple(np.atleast_2d(np.asarray(raw[k], dtype=float)) for k in "ABCD")
-    except (TypeError, ValueError) as exc:
-        raise ControllerFileError(f"{path}: A, B, C, D must be numeric arrays: {exc}") from None
-    try:
-        matrices = laws.lti_matrices(*matrices)
-    except laws.LawError as exc:
-        raise ControllerFileError(f"{path}: {exc}") from None
-    names = []
-    for key, count in (("input_names", matrices[3].shape[1]),
-                       ("output_names", matrices[3].shape[0])):
-        value = raw.get(key)
-        if value is None:
-            names.append(None)
-            continue
-        value = [str(v).strip() for v in np.asarray(value).ravel()]
-        if len(value) != count:
-            raise ControllerFileError(f"{path}: {key} has {len(value)} names, D has {count} "
-                                      f"{'columns' if key == 'input_names' else 'rows'}")
-        names.append(value)
-    return matrices, names[0], names[1]
 
 
 def _from_matrices(matrices, inputs, outputs, what: str, name: str | None) -> ControllerSpec:

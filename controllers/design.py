@@ -55,7 +55,8 @@ import numpy as np
 from avis.physics import COORDINATES, TableModel
 from avis.errors import DesignError
 
-from .systems import ControllerLaw, LoopPlant, controller_law, loop_plant
+from .systems import (ControllerLaw, LoopPlant, base_input_names, controller_law, load_matrices,
+                      loop_plant)
 
 __all__ = [
     "ControllerDesign", "PassiveDesign", "SisoDesign", "MimoDesign",
@@ -373,10 +374,6 @@ def closed_loop_outputs(model) -> tuple[list[str], np.ndarray]:
     ``M1_x, M1_y, M1_z, .., M3_z`` (m): every measurement point of the plant."""
     plant = loop_plant(model)
     return list(plant.displacements), plant.C_disp.copy()
-
-
-def base_input_names() -> list[str]:
-    return [f"base_{c}" for c in COORDINATES] + [f"base_{c}_dot" for c in COORDINATES]
 
 
 def _closed_loop_matrices(plant: LoopPlant, law: ControllerLaw):
@@ -754,7 +751,6 @@ def loop_check(model, controller, h: float = 1e-3, ordering: str = "jacobi") -> 
     from pathlib import Path
 
     if isinstance(controller, (str, Path)):
-        from .build import load_matrices
 
         (A, B, C, D), inputs, outputs = load_matrices(controller)
         controller = ct.ss(A, B, C, D, inputs=inputs, outputs=outputs,

@@ -82,8 +82,9 @@ import numpy as np
 from avis.physics import COORDINATES, ramp_hold_step
 
 from .laws import zoh_matrices
-from .design import DesignError, base_input_names
-from .systems import ControllerLaw, LoopPlant, controller_law, loop_plant
+from avis.errors import DesignError
+
+from .systems import ControllerLaw, LoopPlant, base_input_names, controller_law, loop_plant
 
 __all__ = ["Ordering", "zoh_step", "closed_loop_discrete", "sampled_transmissibility",
            "delay_steps"]

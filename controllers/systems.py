@@ -40,12 +40,14 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from avis.errors import DesignError, InputError
+from avis.errors import ControllerFileError, DesignError, InputError
 from avis.physics import COORDINATES, TableModel
+
+from . import laws
 
 __all__ = ["LoopPlant", "loop_plant", "ControllerLaw", "controller_law", "is_control_system",
            "zoh_to_continuous", "save_state_space", "load_state_space",
-           "save_plant_state_space", "PLANT_LOOP_OUTPUTS"]
+           "save_plant_state_space", "PLANT_LOOP_OUTPUTS", "load_matrices", "base_input_names"]
 
 _DEFAULT_LABEL = re.compile(r"^[uyx]\[\d+\]$")
 _DISPLACEMENT = re.compile(r"^disp_(?P<point>.+)_(?P<axis>[xyz])$")
@@ -464,3 +466,61 @@ def save_plant_state_space(model: TableModel, path: str | Path,
     written by :func:`save_state_space`. Returns the path."""
     return save_state_space(model.state_space(outputs, friction=friction, delay_order=delay_order),
                             path)
+
+
+def load_matrices(path: str | Path) -> tuple[laws.Matrices, list[str] | None, list[str] | None]:
+    """(A, B, C, D) and optional input/output names from an .npz or .mat file.
+
+    Raises :class:`ControllerFileError` naming the file and every missing field, or
+    the misshaped one.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ControllerFileError(f"{path}: no such file")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".npz":
+            with np.load(path, allow_pickle=False) as npz:
+                raw = {k: npz[k] for k in npz.files}
+        elif suffix == ".mat":
+            from scipy.io import loadmat
+
+            raw = {k: v for k, v in loadmat(path).items() if not k.startswith("__")}
+        else:
+            raise ControllerFileError(f"{path}: unknown file type {suffix!r}; give an .npz "
+                                      "(arrays A, B, C, D) or a MATLAB .mat file")
+    except ControllerFileError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - any reader failure means a bad file
+        raise ControllerFileError(f"{path}: cannot be read as {suffix[1:]}: {exc}") from None
+    missing = [k for k in "ABCD" if k not in raw]
+    if missing:
+        raise ControllerFileError(f"{path}: missing field(s) {', '.join(missing)} "
+                                  f"(found: {', '.join(sorted(raw)) or 'nothing'}); "
+                                  "a controller file holds A, B, C and D")
+    try:
+        matrices = tuple(np.atleast_2d(np.asarray(raw[k], dtype=float)) for k in "ABCD")
+    except (TypeError, ValueError) as exc:
+        raise ControllerFileError(f"{path}: A, B, C, D must be numeric arrays: {exc}") from None
+    try:
+        matrices = laws.lti_matrices(*matrices)
+    except laws.LawError as exc:
+        raise ControllerFileError(f"{path}: {exc}") from None
+    names = []
+    for key, count in (("input_names", matrices[3].shape[1]),
+                       ("output_names", matrices[3].shape[0])):
+        value = raw.get(key)
+        if value is None:
+            names.append(None)
+            continue
+        value = [str(v).strip() for v in np.asarray(value).ravel()]
+        if len(value) != count:
+            raise ControllerFileError(f"{path}: {key} has {len(value)} names, D has {count} "
+                                      f"{'columns' if key == 'input_names' else 'rows'}")
+        names.append(value)
+    return matrices, names[0], names[1]
+
+
+def base_input_names() -> list[str]:
+    """The plant's base inputs: the six coordinates, then their rates."""
+    return [f"base_{c}" for c in COORDINATES] + [f"base_{c}_dot" for c in COORDINATES]

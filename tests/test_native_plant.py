@@ -136,7 +136,7 @@ def test_validates_and_declares_what_a_host_needs(native_fmu, native_fmu3):
         assert float(md.defaultExperiment.stepSize) == 1e-3
         assert all(u.dependencies == [] for u in md.outputs)
         assert {c.name for c in md.logCategories} >= {"logStatusError", "logAll"}
-    md2 = read_model_description(str(native_fmu))
+    read_model_description(str(native_fmu))  # fmpy reads it with its validation on
     with zipfile.ZipFile(native_fmu) as zf:
         names = zf.namelist()
     assert "binaries/linux64/IsolationTable.so" in names
