@@ -30,6 +30,8 @@ import tempfile
 from pathlib import Path
 from typing import Sequence
 
+from avis.physics.files import atomic_write
+
 __all__ = ["build_plant_fmu", "source_hash", "stage_plant_sources", "PLANT_MODEL_NAME",
            "BACKENDS", "default_plant_path", "main"]
 
@@ -150,20 +152,22 @@ def _build_pythonfmu(table_path, dest: Path) -> Path:
         raise ValueError(f"dest must be a .fmu file path, got {str(dest)!r}")
     dest.parent.mkdir(parents=True, exist_ok=True)
 
+    # built and finished in a temporary folder, then renamed into place: a failed or
+    # concurrent build never leaves a broken FMU at dest
     with tempfile.TemporaryDirectory(prefix="avis_plant_") as tmp:
-        staging = Path(tmp)
+        staging = Path(tmp) / "staging"
+        staging.mkdir()
         script, project_files = stage_plant_sources(staging, table_text)
-        fmu = build_with_pythonfmu(script, dest, project_files,
+        fmu = build_with_pythonfmu(script, Path(tmp) / dest.name, project_files,
                                    ("avis_isolation_table_", "avis_physics_"))
-
-    variables = plant_variables(table)
-    finalize_model_description(
-        fmu,
-        # "1" marks a dimensionless effect parameter: no unit attribute.
-        units={v.name: v.unit for v in variables if v.unit != "1"},
-        # Outputs change only in doStep, so none depends directly on an input.
-        output_dependencies={v.name: () for v in variables if v.causality == "output"})
-    return Path(fmu)
+        variables = plant_variables(table)
+        finalize_model_description(
+            fmu,
+            # "1" marks a dimensionless effect parameter: no unit attribute.
+            units={v.name: v.unit for v in variables if v.unit != "1"},
+            # Outputs change only in doStep, so none depends directly on an input.
+            output_dependencies={v.name: () for v in variables if v.causality == "output"})
+        return atomic_write(dest, lambda target: shutil.copyfile(fmu, target))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import hashlib
 import re
+import shutil
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -54,6 +55,7 @@ import numpy as np
 from . import laws
 from .systems import load_matrices
 from .contract import CONTROLLER_INPUTS, CONTROLLER_OUTPUTS
+from avis.physics.files import atomic_write
 from avis.errors import ControllerBuildError, ControllerDimensionError, ControllerFileError
 
 __all__ = ["ControllerBuildError", "ControllerFileError", "ControllerDimensionError",
@@ -385,15 +387,17 @@ def build_controller_fmu(design_or_system, dest: str | Path | None = None, *,
     from avis.build_scripts.pythonfmu_build import build_with_pythonfmu
 
     with tempfile.TemporaryDirectory(prefix="avis_controller_") as tmp:
-        script, project_files = stage_controller_sources(Path(tmp), spec)
-        fmu = build_with_pythonfmu(script, dest, project_files, ("avis_controller_",))
-
-    finalize_model_description(
-        fmu, units=spec.units(),
-        # Outputs change only in doStep (held-input rule), so none depends directly
-        # on an input at a communication point: no algebraic loop with the plant.
-        output_dependencies={n: () for n in spec.outputs})
-    return Path(fmu)
+        staging = Path(tmp) / "staging"
+        staging.mkdir()
+        script, project_files = stage_controller_sources(staging, spec)
+        fmu = build_with_pythonfmu(script, Path(tmp) / dest.name, project_files,
+                                   ("avis_controller_",))
+        finalize_model_description(
+            fmu, units=spec.units(),
+            # Outputs change only in doStep (held-input rule), so none depends directly
+            # on an input at a communication point: no algebraic loop with the plant.
+            output_dependencies={n: () for n in spec.outputs})
+        return atomic_write(dest, lambda target: shutil.copyfile(fmu, target))
 
 
 def build_python_controller_fmu(script: str | Path, dest: str | Path | None = None,
@@ -432,8 +436,4 @@ def build_python_controller_fmu(script: str | Path, dest: str | Path | None = No
         finalize_model_description(built, units=units,
                                    output_dependencies={n: () for n in outputs})
         dest = Path("dist") / built.name if dest is None else Path(dest)
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        import shutil
-
-        shutil.move(str(built), dest)
-    return dest
+        return atomic_write(dest, lambda target: shutil.copyfile(built, target))

@@ -191,3 +191,40 @@ def test_files_get_the_usual_mode(tmp_path):
         os.umask(old)
     assert stat.S_IMODE(path.stat().st_mode) == 0o644
     shutil.rmtree(tmp_path / "none", ignore_errors=True)
+
+
+@pytest.mark.parametrize("backend", ["native", "pythonfmu"])
+def test_a_failed_build_leaves_the_old_fmu_and_a_new_one_has_the_usual_mode(tmp_path, backend):
+    from avis.build_scripts.build_plant import build_plant_fmu
+
+    dest = tmp_path / "plant.fmu"
+    old = os.umask(0o022)
+    try:
+        build_plant_fmu(None, dest, backend=backend, cross=False) if backend == "native" \
+            else build_plant_fmu(None, dest, backend=backend)
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(dest.stat().st_mode) == 0o644
+    before = dest.read_bytes()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(table_to_toml(reference_table()).replace("m = 19.3", "m = 1e-300"))
+    with pytest.raises(ModelError):
+        build_plant_fmu(bad, dest, backend=backend)
+    assert dest.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml", "plant.fmu"]
+
+
+def test_concurrent_builds_to_one_path_leave_a_valid_fmu(tmp_path):
+    """Two processes building the same FMU path at once: the last rename wins, whole."""
+    import subprocess
+    import sys
+    import zipfile
+
+    dest = tmp_path / "plant.fmu"
+    code = ("import sys; from avis.build_scripts.build_plant import build_plant_fmu; "
+            "build_plant_fmu(None, sys.argv[1], cross=False)")
+    procs = [subprocess.Popen([sys.executable, "-c", code, str(dest)]) for _ in range(2)]
+    assert [p.wait(timeout=600) for p in procs] == [0, 0]
+    with zipfile.ZipFile(dest) as zf:
+        assert zf.testzip() is None and "modelDescription.xml" in zf.namelist()
+    assert [p.name for p in tmp_path.iterdir()] == ["plant.fmu"]

@@ -30,6 +30,7 @@ from xml.dom.minidom import parseString
 from xml.etree import ElementTree as ET
 
 from avis.errors import ModelDescriptionError
+from avis.physics.files import atomic_write
 
 from ..model_description import parse_unit
 from .affine import AffineModel, affine_model
@@ -251,22 +252,23 @@ def build_native_fmu(spec: NativeModelSpec, dest: str | Path, *, fmi_version: in
         binaries = compile_binaries([src / s for s in sources], src, spec.model_identifier,
                                     fmi_version, root / "binaries", cross)
         (root / "modelDescription.xml").write_bytes(description)
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        partial = dest.with_suffix(".fmu.part")
-        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
-            zf.write(root / "modelDescription.xml", "modelDescription.xml")
-            for folder, binary in sorted(binaries.items()):
-                zf.write(binary, f"binaries/{folder}/{binary.name}")
-            for path in sorted(src.iterdir()):
-                zf.write(path, f"sources/{path.name}")
-            for name, data in sorted((resources or {}).items()):
-                zf.writestr(f"resources/{name}", data)
-        from fmpy.validation import validate_fmu  # lazy: fmpy is only needed here
+        def write_and_validate(partial: Path) -> None:
+            with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+                zf.write(root / "modelDescription.xml", "modelDescription.xml")
+                for folder, binary in sorted(binaries.items()):
+                    zf.write(binary, f"binaries/{folder}/{binary.name}")
+                for path in sorted(src.iterdir()):
+                    zf.write(path, f"sources/{path.name}")
+                for name, data in sorted((resources or {}).items()):
+                    zf.writestr(f"resources/{name}", data)
+            from fmpy.validation import validate_fmu  # lazy: fmpy is only needed here
 
-        problems = validate_fmu(str(partial))
-        if problems:
-            partial.unlink()
-            raise ModelDescriptionError(dest, problems)
-        partial.replace(dest)
+            problems = validate_fmu(str(partial))
+            if problems:
+                raise ModelDescriptionError(dest, problems)
+
+        # a unique temporary name beside dest, renamed when valid: a failed build leaves
+        # dest as it was, and two concurrent builds never write into one file
+        atomic_write(dest, write_and_validate)
     return NativeBuild(dest, fmi_version, tuple(sorted(binaries)), tuple(model.settable),
                        dict(model.structural), model.max_error)
