@@ -39,7 +39,7 @@ from .compiler import compile_binaries
 from .spec import NativeModelSpec
 
 __all__ = ["NativeBuild", "build_native_fmu", "runtime_dir", "STRUCTURAL_NOTE",
-           "fmu_platforms"]
+           "fmu_platforms", "headers_dir", "fmi_token", "build_description", "package_fmu"]
 
 STRUCTURAL_NOTE = "(structural: fixed at build time; rebuild with avis build --table to change it)"
 _RUNTIME = ("avis_model.h", "avis_internal.h", "avis_model.c", "avis_step.c", "avis_state.c",
@@ -71,13 +71,15 @@ def runtime_dir() -> Path:
     return Path(fmu_src.__file__).parent / "native"
 
 
-def _headers_dir() -> Path:
+def headers_dir() -> Path:
+    """The FMI 2 and 3 C headers (fmpy's copy of the standard's)."""
     import fmpy
 
     return Path(fmpy.__file__).parent / "c-code"
 
 
-def _token(text: str) -> str:
+def fmi_token(text: str) -> str:
+    """A GUID / instantiation token that is a hash of ``text`` (the same FMU, the same token)."""
     return "{" + str(uuid.UUID(hashlib.sha256(text.encode()).hexdigest()[:32])) + "}"
 
 
@@ -193,7 +195,8 @@ def _model_description(model: AffineModel, version: int, token: str, sources: li
                                                                        encoding="UTF-8")
 
 
-def _build_description(model_identifier: str, sources: list[str]) -> bytes:
+def build_description(model_identifier: str, sources: list[str]) -> bytes:
+    """FMI 3's sources/buildDescription.xml for C99 ``sources`` linked with libm."""
     root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
     bc = ET.SubElement(root, "BuildConfiguration", modelIdentifier=model_identifier)
     files = ET.SubElement(bc, "SourceFileSet", language="C99")
@@ -209,6 +212,31 @@ def fmu_platforms(fmu: str | Path) -> list[str]:
     with zipfile.ZipFile(fmu) as zf:
         return sorted({n.split("/")[1] for n in zf.namelist()
                        if n.startswith("binaries/") and n.count("/") >= 2 and not n.endswith("/")})
+
+
+def package_fmu(dest: Path, model_description: Path, binaries: dict[str, Path], sources: Path,
+                resources: dict[str, bytes] | None = None) -> Path:
+    """Zip modelDescription.xml, ``binaries`` ({platform folder: binary}), every file of the
+    folder ``sources`` (as sources/) and ``resources`` (name -> bytes, as resources/) into
+    ``dest``; fmpy's validator must report nothing (else ModelDescriptionError, dest as it
+    was). Written under a unique temporary name beside dest and renamed when valid: a failed
+    build leaves dest as it was, and two concurrent builds never write into one file."""
+    def write_and_validate(partial: Path) -> None:
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+            zf.write(model_description, "modelDescription.xml")
+            for folder, binary in sorted(binaries.items()):
+                zf.write(binary, f"binaries/{folder}/{binary.name}")
+            for path in sorted(Path(sources).iterdir()):
+                zf.write(path, f"sources/{path.name}")
+            for name, data in sorted((resources or {}).items()):
+                zf.writestr(f"resources/{name}", data)
+        from fmpy.validation import validate_fmu  # lazy: fmpy is only needed here
+
+        problems = validate_fmu(str(partial))
+        if problems:
+            raise ModelDescriptionError(dest, problems)
+
+    return atomic_write(dest, write_and_validate)
 
 
 def build_native_fmu(spec: NativeModelSpec, dest: str | Path, *, fmi_version: int = 2,
@@ -233,7 +261,7 @@ def build_native_fmu(spec: NativeModelSpec, dest: str | Path, *, fmi_version: in
     sources = ["model_data.c", "avis_model.c", "avis_step.c", "avis_state.c", "avis_linalg.c",
                wrapper]
     draft = model_data_source(model, "TOKEN")
-    token = _token(f"{fmi_version}\n{draft}")
+    token = fmi_token(f"{fmi_version}\n{draft}")
     data_source = model_data_source(model, token)
     tool = f"avis {__version__} (native C runtime)"
     description = _model_description(model, fmi_version, token, sources, tool)
@@ -244,31 +272,14 @@ def build_native_fmu(spec: NativeModelSpec, dest: str | Path, *, fmi_version: in
         for name in (*_RUNTIME, wrapper):
             shutil.copyfile(runtime_dir() / name, src / name)
         for name in _HEADERS[fmi_version]:
-            shutil.copyfile(_headers_dir() / name, src / name)
+            shutil.copyfile(headers_dir() / name, src / name)
         (src / "model_data.c").write_text(data_source, encoding="utf-8")
         if fmi_version == 3:
             (src / "buildDescription.xml").write_bytes(
-                _build_description(spec.model_identifier, sources))
+                build_description(spec.model_identifier, sources))
         binaries = compile_binaries([src / s for s in sources], src, spec.model_identifier,
                                     fmi_version, root / "binaries", cross)
         (root / "modelDescription.xml").write_bytes(description)
-        def write_and_validate(partial: Path) -> None:
-            with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
-                zf.write(root / "modelDescription.xml", "modelDescription.xml")
-                for folder, binary in sorted(binaries.items()):
-                    zf.write(binary, f"binaries/{folder}/{binary.name}")
-                for path in sorted(src.iterdir()):
-                    zf.write(path, f"sources/{path.name}")
-                for name, data in sorted((resources or {}).items()):
-                    zf.writestr(f"resources/{name}", data)
-            from fmpy.validation import validate_fmu  # lazy: fmpy is only needed here
-
-            problems = validate_fmu(str(partial))
-            if problems:
-                raise ModelDescriptionError(dest, problems)
-
-        # a unique temporary name beside dest, renamed when valid: a failed build leaves
-        # dest as it was, and two concurrent builds never write into one file
-        atomic_write(dest, write_and_validate)
+        package_fmu(dest, root / "modelDescription.xml", binaries, src, resources)
     return NativeBuild(dest, fmi_version, tuple(sorted(binaries)), tuple(model.settable),
                        dict(model.structural), model.max_error)

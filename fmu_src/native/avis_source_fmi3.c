@@ -1,0 +1,558 @@
+/* FMI 3.0 co-simulation interface of an avis sampled-source FMU: an adapter over
+ * avis_source.c. Float64 outputs only (value references as in the FMI 2 FMU; the
+ * independent variable `time` has the value reference after the last output). No inputs,
+ * no FMU state, no event mode, no intermediate update, no clocks: those functions answer
+ * fmi3Error. Errors are always passed to the logger (category logStatusError).
+ */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi3Functions.h"
+#include "avis_source.h"
+
+extern const avis_source_data AVIS_SOURCE;
+
+static const char *const CATEGORIES[] = {"logStatusError"};
+#define N_CATEGORIES 1
+#define TIME_VR ((fmi3ValueReference)AVIS_SOURCE.n_outputs)
+
+typedef struct {
+    avis_source *core;
+    fmi3LogMessageCallback logger;
+    fmi3InstanceEnvironment env;
+    int enabled[N_CATEGORIES];
+} fmu3;
+
+static void log_adapter(void *env, int status, const char *category, const char *message) {
+    fmu3 *fmu = env;
+    if (!fmu->logger) return;
+    if (status < AVIS_SOURCE_ERROR) {
+        int on = 0;
+        for (int i = 0; i < N_CATEGORIES; i++)
+            if (fmu->enabled[i] && strcmp(category, CATEGORIES[i]) == 0) on = 1;
+        if (!on) return;
+    }
+    fmu->logger(fmu->env, (fmi3Status)status, category, message);
+}
+
+#define FMU ((fmu3 *)instance)
+#define CORE (FMU->core)
+#define REQUIRE(c) do { if (!(c)) return fmi3Error; } while (0)
+
+static fmi3Status refuse(fmi3Instance instance, const char *function, const char *why) {
+    avis_source_log(CORE, AVIS_SOURCE_ERROR, "logStatusError", "%s: %s", function, why);
+    return fmi3Error;
+}
+
+const char *fmi3GetVersion(void) { return fmi3Version; }
+
+fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
+                               const fmi3String categories[]) {
+    REQUIRE(instance);
+    if (nCategories == 0)
+        for (int i = 0; i < N_CATEGORIES; i++) FMU->enabled[i] = loggingOn;
+    for (size_t k = 0; k < nCategories; k++) {
+        int found = 0;
+        for (int i = 0; i < N_CATEGORIES; i++)
+            if (categories[k] && strcmp(categories[k], CATEGORIES[i]) == 0) {
+                FMU->enabled[i] = loggingOn;
+                found = 1;
+            }
+        if (!found) {
+            avis_source_log(CORE, AVIS_SOURCE_ERROR, "logStatusError", "fmi3SetDebugLogging: unknown log "
+                     "category %s (known: logStatusError)",
+                     categories[k] ? categories[k] : "(null)");
+            return fmi3Error;
+        }
+    }
+    int any = 0;
+    for (int i = 0; i < N_CATEGORIES; i++) any |= FMU->enabled[i];
+    avis_source_set_logging(CORE, loggingOn && any);
+    return fmi3OK;
+}
+
+fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
+                                          fmi3String resourcePath, fmi3Boolean visible,
+                                          fmi3Boolean loggingOn,
+                                          fmi3InstanceEnvironment instanceEnvironment,
+                                          fmi3LogMessageCallback logMessage) {
+    (void)instanceName; (void)instantiationToken; (void)resourcePath; (void)visible;
+    (void)loggingOn;
+    if (logMessage)
+        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                   "fmi3InstantiateModelExchange: this FMU supports co-simulation only");
+    return NULL;
+}
+
+fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
+                                         fmi3String resourcePath, fmi3Boolean visible,
+                                         fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
+                                         fmi3Boolean earlyReturnAllowed,
+                                         const fmi3ValueReference requiredIntermediateVariables[],
+                                         size_t nRequiredIntermediateVariables,
+                                         fmi3InstanceEnvironment instanceEnvironment,
+                                         fmi3LogMessageCallback logMessage,
+                                         fmi3IntermediateUpdateCallback intermediateUpdate) {
+    (void)instanceName; (void)resourcePath; (void)visible; (void)earlyReturnAllowed;
+    (void)requiredIntermediateVariables; (void)nRequiredIntermediateVariables;
+    (void)intermediateUpdate;
+    if (!instantiationToken || strcmp(instantiationToken, AVIS_SOURCE.token) != 0) {
+        if (logMessage)
+            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                       "fmi3InstantiateCoSimulation: the instantiation token does not match "
+                       "this FMU's modelDescription.xml");
+        return NULL;
+    }
+    if (eventModeUsed) {
+        if (logMessage)
+            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                       "fmi3InstantiateCoSimulation: event mode is not supported "
+                       "(hasEventMode is false)");
+        return NULL;
+    }
+    fmu3 *fmu = calloc(1, sizeof *fmu);
+    if (!fmu) return NULL;
+    fmu->logger = logMessage;
+    fmu->env = instanceEnvironment;
+    for (int i = 0; i < N_CATEGORIES; i++) fmu->enabled[i] = loggingOn;
+    fmu->core = avis_source_new(&AVIS_SOURCE, log_adapter, fmu);
+    if (!fmu->core) {
+        if (logMessage)
+            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                       "fmi3InstantiateCoSimulation: out of memory");
+        free(fmu);
+        return NULL;
+    }
+    avis_source_set_logging(fmu->core, loggingOn);
+    return fmu;
+}
+
+fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName,
+                                               fmi3String instantiationToken,
+                                               fmi3String resourcePath, fmi3Boolean visible,
+                                               fmi3Boolean loggingOn,
+                                               fmi3InstanceEnvironment instanceEnvironment,
+                                               fmi3LogMessageCallback logMessage,
+                                               fmi3ClockUpdateCallback clockUpdate,
+                                               fmi3LockPreemptionCallback lockPreemption,
+                                               fmi3UnlockPreemptionCallback unlockPreemption) {
+    (void)instanceName; (void)instantiationToken; (void)resourcePath; (void)visible;
+    (void)loggingOn; (void)clockUpdate; (void)lockPreemption; (void)unlockPreemption;
+    if (logMessage)
+        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                   "fmi3InstantiateScheduledExecution: this FMU supports co-simulation only");
+    return NULL;
+}
+
+void fmi3FreeInstance(fmi3Instance instance) {
+    if (!instance) return;
+    avis_source_free(CORE);
+    free(FMU);
+}
+
+fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined,
+                                       fmi3Float64 tolerance, fmi3Float64 startTime,
+                                       fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
+    (void)toleranceDefined; (void)tolerance; (void)stopTimeDefined; (void)stopTime;
+    REQUIRE(instance);
+    const int status = avis_source_set_start_time(CORE, startTime);
+    if (status != AVIS_SOURCE_OK) return (fmi3Status)status;
+    return (fmi3Status)avis_source_enter_initialization(CORE);
+}
+
+fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
+    REQUIRE(instance);
+    return (fmi3Status)avis_source_exit_initialization(CORE);
+}
+
+fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
+    REQUIRE(instance);
+    return refuse(instance, "fmi3EnterEventMode", "event mode is not supported");
+}
+
+fmi3Status fmi3Terminate(fmi3Instance instance) {
+    REQUIRE(instance);
+    return (fmi3Status)avis_source_terminate(CORE);
+}
+
+fmi3Status fmi3Reset(fmi3Instance instance) {
+    REQUIRE(instance);
+    return (fmi3Status)avis_source_reset(CORE);
+}
+
+/* ------------------------------------------------------------------------- Float64 */
+fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, fmi3Float64 values[], size_t nValues) {
+    REQUIRE(instance);
+    if (nValueReferences == 0) return fmi3OK;
+    REQUIRE(valueReferences && values);
+    if (nValues != nValueReferences)
+        return refuse(instance, "fmi3GetFloat64", "nValues must equal nValueReferences "
+                      "(every variable is a scalar)");
+    for (size_t i = 0; i < nValueReferences; i++) {
+        if (valueReferences[i] == TIME_VR) {  /* rare: one variable at a time */
+            for (size_t j = 0; j < nValueReferences; j++) {
+                if (valueReferences[j] == TIME_VR) values[j] = avis_source_time(CORE);
+                else if (avis_source_get(CORE, &valueReferences[j], 1, &values[j]) != AVIS_SOURCE_OK)
+                    return fmi3Error;
+            }
+            return fmi3OK;
+        }
+    }
+    return (fmi3Status)avis_source_get(CORE, valueReferences, nValueReferences, values);
+}
+
+fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                          size_t nValueReferences, const fmi3Float64 values[], size_t nValues) {
+    (void)valueReferences; (void)values; (void)nValues;
+    REQUIRE(instance);
+    if (nValueReferences == 0) return fmi3OK;
+    return refuse(instance, "fmi3SetFloat64", "this FMU has outputs only: nothing can be set");
+}
+
+/* ------------------------------------------------------------------------- other types */
+#define NO_GET(NAME, TYPE, KIND)                                                             \
+    fmi3Status NAME(fmi3Instance instance, const fmi3ValueReference valueReferences[],       \
+                    size_t nValueReferences, TYPE values[], size_t nValues) {                \
+        (void)valueReferences; (void)values; (void)nValues;                                   \
+        REQUIRE(instance);                                                                    \
+        if (nValueReferences == 0) return fmi3OK;                                             \
+        return refuse(instance, #NAME, "this FMU has no " KIND " variables");               \
+    }
+#define NO_SET(NAME, TYPE, KIND)                                                             \
+    fmi3Status NAME(fmi3Instance instance, const fmi3ValueReference valueReferences[],       \
+                    size_t nValueReferences, const TYPE values[], size_t nValues) {          \
+        (void)valueReferences; (void)values; (void)nValues;                                   \
+        REQUIRE(instance);                                                                    \
+        if (nValueReferences == 0) return fmi3OK;                                             \
+        return refuse(instance, #NAME, "this FMU has no " KIND " variables");               \
+    }
+
+NO_GET(fmi3GetFloat32, fmi3Float32, "Float32")
+NO_GET(fmi3GetInt8, fmi3Int8, "Int8")
+NO_GET(fmi3GetUInt8, fmi3UInt8, "UInt8")
+NO_GET(fmi3GetInt16, fmi3Int16, "Int16")
+NO_GET(fmi3GetUInt16, fmi3UInt16, "UInt16")
+NO_GET(fmi3GetInt32, fmi3Int32, "Int32")
+NO_GET(fmi3GetUInt32, fmi3UInt32, "UInt32")
+NO_GET(fmi3GetInt64, fmi3Int64, "Int64")
+NO_GET(fmi3GetUInt64, fmi3UInt64, "UInt64")
+NO_GET(fmi3GetBoolean, fmi3Boolean, "Boolean")
+NO_GET(fmi3GetString, fmi3String, "String")
+NO_SET(fmi3SetFloat32, fmi3Float32, "Float32")
+NO_SET(fmi3SetInt8, fmi3Int8, "Int8")
+NO_SET(fmi3SetUInt8, fmi3UInt8, "UInt8")
+NO_SET(fmi3SetInt16, fmi3Int16, "Int16")
+NO_SET(fmi3SetUInt16, fmi3UInt16, "UInt16")
+NO_SET(fmi3SetInt32, fmi3Int32, "Int32")
+NO_SET(fmi3SetUInt32, fmi3UInt32, "UInt32")
+NO_SET(fmi3SetInt64, fmi3Int64, "Int64")
+NO_SET(fmi3SetUInt64, fmi3UInt64, "UInt64")
+NO_SET(fmi3SetBoolean, fmi3Boolean, "Boolean")
+NO_SET(fmi3SetString, fmi3String, "String")
+
+fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                         size_t nValueReferences, size_t valueSizes[], fmi3Binary values[],
+                         size_t nValues) {
+    (void)valueReferences; (void)valueSizes; (void)values; (void)nValues;
+    REQUIRE(instance);
+    if (nValueReferences == 0) return fmi3OK;
+    return refuse(instance, "fmi3GetBinary", "this FMU has no Binary variables");
+}
+
+fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                         size_t nValueReferences, const size_t valueSizes[],
+                         const fmi3Binary values[], size_t nValues) {
+    (void)valueReferences; (void)valueSizes; (void)values; (void)nValues;
+    REQUIRE(instance);
+    if (nValueReferences == 0) return fmi3OK;
+    return refuse(instance, "fmi3SetBinary", "this FMU has no Binary variables");
+}
+
+fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                        size_t nValueReferences, fmi3Clock values[]) {
+    (void)valueReferences; (void)values;
+    REQUIRE(instance);
+    if (nValueReferences == 0) return fmi3OK;
+    return refuse(instance, "fmi3GetClock", "this FMU has no clocks");
+}
+
+fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                        size_t nValueReferences, const fmi3Clock values[]) {
+    (void)valueReferences; (void)values;
+    REQUIRE(instance);
+    if (nValueReferences == 0) return fmi3OK;
+    return refuse(instance, "fmi3SetClock", "this FMU has no clocks");
+}
+
+/* ------------------------------------------------------------------------- dependencies */
+fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance,
+                                               fmi3ValueReference valueReference,
+                                               size_t *nDependencies) {
+    (void)valueReference; (void)nDependencies;
+    REQUIRE(instance);
+    return refuse(instance, "fmi3GetNumberOfVariableDependencies", "not provided (the "
+                  "dependencies are in modelDescription.xml)");
+}
+
+fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference dependent,
+                                       size_t elementIndicesOfDependent[],
+                                       fmi3ValueReference independents[],
+                                       size_t elementIndicesOfIndependents[],
+                                       fmi3DependencyKind dependencyKinds[],
+                                       size_t nDependencies) {
+    (void)dependent; (void)elementIndicesOfDependent; (void)independents;
+    (void)elementIndicesOfIndependents; (void)dependencyKinds; (void)nDependencies;
+    REQUIRE(instance);
+    return refuse(instance, "fmi3GetVariableDependencies", "not provided (the dependencies "
+                  "are in modelDescription.xml)");
+}
+
+/* ------------------------------------------------------------------------- FMU state */
+#define NO_STATE(NAME) do { REQUIRE(instance); return refuse(instance, NAME, "not provided " \
+    "(canGetAndSetFMUState and canSerializeFMUState are false)"); } while (0)
+
+fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
+    (void)FMUState;
+    NO_STATE("fmi3GetFMUState");
+}
+
+fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
+    (void)FMUState;
+    NO_STATE("fmi3SetFMUState");
+}
+
+fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
+    (void)FMUState;
+    NO_STATE("fmi3FreeFMUState");
+}
+
+fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
+    (void)FMUState; (void)size;
+    NO_STATE("fmi3SerializedFMUStateSize");
+}
+
+fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState,
+                                 fmi3Byte serializedState[], size_t size) {
+    (void)FMUState; (void)serializedState; (void)size;
+    NO_STATE("fmi3SerializeFMUState");
+}
+
+fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[],
+                                   size_t size, fmi3FMUState *FMUState) {
+    (void)serializedState; (void)size; (void)FMUState;
+    NO_STATE("fmi3DeserializeFMUState");
+}
+
+/* ------------------------------------------------------------------------- not provided */
+fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
+                                        size_t nUnknowns, const fmi3ValueReference knowns[],
+                                        size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
+                                        fmi3Float64 sensitivity[], size_t nSensitivity) {
+    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed;
+    (void)sensitivity; (void)nSensitivity;
+    REQUIRE(instance);
+    return refuse(instance, "fmi3GetDirectionalDerivative", "not provided");
+}
+
+fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
+                                    size_t nUnknowns, const fmi3ValueReference knowns[],
+                                    size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
+                                    fmi3Float64 sensitivity[], size_t nSensitivity) {
+    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed;
+    (void)sensitivity; (void)nSensitivity;
+    REQUIRE(instance);
+    return refuse(instance, "fmi3GetAdjointDerivative", "not provided");
+}
+
+fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance) {
+    REQUIRE(instance);
+    return refuse(instance, "fmi3EnterConfigurationMode", "this FMU has no "
+                  "structural parameters");
+}
+
+fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance) {
+    REQUIRE(instance);
+    return refuse(instance, "fmi3ExitConfigurationMode", "not in configuration mode");
+}
+
+fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                  size_t nValueReferences, fmi3Float64 intervals[],
+                                  fmi3IntervalQualifier qualifiers[]) {
+    (void)valueReferences; (void)nValueReferences; (void)intervals; (void)qualifiers;
+    REQUIRE(instance);
+    return refuse(instance, "fmi3GetIntervalDecimal", "this FMU has no clocks");
+}
+
+fmi3Status fmi3GetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                   size_t nValueReferences, fmi3UInt64 counters[],
+                                   fmi3UInt64 resolutions[], fmi3IntervalQualifier qualifiers[]) {
+    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
+    (void)qualifiers;
+    REQUIRE(instance);
+    return refuse(instance, "fmi3GetIntervalFraction", "this FMU has no clocks");
+}
+
+fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                               size_t nValueReferences, fmi3Float64 shifts[]) {
+    (void)valueReferences; (void)nValueReferences; (void)shifts;
+    REQUIRE(instance);
+    return refuse(instance, "fmi3GetShiftDecimal", "this FMU has no clocks");
+}
+
+fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                size_t nValueReferences, fmi3UInt64 counters[],
+                                fmi3UInt64 resolutions[]) {
+    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
+    REQUIRE(instance);
+    return refuse(instance, "fmi3GetShiftFraction", "this FMU has no clocks");
+}
+
+fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                  size_t nValueReferences, const fmi3Float64 intervals[]) {
+    (void)valueReferences; (void)nValueReferences; (void)intervals;
+    REQUIRE(instance);
+    return refuse(instance, "fmi3SetIntervalDecimal", "this FMU has no clocks");
+}
+
+fmi3Status fmi3SetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                   size_t nValueReferences, const fmi3UInt64 counters[],
+                                   const fmi3UInt64 resolutions[]) {
+    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
+    REQUIRE(instance);
+    return refuse(instance, "fmi3SetIntervalFraction", "this FMU has no clocks");
+}
+
+fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                               size_t nValueReferences, const fmi3Float64 shifts[]) {
+    (void)valueReferences; (void)nValueReferences; (void)shifts;
+    REQUIRE(instance);
+    return refuse(instance, "fmi3SetShiftDecimal", "this FMU has no clocks");
+}
+
+fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                size_t nValueReferences, const fmi3UInt64 counters[],
+                                const fmi3UInt64 resolutions[]) {
+    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
+    REQUIRE(instance);
+    return refuse(instance, "fmi3SetShiftFraction", "this FMU has no clocks");
+}
+
+fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance) {
+    REQUIRE(instance);
+    return refuse(instance, "fmi3EvaluateDiscreteStates", "event mode is not supported");
+}
+
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
+                                    fmi3Boolean *terminateSimulation,
+                                    fmi3Boolean *nominalsOfContinuousStatesChanged,
+                                    fmi3Boolean *valuesOfContinuousStatesChanged,
+                                    fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime) {
+    (void)discreteStatesNeedUpdate; (void)terminateSimulation;
+    (void)nominalsOfContinuousStatesChanged; (void)valuesOfContinuousStatesChanged;
+    (void)nextEventTimeDefined; (void)nextEventTime;
+    REQUIRE(instance);
+    return refuse(instance, "fmi3UpdateDiscreteStates", "event mode is not supported");
+}
+
+/* Model exchange */
+#define NOT_ME(NAME) return refuse(instance, NAME, "model exchange is not supported")
+
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
+    REQUIRE(instance);
+    NOT_ME("fmi3EnterContinuousTimeMode");
+}
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance,
+                                       fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi3Boolean *enterEventMode,
+                                       fmi3Boolean *terminateSimulation) {
+    (void)noSetFMUStatePriorToCurrentPoint; (void)enterEventMode; (void)terminateSimulation;
+    REQUIRE(instance);
+    NOT_ME("fmi3CompletedIntegratorStep");
+}
+fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
+    (void)time;
+    REQUIRE(instance);
+    NOT_ME("fmi3SetTime");
+}
+fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
+                                   size_t nContinuousStates) {
+    (void)continuousStates; (void)nContinuousStates;
+    REQUIRE(instance);
+    NOT_ME("fmi3SetContinuousStates");
+}
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
+                                             size_t nContinuousStates) {
+    (void)derivatives; (void)nContinuousStates;
+    REQUIRE(instance);
+    NOT_ME("fmi3GetContinuousStateDerivatives");
+}
+fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[],
+                                  size_t nEventIndicators) {
+    (void)eventIndicators; (void)nEventIndicators;
+    REQUIRE(instance);
+    NOT_ME("fmi3GetEventIndicators");
+}
+fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
+                                   size_t nContinuousStates) {
+    (void)continuousStates; (void)nContinuousStates;
+    REQUIRE(instance);
+    NOT_ME("fmi3GetContinuousStates");
+}
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[],
+                                             size_t nContinuousStates) {
+    (void)nominals; (void)nContinuousStates;
+    REQUIRE(instance);
+    NOT_ME("fmi3GetNominalsOfContinuousStates");
+}
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
+    REQUIRE(instance && nEventIndicators);
+    *nEventIndicators = 0;
+    return fmi3OK;
+}
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates) {
+    REQUIRE(instance && nContinuousStates);
+    *nContinuousStates = 0;
+    return fmi3OK;
+}
+
+/* ------------------------------------------------------------------------- co-simulation */
+fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
+    REQUIRE(instance);
+    return refuse(instance, "fmi3EnterStepMode", "event mode is not supported: the FMU is in "
+                  "step mode after fmi3ExitInitializationMode");
+}
+
+fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference valueReferences[],
+                                    size_t nValueReferences, const fmi3Int32 orders[],
+                                    fmi3Float64 values[], size_t nValues) {
+    (void)valueReferences; (void)orders; (void)values; (void)nValues;
+    REQUIRE(instance);
+    if (nValueReferences == 0) return fmi3OK;
+    return refuse(instance, "fmi3GetOutputDerivatives", "output derivatives are not provided "
+                  "(maxOutputDerivativeOrder is 0; the rates are outputs of their own)");
+}
+
+fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
+                      fmi3Float64 communicationStepSize,
+                      fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                      fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
+                      fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
+    (void)noSetFMUStatePriorToCurrentPoint;
+    REQUIRE(instance);
+    const int status = avis_source_do_step(CORE, currentCommunicationPoint, communicationStepSize);
+    if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    if (earlyReturn) *earlyReturn = fmi3False;
+    if (lastSuccessfulTime) *lastSuccessfulTime = avis_source_time(CORE);
+    return (fmi3Status)status;
+}
+
+fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference,
+                                      fmi3Float64 activationTime) {
+    (void)clockReference; (void)activationTime;
+    REQUIRE(instance);
+    return refuse(instance, "fmi3ActivateModelPartition", "scheduled execution is not supported");
+}
