@@ -31,12 +31,12 @@ from ..spectra import FrfEstimate, h1_estimate
 from .disturbances import BaseMotion, band_limited_random, excited_band
 from .master import Master, Ordering
 from .results import RunResult
+from .base_drive import BASE_COORDINATES, BaseDrive, base_drive, drive_base, plant_base_rate
 from .system import Component, Connection, ExternalInput, System
 
 __all__ = ["TransmissibilityRun", "closed_loop_system", "vertical_test_motion",
-           "plant_base_rate", "drive_base", "cosimulate_transmissibility"]
-
-BASE_COORDINATES = ("x", "y", "z", "phi_x", "phi_y", "phi_z")
+           "plant_base_rate", "BaseDrive", "base_drive", "drive_base",
+           "cosimulate_transmissibility", "BASE_COORDINATES"]
 
 
 @dataclass(frozen=True)
@@ -84,59 +84,6 @@ def vertical_test_motion(duration: float, step: float, *, seed: int, rms_m: floa
     scale = rms_m / float(np.std(unit.position[:, 2]))
     return BaseMotion(unit.time, unit.position * scale, unit.rate * scale,
                       {**unit.metadata, "rms_m": rms_m})
-
-
-def plant_base_rate(base_motion: BaseMotion, base_rate: str = "secant") -> np.ndarray:
-    """The base rates (n x 6) to feed the plant: ``"exact"`` (the motion's own
-    derivative) or ``"secant"`` ((wd_{k+1} - wd_k) / h; the last sample repeats the
-    previous secant)."""
-    if base_rate == "exact":
-        return base_motion.rate
-    if base_rate != "secant":
-        raise ValueError(f"base_rate must be 'secant' or 'exact', got {base_rate!r}")
-    p = base_motion.position
-    if len(p) < 2:
-        raise ValueError("a secant base rate needs at least two samples")
-    rate = np.empty_like(p)
-    rate[:-1] = np.diff(p, axis=0) / base_motion.step
-    rate[-1] = rate[-2]
-    return rate
-
-
-def drive_base(system: System, base_motion: BaseMotion, *, plant: str = "plant",
-               base_rate: str = "secant") -> System:
-    """``system`` with the base inputs of component ``plant`` driven by ``base_motion``.
-
-    The coordinates the motion moves (a non-zero column) and those the system already
-    drives externally get the motion's position and rate (:func:`plant_base_rate`);
-    every other base input keeps its start value. External inputs that drove the
-    plant's base (e.g. the placeholders of :func:`closed_loop_system` or of an SSP
-    written by avis) are replaced; ``keep_start`` entries of driven base inputs are
-    dropped. Other external inputs are kept as they are."""
-    moved = {c for i, c in enumerate(BASE_COORDINATES) if np.any(base_motion.position[:, i])
-             or np.any(base_motion.rate[:, i])}
-    base_names = {f"{plant}.base_{c}" for c in BASE_COORDINATES} | \
-        {f"{plant}.base_{c}_dot" for c in BASE_COORDINATES}
-    kept, already = [], set()
-    for external in system.external_inputs:
-        if set(external.targets) <= base_names:
-            already |= {t.split(".", 1)[1].removeprefix("base_").removesuffix("_dot")
-                        for t in external.targets}
-        else:
-            kept.append(external)
-    axes = [c for c in BASE_COORDINATES if c in moved or c in already]
-    rates = plant_base_rate(base_motion, base_rate)
-    columns = []
-    for c in axes:
-        columns.append(base_motion.position[:, BASE_COORDINATES.index(c)])
-    for c in axes:
-        columns.append(rates[:, BASE_COORDINATES.index(c)])
-    targets = tuple(f"{plant}.base_{c}" for c in axes) + tuple(f"{plant}.base_{c}_dot" for c in axes)
-    driven = set(targets)
-    keep = [k for k in system.keep_start if k not in driven]
-    keep += sorted(base_names - driven - set(keep))
-    inputs = tuple(kept) + ((ExternalInput(targets, np.column_stack(columns)),) if targets else ())
-    return System(system.components, system.connections, inputs, tuple(keep), system.name)
 
 
 def cosimulate_transmissibility(system: System, base_motion: BaseMotion, *, axis: str = "z",

@@ -190,7 +190,8 @@ int avis_source_get(avis_source *src, const unsigned *vr, size_t n, double *out)
                             src->data->n_outputs - 1);
             return AVIS_SOURCE_ERROR;
         }
-        out[i] = src->values[vr[i]];
+        out[i] = src->mode < MODE_STEPPING && src->data->initialization == AVIS_SOURCE_INIT_ZERO
+                     ? 0.0 : src->values[vr[i]];
     }
     return AVIS_SOURCE_OK;
 }

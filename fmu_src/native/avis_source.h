@@ -13,6 +13,11 @@
  *     (a rate is held): what a plant that holds its inputs as ramps over a step sees;
  *     with AVIS_SOURCE_REFUSE: an error naming t and the nearest grid points;
  *   - before t_0 or after t_{n-1}: an error naming t and the record's span.
+ * Before fmi2ExitInitializationMode (instantiated, initialisation mode) the outputs are
+ * zero with initialization == AVIS_SOURCE_INIT_ZERO (an importer that passes values on
+ * during initialisation, as libcosim does, then starts the loop as the avis master does:
+ * the floor reaches its consumers at the first step), the values at the start time with
+ * AVIS_SOURCE_INIT_SAMPLE.
  * Value references: the outputs 0..n_outputs-1.
  */
 #ifndef AVIS_SOURCE_H
@@ -21,6 +26,7 @@
 #include <stddef.h>
 
 enum { AVIS_SOURCE_RAMP = 0, AVIS_SOURCE_REFUSE = 1 };
+enum { AVIS_SOURCE_INIT_ZERO = 0, AVIS_SOURCE_INIT_SAMPLE = 1 };
 enum { AVIS_SOURCE_OK = 0, AVIS_SOURCE_WARNING = 1, AVIS_SOURCE_DISCARD = 2,
        AVIS_SOURCE_ERROR = 3, AVIS_SOURCE_FATAL = 4 };
 
@@ -38,6 +44,7 @@ typedef struct {
     const double *samples;         /* n_samples rows of n_columns, row-major */
     int off_grid;                  /* AVIS_SOURCE_RAMP or AVIS_SOURCE_REFUSE */
     double grid_tolerance;         /* a time within this fraction of h of t_k is t_k */
+    int initialization;            /* AVIS_SOURCE_INIT_ZERO or AVIS_SOURCE_INIT_SAMPLE */
 } avis_source_data;
 
 typedef void (*avis_source_log_fn)(void *env, int status, const char *category,
