@@ -7,8 +7,10 @@ controller, voltages back). The floor is a vibration criterion (``"VC-C"``:
 :func:`~avis.harness.disturbances.floor_motion`, band levels on the curve), a PSD file
 (:func:`~avis.harness.disturbances.read_psd_csv`, random phases) or a recorded floor
 (:func:`~avis.harness.disturbances.recorded_floor_motion`; a file written by
-``BaseMotion.save_csv`` is read exactly). The plant component is the one with
-``base_<c>`` and ``base_<c>_dot`` inputs; :func:`drive_base` drives them.
+``BaseMotion.save_csv`` is read exactly), or the floor inside the SSP (a floor-motion
+source component, :mod:`.floor_source`). The plant component is the one with
+``base_<c>`` and ``base_<c>_dot`` inputs; :func:`drive_base` drives them (or, with
+``ssp_path``, a floor-motion source FMU, so that the SSP written carries the floor).
 
 :func:`cosimulate` returns a :class:`CosimRun`: the :class:`RunResult`, the floor, the
 transmissibility Z2/Z1 per moved translation (H1 of the recorded base position to the
@@ -30,6 +32,7 @@ Examples
 from __future__ import annotations
 
 import math
+import shutil
 import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -43,6 +46,8 @@ from avis.errors import DisturbanceError, InputError
 from .disturbances import (BaseMotion, VC_CURVES, VC_FIRST_BAND_HZ, VC_LAST_BAND_HZ,
                            band_limited_random, excited_band, floor_motion, read_psd_csv,
                            recorded_floor_motion, third_octave_bands, third_octave_rms_velocity)
+from .floor_source import (floor_source_motion, floor_source_system, floor_sources,
+                           without_floor_source)
 from .master import Master
 from .results import RunResult
 from .system import System
@@ -302,16 +307,31 @@ def _moved_axes(motion: BaseMotion) -> list[str]:
 
 
 def cosimulate(system: System, motion: BaseMotion | None, options: CosimOptions = CosimOptions(),
-               *, experiment=None) -> CosimRun:
-    """Run ``system`` with its plant's base driven by ``motion`` (None: a still floor)
-    and summarise (module docstring). ``experiment``: the SSP's default experiment, for
-    the stop time and step the options leave open."""
+               *, experiment=None, ssp_path: str | Path | None = None) -> CosimRun:
+    """Run ``system`` with its plant's base driven by ``motion`` and summarise (module
+    docstring). ``motion`` None: the floor inside ``system`` (a floor-motion source
+    component, e.g. of an .ssp written with ``ssp_path``), else a still floor; a given
+    motion replaces a floor inside. ``experiment``: the SSP's default experiment, for the
+    stop time and step the options leave open. ``ssp_path``: also write the system run as
+    an SSP archive with the floor inside it (:func:`floor_source_system`), which libcosim
+    runs disturbed from the archive alone; the run is then of that system (the same
+    signals as with the floor as an external input, bit for bit)."""
     from avis.spectra import h1_estimate
 
     stop = options.stop_time or getattr(experiment, "stop_time", None) or DEFAULT_STOP_TIME
     start = getattr(experiment, "start_time", 0.0) or 0.0
     duration = stop - start
     step = options.step or getattr(experiment, "step", None) or DEFAULT_STEP
+    inside = floor_sources(system)
+    keep_inside = motion is None and bool(inside)
+    if keep_inside:
+        motion = floor_source_motion(system.component(inside[0]).fmu)
+        if abs(float(motion.time[0]) - start) > 1e-9 * step:
+            raise InputError(f"the floor inside the system ({inside[0]}) starts at t = "
+                             f"{float(motion.time[0])!r} s, the run at {start!r} s")
+    else:
+        for name in inside:  # replaced by the floor given
+            system = without_floor_source(system, name)
     if motion is None:
         motion = still_floor(duration, step)
     if abs(motion.step - step) > 1e-9 * step:
@@ -323,7 +343,6 @@ def cosimulate(system: System, motion: BaseMotion | None, options: CosimOptions 
                         motion.metadata)
     variables = _inputs_and_outputs(system)
     plant = find_plant(system, variables)
-    driven = drive_base(system, motion, plant=plant)
     axes = _moved_axes(motion)
     plant_outputs = variables[plant][1]
     responses = {a: f"{plant}.disp_{options.point}_{a}" for a in axes}
@@ -332,7 +351,8 @@ def cosimulate(system: System, motion: BaseMotion | None, options: CosimOptions 
         raise InputError(f"the plant has no output {', '.join(missing)}; choose a measurement "
                          "point it has (--point)")
     if options.record is None:
-        record = [f"{c}.{o}" for c, (_, outputs) in variables.items() if c != plant for o in outputs]
+        record = [f"{c}.{o}" for c, (_, outputs) in variables.items()
+                  if c != plant and c not in inside for o in outputs]
         record += [f"{plant}.{o}" for o in plant_outputs
                    if o.startswith("disp_") and o[-1] in axes]
     else:
@@ -346,10 +366,21 @@ def cosimulate(system: System, motion: BaseMotion | None, options: CosimOptions 
         raise InputError(f"after the {settle:g} s settling only {duration - settle:g} s of the "
                          f"run remain, less than one H1 segment ({options.segment_s:g} s); "
                          "lengthen --stop-time or shorten --segment / --settle")
-    with Master(driven) as master:
-        result = master.run(stop, step, start_time=start, ordering=options.algorithm,
-                            record=record, progress=options.progress,
-                            seeds={"floor": motion.metadata.get("seed")})
+    workdir = Path(tempfile.mkdtemp(prefix="avis_floor_"))
+    try:
+        if keep_inside:
+            driven = system
+        elif ssp_path is not None:
+            driven = floor_source_system(system, motion, workdir / "FloorMotion.fmu", plant=plant)
+        else:
+            driven = drive_base(system, motion, plant=plant)
+        with Master(driven) as master:
+            result = master.run(stop, step, start_time=start, ordering=options.algorithm,
+                                record=record, progress=options.progress,
+                                seeds={"floor": motion.metadata.get("seed")},
+                                ssp_path=ssp_path)
+    finally:
+        shutil.rmtree(workdir, ignore_errors=True)
     keep = result.time >= start + settle
     fs = 1.0 / step
     band = excited_band(motion)
@@ -367,7 +398,10 @@ def cosimulate(system: System, motion: BaseMotion | None, options: CosimOptions 
                                    floor_spectrum, _welch_spectrum(z2, fs))
     summary = {
         "system": system.name, "components": {c.name: str(c.fmu) for c in system.components},
-        "plant_component": plant, "stop_time_s": duration, "start_time_s": start,
+        "plant_component": plant,
+        "floor_inside": (inside[0] if keep_inside else
+                         "floor" if ssp_path is not None else None),
+        "ssp": None if ssp_path is None else str(ssp_path), "stop_time_s": duration, "start_time_s": start,
         "step_s": step, "algorithm": options.algorithm, "floor": _floor_label(motion, axes),
         "floor_metadata": motion.metadata, "settle_s": settle, "segment_s": options.segment_s,
         "options": asdict(options), "axes": {a: s.to_dict() for a, s in summaries.items()},

@@ -73,10 +73,10 @@ def floor_source_fmu(base_motion: BaseMotion, dest: str | Path, *, base_rate: st
     grid = time[0] + np.arange(time.size) * step
     off = np.abs(time - grid)
     if np.max(off) > 1e-9 * step:
-        k = int(np.argmax(off))
+        k = int(np.flatnonzero(off > 1e-9 * step)[0])
         raise InputError(f"the base motion's time grid is not uniform: sample {k} is at "
-                         f"t = {time[k]!r} s, not at t0 + k h = {grid[k]!r} s (h = {step!r} s); "
-                         "a floor source needs a uniform grid")
+                         f"t = {float(time[k])!r} s, not at t0 + k h = {float(grid[k])!r} s "
+                         f"(h = {step!r} s); a floor source needs a uniform grid")
     spec = FloorSourceSpec(float(time[0]), step, base_motion.position,
                            plant_base_rate(base_motion, base_rate), rate_kind=base_rate,
                            off_grid=off_grid, initialization=initialization,

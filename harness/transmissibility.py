@@ -17,10 +17,14 @@ at the next sample; at 1 ms that costs 0.5 dB of passive transmissibility at
 50 Hz against the continuous model, the secant 0.07 dB. Every other base input
 keeps its start value zero. A controller FMU is connected accelerometer
 ``accN`` -> controller ``accN`` and controller ``v_Ar`` -> plant ``v_Ar``.
+The base motion is an external input of the master (:func:`drive_base`) or, with
+``floor_inside=True``, a floor-motion source FMU in the system
+(:mod:`avis.harness.floor_source`): the same signals, and an .ssp that carries its floor.
 """
 
 from __future__ import annotations
 
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -29,6 +33,7 @@ import numpy as np
 
 from ..spectra import FrfEstimate, h1_estimate
 from .disturbances import BaseMotion, band_limited_random, excited_band
+from .floor_source import floor_source_system
 from .master import Master, Ordering
 from .results import RunResult
 from .base_drive import BASE_COORDINATES, BaseDrive, base_drive, drive_base, plant_base_rate
@@ -93,8 +98,8 @@ def cosimulate_transmissibility(system: System, base_motion: BaseMotion, *, axis
                                 ssp_path: str | Path | None = None,
                                 base_rate: str = "secant", plant: str = "plant",
                                 record: Sequence[str] = (), stop_time: float | None = None,
-                                band_hz: tuple[float, float] | None = None
-                                ) -> TransmissibilityRun:
+                                band_hz: tuple[float, float] | None = None,
+                                floor_inside: bool = False) -> TransmissibilityRun:
     """Run ``system`` under ``base_motion`` and estimate Z2/Z1 along ``axis`` at ``point``.
 
     The base inputs of component ``plant`` are driven by :func:`drive_base`; the plant's
@@ -104,14 +109,18 @@ def cosimulate_transmissibility(system: System, base_motion: BaseMotion, *, axis
     transient) are dropped before the estimate, which is cut to ``band_hz``: by default
     the band the motion excites (:func:`~avis.harness.disturbances.excited_band`, e.g.
     0.891-89.1 Hz for a VC floor), because outside it the H1 divides noise by noise.
-    ``ssp_path``: also write the system as an SSP archive (the base motion stays outside it).
+    ``ssp_path``: also write the system as an SSP archive. ``floor_inside``: the base is
+    driven by a floor-motion source FMU in the system
+    (:func:`~avis.harness.floor_source.floor_source_system`) instead of an external input,
+    so that the SSP archive carries the floor and libcosim runs it disturbed; the signals
+    recorded are the same, bit for bit. Without it the base motion stays outside the SSP
+    archive (an annotation names the inputs it drove; other tools run it undisturbed).
     """
     if axis not in BASE_COORDINATES[:3]:
         raise ValueError(f"axis must be x, y or z, got {axis!r}")
     i = BASE_COORDINATES.index(axis)
     t = base_motion.time
     step = float(t[1] - t[0])
-    system = drive_base(system, base_motion, plant=plant, base_rate=base_rate)
     response = f"{plant}.disp_{point}_{axis}"
     base_input = f"{plant}.base_{axis}"
     names = [response] + [n for n in (base_input, *record) if n != response]
@@ -120,11 +129,17 @@ def cosimulate_transmissibility(system: System, base_motion: BaseMotion, *, axis
     if end > float(t[-1]) * (1 + 1e-12) + 1e-12:
         raise ValueError(f"stop_time {stop_time} s is longer than the base motion "
                          f"({t[-1] - t[0]:g} s)")
-    with Master(system) as master:
-        result = master.run(min(end, float(t[-1])), step, start_time=float(t[0]),
-                            ordering=ordering, record=names, progress=progress,
-                            seeds={"base_motion": base_motion.metadata.get("seed")},
-                            ssp_path=ssp_path)
+    with tempfile.TemporaryDirectory(prefix="avis_floor_") as tmp:
+        if floor_inside:
+            system = floor_source_system(system, base_motion, Path(tmp) / "FloorMotion.fmu",
+                                         plant=plant, base_rate=base_rate)
+        else:
+            system = drive_base(system, base_motion, plant=plant, base_rate=base_rate)
+        with Master(system) as master:
+            result = master.run(min(end, float(t[-1])), step, start_time=float(t[0]),
+                                ordering=ordering, record=names, progress=progress,
+                                seeds={"base_motion": base_motion.metadata.get("seed")},
+                                ssp_path=ssp_path)
     keep = result.time >= t[0] + settle_s
     z1 = base_motion.position[: len(result.time), i][keep]
     z2 = result[response][keep]

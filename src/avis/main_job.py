@@ -13,7 +13,8 @@
    compare, diagnose, add the effect found and watch the error fall, in one HTML report.
 
 Everything is written to the output folder: PNG figures, the run results (.npz),
-the SSP file of the system and ``summary.json`` with every figure quoted.
+the SSP files of the systems (each with its floor inside: a floor-motion source FMU) and
+``summary.json`` with every figure quoted.
 """
 
 from __future__ import annotations
@@ -174,8 +175,10 @@ def run_main_job(out: Path, quick: bool = False) -> int:
          f"{step * 1e3:g} ms)")
     motion = vertical_test_motion(duration, step, seed=20261213)
     system = closed_loop_system(plant_fmu)
+    # the floor goes inside passive.ssp (a floor-motion source FMU): libcosim and other SSP
+    # tools run the disturbed test from the archive alone
     run = cosimulate_transmissibility(system, motion, segment_s=segment,
-                                      ssp_path=out / "passive.ssp")
+                                      ssp_path=out / "passive.ssp", floor_inside=True)
     run.result.save(out / "passive_run.npz")
     est = run.estimate.band(1.0, 100.0)
     f = est.frequency_hz

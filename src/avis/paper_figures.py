@@ -121,7 +121,7 @@ def compare_controllers(out: Path, *, step: float = 5e-4, duration: float = 120.
         system = closed_loop_system(plant, controller, name=f"table_{name}")
         say(f"      co-simulating {name} ({duration:.0f} s at {step * 1e3:g} ms, {ordering})")
         run = cosimulate_transmissibility(system, motion, ordering=ordering, segment_s=segment_s,
-                                          ssp_path=out / f"table_{name}.ssp")
+                                          ssp_path=out / f"table_{name}.ssp", floor_inside=True)
         run.result.save(out / f"run_{name}.npz")
         est = run.estimate.band(1.0, 100.0)
         f = est.frequency_hz

@@ -25,7 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--floor", default=None,
                         help="VC-A .. VC-E (band levels on the curve), a PSD CSV (frequency_hz "
                              "and one *_psd_* column) or a recorded floor CSV (time and axis "
-                             "columns); default: no base motion")
+                             "columns); default: the floor inside SYSTEM.ssp if it has one "
+                             "(written with --ssp), else no base motion")
     parser.add_argument("--axes", default="z",
                         help="translations a VC or PSD floor moves, comma-separated (default z)")
     parser.add_argument("--floor-quantity", choices=["displacement", "velocity", "acceleration"],
@@ -50,6 +51,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="H1 segment, s (default 4)")
     parser.add_argument("--settle", type=float, default=2.0,
                         help="start transient left out of the estimates, s (default 2)")
+    parser.add_argument("--ssp", type=Path, default=None, metavar="OUT.ssp",
+                        help="also write the system run as an SSP archive with the floor "
+                             "inside it (a floor-motion source FMU driving the plant's base): "
+                             "libcosim and other SSP tools run the disturbed loop from it alone")
     parser.add_argument("--out", type=Path, required=True, help="folder to write")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
 
@@ -59,6 +64,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.system is not None and args.system.suffix.lower() != ".ssp" and args.plant is None:
         raise InputError(f"{args.system}: SYSTEM must be an .ssp archive (or use --plant)")
+    if args.ssp is not None and args.ssp.suffix.lower() != ".ssp":
+        raise InputError(f"--ssp {args.ssp}: the SSP archive to write must end in .ssp")
     record = None if args.record is None else tuple(
         n.strip() for n in args.record.split(",") if n.strip())
     options = CosimOptions(stop_time=args.stop_time, step=args.step, algorithm=args.algorithm,
@@ -77,7 +84,8 @@ def run(args: argparse.Namespace) -> int:
             motion = floor(args.floor, stop - start, step, axes=axes, seed=args.seed,
                            quantity=args.floor_quantity, scale=args.floor_scale)
         try:
-            result = cosimulate(system, motion, options, experiment=experiment)
+            result = cosimulate(system, motion, options, experiment=experiment,
+                                ssp_path=args.ssp)
         except CosimulationError as exc:
             # nothing computed is lost: the rows recorded before the stop go to DIR
             if getattr(exc, "result", None) is not None and len(exc.result):
