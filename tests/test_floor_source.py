@@ -20,6 +20,7 @@ Ground truth, each independent of the source FMU:
 from __future__ import annotations
 
 import csv
+import json
 import subprocess
 import zipfile
 from pathlib import Path
@@ -339,12 +340,16 @@ def _run_libcosim(ssp_path, names, n_steps):
     return run_libcosim(ssp_path, names, n_steps)
 
 
-def _assert_close_to_peak(theirs, ours, names, rtol):
+def _assert_close_to_peak(theirs, ours, names, rtol) -> float:
+    """The largest difference relative to each signal's peak (asserted <= rtol)."""
+    worst = 0.0
     for name in names:
         peak = float(np.max(np.abs(ours[name])))
         assert peak > 0.0, name
         error = float(np.max(np.abs(theirs[name] - ours[name]))) / peak
         assert error <= rtol, (name, error)
+        worst = max(worst, error)
+    return worst
 
 
 @pytest.mark.parametrize("initialization", ["zero", "first-sample"])
@@ -365,8 +370,17 @@ def test_libcosim_runs_the_disturbed_loop_from_the_ssp_alone(plant_fmu, siso_fmu
     start = "after-outputs" if initialization == "zero" else "before-outputs"
     with Master(drive_base(loop, motion)) as master:
         ours = master.run(n * H, H, record=list(SIGNALS), progress=False, inputs_at_start=start)
-    _assert_close_to_peak(theirs, ours, SIGNALS, LIBCOSIM_RTOL_PEAK)
+    worst = _assert_close_to_peak(theirs, ours, SIGNALS, LIBCOSIM_RTOL_PEAK)
     assert np.array_equal(theirs["floor.base_z"], motion.position[:n + 1, 2])
+    # the other start: a semantic difference, far above the tolerance
+    other = "before-outputs" if start == "after-outputs" else "after-outputs"
+    with Master(drive_base(loop, motion)) as master:
+        wrong = master.run(n * H, H, record=list(SIGNALS), progress=False, inputs_at_start=other)
+    off = {name: float(np.max(np.abs(theirs[name] - wrong[name])) / np.max(np.abs(wrong[name])))
+           for name in SIGNALS}
+    assert min(off.values()) > 1e-2, off
+    print(f"libcosim vs avis ({initialization}, {start}): {worst:.1e} of peak; against "
+          f"{other}: " + ", ".join(f"{k} {v:.1e}" for k, v in off.items()))
 
 
 @pytest.mark.slow
@@ -411,3 +425,39 @@ def test_transmissibility_from_the_libcosim_run_matches_the_avis_one(plant_fmu, 
     print(f"libcosim vs avis: max |dH|/|H| "
           f"{np.max(np.abs(estimate.H / run.estimate.H - 1)):.1e}; avis vs sampled model "
           f"{error_db.max():.3f} dB (1.5-50 Hz)")
+
+
+# --------------------------------------------------------------------------- the command line
+def test_avis_cosim_writes_the_floor_into_the_ssp_and_runs_it_back(plant_fmu, siso_fmu,
+                                                                  tmp_path):
+    """``avis cosim --ssp`` writes a valid .ssp with the floor inside; ``avis cosim`` of it
+    without ``--floor`` runs that floor (the same signals, bit for bit, as the run that
+    wrote it, which equal a run without ``--ssp``); ``--floor`` replaces it."""
+    from avis.cli import main
+    from avis.harness.results import RunResult
+
+    common = ["--stop-time", "6", "--segment", "2", "--step", repr(H)]
+    ssp = tmp_path / "table_siso_floor.ssp"
+    assert main(["cosim", "--plant", str(plant_fmu), "--controller", str(siso_fmu), "--floor",
+                 "VC-C", *common, "--ssp", str(ssp), "--out", str(tmp_path / "a")]) == 0
+    assert main(["cosim", "--plant", str(plant_fmu), "--controller", str(siso_fmu), "--floor",
+                 "VC-C", *common, "--out", str(tmp_path / "external")]) == 0
+    assert main(["cosim", str(ssp), "--segment", "2", "--out", str(tmp_path / "b")]) == 0
+    assert main(["cosim", str(ssp), "--floor", "VC-A", "--segment", "2",
+                 "--out", str(tmp_path / "c")]) == 0
+    with zipfile.ZipFile(ssp) as zf:
+        assert ssd_schema_problems(zf.read("SystemStructure.ssd")) == []
+        assert "resources/floor.fmu" in zf.namelist()
+    a, b, c, ext = (RunResult.load(tmp_path / d / "result.npz")
+                    for d in ("a", "b", "c", "external"))
+    for name in ("plant.disp_M1_z", "plant.base_z", "controller.v_A1"):
+        assert np.array_equal(a[name], ext[name]), name
+        assert np.array_equal(b[name], a[name]), name
+    assert not np.array_equal(c["plant.base_z"], a["plant.base_z"])
+    meta = [json.loads((tmp_path / d / "metadata.json").read_text()) for d in "abc"]
+    assert [m["summary"]["floor_inside"] for m in meta] == ["floor", "floor", None]
+    assert meta[0]["summary"]["floor"] == meta[1]["summary"]["floor"] == "VC-C on z (seed 1)"
+    assert meta[2]["summary"]["floor"].startswith("VC-A")
+    assert "floor.base_z" not in b.names  # the source is not recorded by default
+    assert (meta[0]["summary"]["axes"]["z"]["transmissibility_peak_db"]
+            == meta[1]["summary"]["axes"]["z"]["transmissibility_peak_db"])
