@@ -17,6 +17,7 @@ struct avis_source {
     int mode;
     double time;
     double *values;     /* the outputs at `time` */
+    double *scratch;    /* the outputs at a time being moved to */
 };
 
 #define CATEGORY_ERROR "logStatusError"
@@ -78,18 +79,11 @@ int avis_source_eval(const avis_source_data *data, double t, double *out, char *
 /* The outputs at t, or an error logged for `function` (time and outputs unchanged). */
 static int move_to(avis_source *src, double t, const char *function) {
     char why[512];
-    double *values = malloc((size_t)src->data->n_outputs * sizeof(double) + 1);
-    if (!values) {
-        avis_source_log(src, AVIS_SOURCE_FATAL, CATEGORY_ERROR, "%s: out of memory", function);
-        return AVIS_SOURCE_FATAL;
-    }
-    if (avis_source_eval(src->data, t, values, why, sizeof why) != AVIS_SOURCE_OK) {
-        free(values);
+    if (avis_source_eval(src->data, t, src->scratch, why, sizeof why) != AVIS_SOURCE_OK) {
         avis_source_log(src, AVIS_SOURCE_ERROR, CATEGORY_ERROR, "%s: %s", function, why);
         return AVIS_SOURCE_ERROR;
     }
-    memcpy(src->values, values, (size_t)src->data->n_outputs * sizeof(double));
-    free(values);
+    memcpy(src->values, src->scratch, (size_t)src->data->n_outputs * sizeof(double));
     src->time = t;
     return AVIS_SOURCE_OK;
 }
@@ -98,7 +92,10 @@ avis_source *avis_source_new(const avis_source_data *data, avis_source_log_fn lo
     avis_source *src = calloc(1, sizeof *src);
     if (!src) return NULL;
     src->values = calloc((size_t)data->n_outputs + 1, sizeof(double));
-    if (!src->values) {
+    src->scratch = calloc((size_t)data->n_outputs + 1, sizeof(double));
+    if (!src->values || !src->scratch) {
+        free(src->values);
+        free(src->scratch);
         free(src);
         return NULL;
     }
@@ -115,6 +112,7 @@ avis_source *avis_source_new(const avis_source_data *data, avis_source_log_fn lo
 void avis_source_free(avis_source *src) {
     if (!src) return;
     free(src->values);
+    free(src->scratch);
     free(src);
 }
 
