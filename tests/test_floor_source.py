@@ -296,16 +296,19 @@ def test_floor_source_system_replaces_the_external_base_input(plant_fmu, siso_fm
                             cross=False)
 
 
-@pytest.mark.parametrize("ordering", ["jacobi", "gauss-seidel"])
+@pytest.mark.parametrize("ordering, fmi_version", [("jacobi", 2), ("gauss-seidel", 2),
+                                                   ("jacobi", 3)])
 def test_master_with_the_source_records_what_it_records_with_the_external_input(
-        plant_fmu, siso_fmu, tmp_path, ordering):
-    """Bit for bit: the plant gets the same doubles at the same calls either way."""
+        plant_fmu, siso_fmu, tmp_path, ordering, fmi_version):
+    """Bit for bit: the plant gets the same doubles at the same calls either way (the
+    source as an FMI 2 or an FMI 3 FMU beside the FMI 2 plant)."""
     motion = vertical_test_motion(2.0, H, seed=3)
     loop = closed_loop_system(plant_fmu, siso_fmu)
     record = [*SIGNALS, "plant.base_z", "plant.base_z_dot"]
     runs = {}
     for label, system in (("external", drive_base(loop, motion)),
                           ("source", floor_source_system(loop, motion, tmp_path / "F.fmu",
+                                                         fmi_version=fmi_version,
                                                          cross=False))):
         with Master(system) as master:
             runs[label] = master.run(2.0, H, ordering=ordering, record=record, progress=False)
