@@ -11,7 +11,13 @@ The source plays back exactly what :func:`drive_base` feeds: at communication po
 default) of row k. The component comes last in the system, so that in Gauss-Seidel too
 the plant gets the row of ``t_k`` (as an external input) and not the source's next one.
 The avis master then records, bit for bit, what it records with the external input
-(tests/test_floor_source.py), and libcosim runs the .ssp alone to the same result.
+(tests/test_floor_source.py), and libcosim runs the .ssp alone to the same result (to
+about 1e-13 of peak: its step sizes differ from h by ULPs). For that the source's outputs
+are zero until initialisation ends (``initialization="zero"``): libcosim passes connected
+values on in initialisation mode, the avis master does not, and with zeros there both
+start the loop with the plant's base at rest, the floor reaching it at the first step
+(the master's default ``inputs_at_start="after-outputs"``). ``"first-sample"``: the
+values at t0 (libcosim then runs what the master runs with ``"before-outputs"``).
 
 The FMU also carries the motion as data (``resources/floor_motion.npz``, not read by its
 binary): :func:`floor_source_motion` reads it back exactly, so that ``avis cosim`` of
@@ -99,7 +105,9 @@ def floor_source_system(system: System, base_motion: BaseMotion, fmu: str | Path
     system already drives externally), by connections ``floor.base_<c> -> plant.base_<c>``
     and ``floor.base_<c>_dot -> plant.base_<c>_dot``. The external inputs that drove the
     plant's base are removed, every other one is kept; the undriven base inputs keep
-    their start value. A floor source already in ``system`` is replaced."""
+    their start value. A floor source already in ``system`` is replaced.
+    ``initialization``: the outputs before initialisation ends, ``"zero"`` or
+    ``"first-sample"`` (module docstring)."""
     if component in {c.name for c in system.components} and component not in floor_sources(system):
         raise InputError(f"system {system.name!r} has a component {component!r} that is not a "
                          "floor source: choose another name for the floor")
