@@ -440,6 +440,9 @@ def test_avis_cosim_writes_the_floor_into_the_ssp_and_runs_it_back(plant_fmu, si
     from avis.harness.results import RunResult
 
     common = ["--stop-time", "6", "--segment", "2", "--step", repr(H)]
+    assert main(["cosim", "--plant", str(plant_fmu), "--floor", "VC-C", *common, "--ssp",
+                 str(tmp_path / "x.zip"), "--out", str(tmp_path / "bad")]) == 2
+    assert not (tmp_path / "bad").exists()  # refused before running
     ssp = tmp_path / "table_siso_floor.ssp"
     assert main(["cosim", "--plant", str(plant_fmu), "--controller", str(siso_fmu), "--floor",
                  "VC-C", *common, "--ssp", str(ssp), "--out", str(tmp_path / "a")]) == 0
