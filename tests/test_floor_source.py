@@ -369,12 +369,15 @@ def test_libcosim_runs_the_disturbed_loop_from_the_ssp_alone(plant_fmu, siso_fmu
     inside = floor_source_system(loop, motion, tmp_path / "Floor.fmu", cross=False,
                                  initialization=initialization)
     ssp = write_ssp(inside, tmp_path / "loop.ssp", stop_time=n * H, step=H)
-    theirs = _run_libcosim(ssp, SIGNALS + ("floor.base_z",), n)
+    theirs = _run_libcosim(ssp, SIGNALS + ("floor.base_z", "plant.base_z"), n)
     start = "after-outputs" if initialization == "zero" else "before-outputs"
     with Master(drive_base(loop, motion)) as master:
         ours = master.run(n * H, H, record=list(SIGNALS), progress=False, inputs_at_start=start)
     worst = _assert_close_to_peak(theirs, ours, SIGNALS, LIBCOSIM_RTOL_PEAK)
     assert np.array_equal(theirs["floor.base_z"], motion.position[:n + 1, 2])
+    # libcosim shows an input at t_k as held over the step that ended there (docs/master.md)
+    assert np.array_equal(theirs["plant.base_z"][1:], motion.position[:n, 2])
+    assert theirs["plant.base_z"][0] == (0.0 if initialization == "zero" else motion.position[0, 2])
     # the other start: a semantic difference, far above the tolerance
     other = "before-outputs" if start == "after-outputs" else "after-outputs"
     with Master(drive_base(loop, motion)) as master:
