@@ -43,3 +43,29 @@ def test_ctrl_c_during_measure_keeps_the_old_campaign(tmp_path):
     assert after == before
     assert len(load_campaign(out).tests) == len(old.tests)
     assert not [p for p in Path(tmp_path).iterdir() if p.name.startswith(".campaign")]
+
+
+def test_an_interrupted_main_job_leaves_the_previous_output_and_a_marked_partial(tmp_path,
+                                                                               monkeypatch):
+    """The main job writes into out.partial/ and swaps it in only when complete."""
+    import json
+
+    from avis import main_job
+    from avis.errors import RunInterrupted
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "summary.json").write_text('{"status": "complete", "from": "the last run"}')
+    calls = []
+
+    def interrupted(dist, model):
+        calls.append(dist)
+        raise KeyboardInterrupt
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(main_job, "_build_native_fmus", interrupted)
+    with pytest.raises(RunInterrupted, match="interrupted during stage 1/5"):
+        main_job.run_main_job(out, quick=True)
+    assert calls
+    assert json.loads((out / "summary.json").read_text())["from"] == "the last run"
+    partial = json.loads((tmp_path / "out.partial" / "summary.json").read_text())
+    assert partial["status"] == "interrupted" and partial["stage"] == "stage 1/5"

@@ -14,6 +14,8 @@ def test_main_job_quick(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # the job builds into ./dist
     assert run_main_job(tmp_path / "out", quick=True) == 0
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["status"] == "complete"
+    assert not (tmp_path / "out.partial").exists()
     assert summary["modes"][0]["undamped_hz"] == pytest.approx(6.318, abs=0.01)
     # Quick mode estimates from 40 s in 4 s segments: the H1 scatter near the passive
     # resonance is ~0.3 dB (the full 0.2 dB check is tests/test_paper_results.py).

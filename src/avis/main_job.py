@@ -20,11 +20,16 @@ the SSP files of the systems (each with its floor inside: a floor-motion source 
 from __future__ import annotations
 
 import json
+import os
+import shutil
 import time
 import zipfile
 from pathlib import Path
 
 import numpy as np
+
+from avis.errors import RunInterrupted
+from avis.physics.files import atomic_write_text, write_json
 
 __all__ = ["run_main_job"]
 
@@ -55,8 +60,8 @@ def _identification(plant_fmu: Path, out: Path, quick: bool) -> dict:
     signs = np.where(np.arange(len(IDENTIFIED_PARAMETERS)) % 2 == 0, 1.3, 0.7)
     start = {p: PAPER_VALUES[p] * k for p, k in zip(IDENTIFIED_PARAMETERS, signs)}
     result = identify(campaign, method="joint", start=start, starts=4, seed=1)
-    (out / "report.txt").write_text(result.report() + "\n")
-    (out / "result.json").write_text(result.to_json(indent=2) + "\n")
+    atomic_write_text(out / "report.txt", result.report() + "\n")
+    write_json(out / "result.json", result.to_dict())
     save_table(result.table, out / "identified_table.toml")
     figures = write_figures(result, campaign, out / "figures")
     errors = {p: 100.0 * (result.values[p] / PAPER_VALUES[p] - 1.0) for p in IDENTIFIED_PARAMETERS}
@@ -142,7 +147,46 @@ def _build_native_fmus(dist: Path, model) -> dict:
 
 
 def run_main_job(out: Path, quick: bool = False) -> int:
-    """Run the main job into ``out``; returns 0 on success."""
+    """Run the main job into ``out``, whole or not at all; returns 0 on success.
+
+    The job writes into ``<out>.partial/`` and only a complete run replaces ``out``; a
+    failed or interrupted run leaves ``out`` as it was and its work in ``<out>.partial/``,
+    whose summary.json says ``"status": "interrupted"`` or ``"failed"`` and at which stage.
+    """
+    out = Path(out)
+    work = out.parent / f"{out.name}.partial"
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir(parents=True)
+    stage = {"now": "starting"}
+    try:
+        summary = _main_job(work, quick, stage)
+    except BaseException as exc:
+        interrupted = isinstance(exc, (KeyboardInterrupt, RunInterrupted))
+        status = "interrupted" if interrupted else "failed"
+        write_json(work / "summary.json", {"status": status, "stage": stage["now"],
+                                           "error": f"{type(exc).__name__}: {exc}"})
+        note = (f"{status} during {stage['now']}; {out}/ is as it was, what was done is in "
+                f"{work}/ (its summary.json says {status})")
+        if interrupted:
+            raise RunInterrupted(note) from None
+        _say(f"avis main: {note}")
+        raise
+    summary = json.loads(json.dumps(summary).replace(str(work), str(out)))  # final paths
+    write_json(work / "summary.json", {"status": "complete", **summary})
+    old = out.parent / f".{out.name}.old"
+    if old.exists():
+        shutil.rmtree(old)
+    if out.exists():
+        os.replace(out, old)
+    os.replace(work, out)
+    shutil.rmtree(old, ignore_errors=True)
+    _say(f"wrote {out}/ (summary.json, PNG figures, run results) in {summary['wall_time_s']} s")
+    return 0
+
+
+def _main_job(out: Path, quick: bool, stage: dict) -> dict:
+    """The job's five stages into ``out``; returns the summary."""
     from avis.controllers.design import passive_design
     from avis.controllers.sampled_loop import sampled_transmissibility
     from avis.paper_figures import compare_controllers
@@ -152,13 +196,12 @@ def run_main_job(out: Path, quick: bool = False) -> int:
     from avis.plots import Curve, bode_figure
 
     started = time.perf_counter()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     summary: dict = {"outputs": {}}
     step = 1e-3
     duration = 40.0 if quick else 120.0
     segment = 4.0 if quick else 8.0
 
+    stage["now"] = "stage 1/5"
     _say("[1/5] building the native FMUs of the reference table (plant and controllers, "
          "FMI 2.0 and 3.0)")
     table = reference_table()
@@ -171,6 +214,7 @@ def run_main_job(out: Path, quick: bool = False) -> int:
                         for f, z in zip(modes.undamped_hz, modes.damping_ratios)]
     _say("      undamped modes (Hz): " + ", ".join(f"{f:.3f}" for f in modes.undamped_hz))
 
+    stage["now"] = "stage 2/5"
     _say(f"[2/5] passive table under random vertical base motion ({duration:.0f} s at "
          f"{step * 1e3:g} ms)")
     motion = vertical_test_motion(duration, step, seed=20261213)
@@ -206,6 +250,7 @@ def run_main_job(out: Path, quick: bool = False) -> int:
          f"sampled model max {err_sampled.max():.3f} dB, vs continuous model max "
          f"{err_cont.max():.3f} dB (1-50 Hz)")
 
+    stage["now"] = "stage 3/5"
     _say("[3/5] the paper's Figures 9 and 10: passive, SISO and MIMO controller FMUs in the loop")
     comparison = compare_controllers(out, duration=duration, segment_s=segment, say=_say,
                                      plant_fmu=plant_fmu)
@@ -221,13 +266,13 @@ def run_main_job(out: Path, quick: bool = False) -> int:
              f"vs sampled model {row['max_dev_vs_sampled_db_1_50hz']:.3f} dB, vs continuous "
              f"{row['max_dev_vs_continuous_db_1_50hz']:.3f} dB (1-50 Hz)")
 
+    stage["now"] = "stage 4/5"
     _say("[4/5] identification: the twelve Table 1 tests measured on the plant FMU, then fitted")
     summary["identification"] = _identification(plant_fmu, out / "identification", quick)
 
+    stage["now"] = "stage 5/5"
     _say("[5/5] hidden effect: diagnose a campaign measured on a table with an unmodelled effect")
     summary["hidden_effect"] = _hidden_effect_demo(out / "hidden_effect")
 
     summary["wall_time_s"] = round(time.perf_counter() - started, 2)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    _say(f"wrote {out}/ (summary.json, PNG figures, run results) in {summary['wall_time_s']} s")
-    return 0
+    return summary
