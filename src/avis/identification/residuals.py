@@ -30,7 +30,8 @@ from typing import Callable, Mapping, Protocol, Sequence
 
 import numpy as np
 
-from ..physics import Response, TableDescription, direction_vector
+from ..physics import Response, TableDescription
+from ..physics.responses import response_geometry
 from ..physics.rigid_body import (actuator_matrix, damping_matrix, mass_matrix,
                                   point_jacobian, stiffness_matrix)
 from .campaign import Campaign, FrfTest
@@ -114,19 +115,8 @@ class RigidBodyFrf:
 
 def _output_row(table: TableDescription, response: Response) -> np.ndarray:
     """n . T(r): the response's row on the coordinates w (as TableModel.response_row)."""
-    point, direction = response.point, response.direction
-    if isinstance(point, str):
-        r = table.point_position(point)
-        if direction is None:
-            sensor = {s.name: s for s in table.accelerometers}.get(point)
-            if sensor is None:
-                raise ValueError(f"response at {point!r} needs a direction")
-            direction = sensor.direction
-    else:
-        r = np.asarray(point, dtype=float)
-        if direction is None:
-            raise ValueError("a response at a position needs a direction")
-    return direction_vector(direction) @ point_jacobian(r)
+    r, n = response_geometry(table, response)
+    return n @ point_jacobian(r)
 
 
 class RigidBodyFactory:

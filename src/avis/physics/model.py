@@ -28,7 +28,7 @@ from .effects.entries import EffectEntry, effect_parameter_names, parse_effects,
 from .effects.system import ExtendedSystem, nominal_system
 from .errors import EffectError, ModelError
 from .plant_variables import plant_variables
-from .responses import Modes, Response, base_pattern, direction_vector, drive_weights
+from .responses import Modes, Response, base_pattern, drive_weights, response_geometry
 from .rigid_body import COORDINATES
 from .table import TableDescription
 
@@ -202,24 +202,9 @@ class TableModel:
 
     # -- outputs ---------------------------------------------------------------------------
     def _point_and_direction(self, response: Response) -> tuple[np.ndarray, np.ndarray]:
-        table = self.effective_table
-        point, direction = response.point, response.direction
-        if isinstance(point, str):
-            r = table.point_position(point)
-            if direction is None:
-                sensor = {a.name: a for a in table.accelerometers}.get(point)
-                if sensor is None:
-                    raise ValueError(f"response at {point!r} needs a direction")
-                direction = sensor.direction
-        else:
-            r = np.asarray(point, dtype=float)
-            if r.shape != (3,) or not np.all(np.isfinite(r)):
-                raise ValueError(f"point must be a name or 3 finite coordinates, got {point!r}")
-            if direction is None:
-                raise ValueError("a response at a position needs a direction")
-        n = direction_vector(direction)
+        r, n = response_geometry(self.effective_table, response)
         for rot in self.system.sensor_rotations:
-            if rot.applies(response, table):
+            if rot.applies(response, self.effective_table):
                 n = rot.rotation @ n
         return r, n
 

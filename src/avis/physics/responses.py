@@ -14,7 +14,7 @@ import numpy as np
 from .rigid_body import COORDINATES
 
 __all__ = ["Quantity", "QUANTITY_UNITS", "Response", "Modes", "direction_vector", "drive_weights",
-           "base_pattern"]
+           "base_pattern", "response_geometry"]
 
 Quantity = Literal["displacement", "velocity", "acceleration"]
 QUANTITY_UNITS = {"displacement": "m", "velocity": "m/s", "acceleration": "m/s2"}
@@ -107,3 +107,25 @@ def drive_weights(actuator_names: Sequence[str],
     if not np.any(w):
         raise ValueError("drive weights are all zero")
     return w
+
+
+def response_geometry(table, response: Response) -> tuple[np.ndarray, np.ndarray]:
+    """Where a response is read and along which unit direction: (r (m), n), from a point
+    name (measurement point, accelerometer or actuator of ``table``) or a position; a named
+    accelerometer without a direction reads along its own axis. The one place every model
+    resolves a response (rotations of a misaligned sensor are the model's business)."""
+    point, direction = response.point, response.direction
+    if isinstance(point, str):
+        r = table.point_position(point)
+        if direction is None:
+            sensor = {a.name: a for a in table.accelerometers}.get(point)
+            if sensor is None:
+                raise ValueError(f"response at {point!r} needs a direction")
+            direction = sensor.direction
+    else:
+        r = np.asarray(point, dtype=float)
+        if r.shape != (3,) or not np.all(np.isfinite(r)):
+            raise ValueError(f"point must be a name or 3 finite coordinates, got {point!r}")
+        if direction is None:
+            raise ValueError("a response at a position needs a direction")
+    return r, direction_vector(direction)
