@@ -14,7 +14,11 @@ worker process. Both expose:
   type, and returns :data:`STEP_OK` or :data:`STEP_TERMINATED` (the FMU asked to stop:
   FMI 2 ``fmi2Discard`` with ``fmi2GetBooleanStatus(fmi2Terminated)`` true, FMI 3
   ``terminateSimulation``; outputs are read and :attr:`FmuInstance.last_successful_time`
-  says until when the FMU computed).
+  says until when the FMU computed);
+* for the compiled loop (:mod:`avis.harness.fast_loop`): :meth:`FmuInstance.native_step`
+  describes the same calls as C function addresses and arrays (:class:`NativeStep`), and
+  :meth:`FmuInstance.failure` turns a status the compiled loop met into the
+  :class:`FmiCallError` the stepper would have raised.
 
 Values of every exchanged type travel as float64 (an Integer or Boolean is exact in a
 double up to 2**53); Real/Float64 values are read and written in place, other types through
@@ -35,8 +39,9 @@ import re
 import tempfile
 import zipfile
 from collections import deque
-from ctypes import (POINTER, byref, c_bool, c_double, c_float, c_int, c_int8, c_int16, c_int32,
-                    c_int64, c_uint, c_uint8, c_uint16, c_uint32, c_uint64, pointer)
+from ctypes import (POINTER, addressof, byref, c_bool, c_double, c_float, c_int, c_int8, c_int16,
+                    c_int32, c_int64, c_uint, c_uint8, c_uint16, c_uint32, c_uint64, c_void_p, cast,
+                    pointer)
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -49,7 +54,7 @@ import numpy as np
 # the worker's start-up time.
 
 __all__ = ["FMI_CALLS", "STEP_OK", "STEP_TERMINATED", "FmiCallError", "FmuInstance",
-           "TypeInfo", "EXCHANGED_TYPES", "binary_member", "extract_fmu", "fmu_file_problems",
+           "NativeCall", "NativeStep", "TypeInfo", "EXCHANGED_TYPES", "binary_member", "extract_fmu", "fmu_file_problems",
            "is_avis_built", "is_exchangeable", "open_instance", "status_label"]
 
 STEP_OK, STEP_TERMINATED = 0, 1
@@ -106,6 +111,42 @@ _FMI3_TYPES = {"Float64": TypeInfo(c_double, "Float64"), "Float32": TypeInfo(c_f
                "Enumeration": TypeInfo(c_int64, "Int64"), "Boolean": TypeInfo(c_bool, "Boolean")}
 #: Types the master connects, sets from signals and records (as float64).
 EXCHANGED_TYPES = frozenset(_FMI2_TYPES) | frozenset(_FMI3_TYPES)
+
+
+@dataclass(frozen=True)
+class NativeCall:
+    """One batched get or set of :meth:`FmuInstance.bind` as addresses for C: the FMI
+    function, the value-reference array (``count`` unsigned 32-bit), where the values are in
+    the master's float64 array, and the typed buffer (None: float64, read and written in
+    place). The arrays live as long as the instance stays bound."""
+
+    function: str      # "fmi2SetReal", "fmi3GetInt32", ...
+    address: int       # the C function
+    value_references: int
+    count: int
+    element: Any       # ctypes type of one FMI value (c_double, c_int, c_bool, ...)
+    values: int        # address of the first float64 value
+    buffer: int | None
+
+
+@dataclass(frozen=True)
+class NativeStep:
+    """What one step of an instance calls, for a compiled loop: the instance handle
+    (``fmi2Component`` / ``fmi3Instance``), ``doStep``, FMI 2's status getters that tell a
+    request to stop (None: not exported) and the batched calls before and after the step."""
+
+    fmi_version: int
+    component: int
+    do_step: int
+    get_boolean_status: int | None
+    get_real_status: int | None
+    sets: tuple[NativeCall, ...]
+    gets: tuple[NativeCall, ...]
+
+
+def _address(function) -> int:
+    """The address of a ctypes function of a loaded library."""
+    return cast(function, c_void_p).value
 
 
 def is_exchangeable(variable) -> bool:
@@ -320,9 +361,35 @@ class FmuInstance:
                 part[:] = buffer
 
     def _failed(self, function: str, status: int):
+        raise self.failure(function, status)
+
+    def failure(self, function: str, status: int) -> FmiCallError:
+        """The error for ``function`` returning ``status`` (worse than warning) in the hot
+        path; after fmi2Fatal/fmi3Fatal no further call is made to the instance."""
         if status >= 4:
             self.dead = True
-        raise FmiCallError(function, status)
+        return FmiCallError(function, status)
+
+    def native_step(self) -> NativeStep:
+        """The bound step's calls as C addresses (see :class:`NativeStep`); call after
+        :meth:`instantiate` and :meth:`bind`."""
+        def calls(groups) -> tuple[NativeCall, ...]:
+            out = []
+            for function, c_function, args, buffer, part in groups:
+                vrs, count, target = args[1], args[2], args[3]
+                typed = buffer is not None  # target: the typed ctypes array, else a pointer into z
+                out.append(NativeCall(function, _address(c_function), addressof(vrs), count,
+                                      target._type_ if typed else c_double, part.ctypes.data,
+                                      addressof(target) if typed else None))
+            return tuple(out)
+
+        dll = self.fmu.dll
+        status_getters = [getattr(dll, f"fmi2Get{kind}Status", None) if self.major == 2 else None
+                          for kind in ("Boolean", "Real")]
+        return NativeStep(self.major, int(self.fmu.component),
+                          _address(getattr(dll, f"fmi{self.major}DoStep")),
+                          *[None if f is None else _address(f) for f in status_getters],
+                          calls(self._sets), calls(self._gets))
 
     def stepper(self) -> Callable[[float, float], int]:
         """``step(t, h)``: set the bound inputs, ``doStep(t, h)``, read the bound outputs;

@@ -22,6 +22,10 @@ Semantics (docs/master.md has the full statement):
 * An FMU that asks to stop (FMI 2 ``fmi2Discard`` with ``fmi2Terminated``, FMI 3
   ``terminateSimulation``) ends the run normally: ``metadata["status"] == "terminated"``.
 * Divergence: see :class:`DivergenceRule`.
+* The compiled loop: when every FMU is in this process and every external input is an
+  array, the steps run in C (:mod:`avis.harness.fast_loop`), with the same calls and the
+  same results; ``fast=False`` or ``AVIS_FAST_LOOP=0`` keeps the Python loop, and
+  ``metadata["loop"]`` says which ran (``"loop_note"``: why not the compiled one).
 
 Examples
 --------
@@ -33,6 +37,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import shutil
 import signal
 import threading
@@ -45,6 +50,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from . import fast_loop
 from .fmu_instance import (STEP_TERMINATED, FmiCallError, extract_fmu, is_avis_built,
                            is_exchangeable, open_instance, status_label)
 from .fmu_process import (DEFAULT_TIMEOUT, FmuCallTimedOut, FmuProcessDied, IsolatedFmu,
@@ -116,16 +122,18 @@ class Master:
 
     FMUs are extracted once into ``workdir`` (a temporary directory by default, removed by
     :meth:`close`); every :meth:`run` instantiates fresh FMU instances (and, for isolated
-    FMUs, fresh worker processes). ``isolate`` and ``timeout`` are the defaults of
-    :meth:`run`.
+    FMUs, fresh worker processes). ``isolate``, ``timeout`` and ``fast`` are the defaults
+    of :meth:`run`.
     """
 
     def __init__(self, system: System, *, workdir: str | Path | None = None,
-                 isolate: Isolation = "foreign", timeout: float = DEFAULT_TIMEOUT):
+                 isolate: Isolation = "foreign", timeout: float = DEFAULT_TIMEOUT,
+                 fast: bool = True):
         _check_isolation(isolate, timeout)
         self.system = system
         self.isolate = isolate
         self.timeout = timeout
+        self.fast = fast
         self._own_workdir = workdir is None
         self._workdir = Path(tempfile.mkdtemp(prefix="avis_master_") if workdir is None else workdir)
         self._extracted: dict[Path, Path] = {}
@@ -172,6 +180,7 @@ class Master:
         inputs_at_start: StartInputs = "after-outputs",
         isolate: Isolation | None = None,
         timeout: float | None = None,
+        fast: bool | None = None,
     ) -> RunResult:
         """Co-simulate from ``start_time`` to ``stop_time`` [s] with communication step ``step`` [s].
 
@@ -188,7 +197,11 @@ class Master:
         initialisation mode, so outputs at ``t0`` already see them). ``isolate``:
         ``"foreign"`` (FMUs avis did not build run in worker processes), ``"all"`` or
         ``"none"``; ``timeout`` [s]: how long one FMI call of an isolated FMU may take (one
-        step: set, doStep and get). Both default to the master's.
+        step: set, doStep and get). ``fast``: run the steps in the compiled loop when the
+        run allows it (every FMU in this process, external inputs as arrays, a C compiler;
+        :mod:`avis.harness.fast_loop`); False, or ``AVIS_FAST_LOOP=0`` in the environment,
+        keeps the Python loop. Results are the same either way; ``metadata["loop"]`` says
+        which ran. All three default to the master's.
 
         Raises :class:`~avis.harness.system.SystemCheckError` before any step,
         :class:`DivergenceError`, :class:`FmuStatusError`, :class:`FmuCrashError` or
@@ -196,6 +209,7 @@ class Master:
         """
         isolate = self.isolate if isolate is None else isolate
         timeout = self.timeout if timeout is None else timeout
+        fast = self.fast if fast is None else fast
         _check_isolation(isolate, timeout)
         if ordering not in _ORDERINGS:
             raise ValueError(f"ordering must be one of {_ORDERINGS}, not {ordering!r}")
@@ -230,6 +244,8 @@ class Master:
                                   decimation, seeds, divergence, record_names, plan)
         metadata.update(isolated=sorted(isolated), call_timeout=timeout if isolated else None,
                         inputs_at_start=inputs_at_start)
+        library, note = _compiled_loop_library(fast, isolated, plan)
+        metadata.update(loop="python" if library is None else "compiled", loop_note=note)
         slots: dict[str, _Slot] = {}
         try:
             for c in self.system.components:
@@ -242,7 +258,7 @@ class Master:
                 self._initialise(slots[c.name], c.parameters, plan, start_time, stop_time,
                                  inputs_at_start, metadata)
             loop = _Loop(plan, [slots[n] for n in order_names], ordering, start_time, step,
-                         n_steps, last_step, end_time, decimation, progress)
+                         n_steps, last_step, end_time, decimation, progress, library)
             return loop.run(metadata)
         finally:
             for slot in slots.values():
@@ -337,6 +353,23 @@ def _check_isolation(isolate, timeout) -> None:
         raise ValueError(f"isolate must be one of {_ISOLATIONS}, not {isolate!r}")
     if not (isinstance(timeout, (int, float)) and timeout > 0 and math.isfinite(timeout)):
         raise ValueError(f"timeout must be a positive finite number of seconds, not {timeout!r}")
+
+
+def _compiled_loop_library(fast: bool, isolated: set[str], plan: _Plan):
+    """(the compiled loop's library, None) if the run can use it, else (None, why not)."""
+    if not fast:
+        return None, "fast=False: the Python loop was asked for"
+    if os.environ.get(fast_loop.ENVIRONMENT, "").strip() == "0":
+        return None, f"{fast_loop.ENVIRONMENT}=0: the Python loop was asked for"
+    if isolated:
+        return None, (f"{', '.join(sorted(isolated))} run(s) in worker processes, which the "
+                      "compiled loop does not drive")
+    if plan.external[1]:
+        return None, "an external input is a callable, evaluated in Python at every step"
+    try:
+        return fast_loop.load_library(), None
+    except fast_loop.LoopUnavailable as why:
+        return None, f"{why}; the Python loop ran"
 
 
 def _typed(fmi_type: str, value: float):
@@ -456,6 +489,12 @@ class _Plan:
         self.rule = rule
         self.weighted = bool(rule.limits)
         self.inverse_limits = 1.0 / limits
+        # The sum-of-squares prefilter may trip with every value within its limit (the exact
+        # test then decides), never the reverse: its bound lies some roundings below the
+        # limit, and a limit whose square would under- or overflow gets the exact test
+        # alone. So the rule is exactly "every |v| <= its limit", as the compiled loop tests.
+        self.prefilter = self.weighted or 1e-150 < rule.limit < 1e150
+        self.prefilter_bound = (1.0 if self.weighted else float(rule.limit) ** 2) * (1.0 - 1e-12)
         self.external = self._external_sources(system, n_steps)
 
     def _external_sources(self, system: System, n_steps: int):
@@ -535,11 +574,16 @@ def _discrete_problems(values: np.ndarray, target: str, kind: str) -> list[str]:
 
 
 class _Loop:
-    """The stepping loop of one run; kept separate so that its hot path reads only locals."""
+    """The stepping loop of one run; kept separate so that its hot path reads only locals.
+    With ``library`` (the compiled loop, :mod:`avis.harness.fast_loop`) the steps run in C;
+    everything around them (final row, stop requests, errors, Ctrl-C) is shared."""
 
     def __init__(self, plan: _Plan, ordered: list[_Slot], ordering: str, t0: float, h: float,
-                 n_steps: int, last_step: float, end_time: float, decimation: int, progress):
+                 n_steps: int, last_step: float, end_time: float, decimation: int, progress,
+                 library=None):
         self.plan = plan
+        self.library = library
+        self.interrupt = _SigintSeen()
         self.ordered = ordered
         self.ordering = ordering
         self.t0, self.h, self.n_steps = t0, h, n_steps
@@ -601,7 +645,10 @@ class _Loop:
     # -- the loop ------------------------------------------------------------------------------
     def run(self, metadata: dict) -> RunResult:
         with _sigint_watch() as interrupt:
+            self.interrupt = interrupt
             try:
+                if self.library is not None:
+                    return self._run_compiled(metadata)
                 return self._run(metadata)
             except _StepFailure as failure:
                 if interrupt.seen:  # Ctrl-C inside an FMU's own Python code (pythonfmu
@@ -648,7 +695,7 @@ class _Loop:
         monitored = plan.monitored
         weighted, inverse_limits, limits = plan.weighted, plan.inverse_limits, plan.limits
         scratch = np.empty_like(monitored)
-        bound = 1.0 if weighted else plan.rule.limit ** 2
+        prefilter, bound = plan.prefilter, plan.prefilter_bound
         rows, row_time = self.rows, self.row_time
         all_index = np.concatenate([plan.pre_index, plan.post_index])
         pre_index, post_index, n_pre = plan.pre_index, plan.post_index, len(plan.pre_index)
@@ -666,7 +713,9 @@ class _Loop:
                 if has_external:
                     fill_external(k, t)
                 if check:
-                    if weighted:
+                    if not prefilter:
+                        square = math.inf
+                    elif weighted:
                         np.multiply(monitored, inverse_limits, out=scratch)
                         square = scratch.dot(scratch)
                     else:
@@ -715,10 +764,54 @@ class _Loop:
             raise _Interrupted(t) from None
         if terminated:
             return self._finish_terminated(terminated, k, t, hk, metadata)
+        return self._completed(metadata)
+
+    def _run_compiled(self, metadata: dict) -> RunResult:
+        """The steps in C, a chunk of about 20 ms per call; the same failure paths as
+        :meth:`_run` (the C loop stops at the step of the event, in the state the Python loop
+        raises in)."""
+        plan, ordered, t0, h = self.plan, self.ordered, self.t0, self.h
+        steps = [(s.instance.native_step(), s.set_src, s.set_view) for s in ordered]
+        loop = fast_loop.CompiledLoop(
+            self.library, plan.z, steps, jacobi=self.ordering == "jacobi", t0=t0, h=h,
+            n_steps=self.n_steps, last_step=self.last_step,
+            external=[(values, slots.start) for values, slots in plan.external[0]],
+            limits=plan.limits if plan.rule.enabled else None, rows=self.rows,
+            row_time=self.row_time, pre_index=plan.pre_index, post_index=plan.post_index,
+            decimation=self.decimation)
+        try:
+            while True:
+                event = loop.run()
+                self.n_rows = loop.n_rows
+                k = event.k
+                t = t0 + k * h
+                if event.kind == "chunk":
+                    if self.interrupt.seen:  # a Ctrl-C that an FMU's callback swallowed
+                        raise _Interrupted(t)
+                    self.progress.update(k)
+                    if k >= self.n_steps:
+                        return self._completed(metadata)
+                    continue
+                hk = h if k < self.n_steps - 1 else self.last_step
+                if event.kind == "diverged":
+                    raise _Tripped(k, t)
+                if event.kind == "failed":
+                    slot = ordered[event.slot]
+                    raise _StepFailure(slot, slot.instance.failure(event.function, event.status),
+                                       t, hk)
+                terminated = [ordered[i] for i in event.terminated]
+                for slot, last in zip(terminated, event.last_times):
+                    if last is not None:
+                        slot.instance.last_successful_time = last
+                return self._finish_terminated(terminated, k, t, hk, metadata)
+        except KeyboardInterrupt:
+            self.n_rows = loop.n_rows
+            raise _Interrupted(t0 + loop.k * h) from None
+
+    def _completed(self, metadata: dict) -> RunResult:
         # Final point t_N: outputs are known; inputs shown are those that would be applied next.
-        t_end = self.end_time
-        self._final_row(n_steps, t_end)
-        progress.close(n_steps)
+        self._final_row(self.n_steps, self.end_time)
+        self.progress.close(self.n_steps)
         return self.result(metadata, "completed", None)
 
     def _final_row(self, k: int, t_end: float) -> None:
