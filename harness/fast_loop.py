@@ -109,7 +109,8 @@ def _cache_key(compiler: str) -> str:
     return "loop-" + digest.hexdigest()[:32]
 
 
-_loaded: dict[str, ctypes.CDLL] = {}
+# per compiler: the loaded library, or why it could not be built (not retried every run)
+_loaded: dict[str, ctypes.CDLL | LoopUnavailable] = {}
 _lock = threading.Lock()
 
 
@@ -121,8 +122,14 @@ def load_library() -> ctypes.CDLL:
         raise LoopUnavailable("no C compiler found ($CC, cc or gcc on the PATH)")
     with _lock:
         if compiler not in _loaded:
-            _loaded[compiler] = _build_and_load(compiler)
-        return _loaded[compiler]
+            try:
+                _loaded[compiler] = _build_and_load(compiler)
+            except LoopUnavailable as why:
+                _loaded[compiler] = why
+        library = _loaded[compiler]
+    if isinstance(library, LoopUnavailable):
+        raise LoopUnavailable(str(library))
+    return library
 
 
 def _build_and_load(compiler: str) -> ctypes.CDLL:

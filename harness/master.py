@@ -494,7 +494,8 @@ class _Plan:
         # limit, and a limit whose square would under- or overflow gets the exact test
         # alone. So the rule is exactly "every |v| <= its limit", as the compiled loop tests.
         self.prefilter = self.weighted or 1e-150 < rule.limit < 1e150
-        self.prefilter_bound = (1.0 if self.weighted else float(rule.limit) ** 2) * (1.0 - 1e-12)
+        self.prefilter_bound = ((1.0 if self.weighted else float(rule.limit) ** 2) * (1.0 - 1e-12)
+                                if self.prefilter else 0.0)
         self.external = self._external_sources(system, n_steps)
 
     def _external_sources(self, system: System, n_steps: int):
