@@ -25,9 +25,12 @@ def test_ctrl_c_during_measure_keeps_the_old_campaign(tmp_path):
     old = analytic_campaign(reference_table())
     save_campaign(old, out)
     before = {p.name: p.read_bytes() for p in out.iterdir()}
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    # The Python loop and 600 s per test keep the measurement running well past the
+    # interrupt (the compiled loop measures a 200 s test in about 0.5 s; its own Ctrl-C is
+    # tested in test_fast_loop.py).
+    env = dict(os.environ, PYTHONUNBUFFERED="1", AVIS_FAST_LOOP="0")
     proc = subprocess.Popen([sys.executable, "-m", "avis.cli", "measure", "--fmu", str(fmu),
-                             "--tests", "1,2,3", "--duration", "200", str(out)],
+                             "--tests", "1,2,3", "--duration", "600", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     time.sleep(8.0)  # start-up, then well into the first test's co-simulation
     proc.send_signal(signal.SIGINT)
