@@ -10,6 +10,11 @@ Issue 3's benchmark: steps per second of plant + SISO and plant + MIMO at a 1 ms
   (:func:`avis.controllers.sampled_loop.closed_loop_discrete`, the exact Jacobi loop), with
   ``scipy.signal.dlsim`` and with a plain numpy loop.
 
+The avis rows run twice: in the master's Python loop (``fast=False``; rows "avis Jacobi",
+"avis Gauss-Seidel") and in its compiled loop (rows "..., compiled loop";
+:mod:`avis.harness.fast_loop`, the default for FMUs in the master's process with array
+inputs); the script checks that each run used the loop it was meant to.
+
 Excitation. SSP 1.0 cannot carry an external signal, so two excitations are timed:
 
 * *random*: band-limited random vertical base motion (the transmissibility test signal),
@@ -24,7 +29,11 @@ Excitation. SSP 1.0 cannot carry an external signal, so two excitations are time
 What is timed: for avis, ``Master.run`` (check, instantiation, initialisation, all steps,
 recording, the result object), after a 10-step warm-up run that extracts the FMUs; for
 libcosim, ``execution.step`` (its initialisation and all steps) after ``from_ssp_file``;
-for the monolithic loop, building the input array and the simulation. Every run records
+for the monolithic loop, building the input array and the simulation. Besides the wall
+time, the CPU time of the benchmark's process (``time.process_time``: the master and its
+in-process FMUs, or libcosim with its threads) and of the C host (its
+``CLOCK_PROCESS_CPUTIME_ID``) is kept: on a machine that other jobs load, the wall time
+includes waiting for a core and the CPU time does not. Every run records
 ``plant.disp_M1_z``, ``plant.acc1`` and ``controller.v_A1`` at every step (libcosim through
 a time-series observer), except the libcosim row marked "no observer". Each row gives the
 best and the worst of ``--repeat`` runs (libcosim's figures vary much more from run to run
@@ -34,10 +43,13 @@ monolithic loop are from the avis Jacobi recordings (relative to the peak).
 
 Native FMUs (issue 9): the same loop with the native plant and controller FMUs (generated
 C, ``avis build``'s default) -- rows "native: avis Jacobi" (random and base step),
+"native: avis Jacobi, compiled loop", "native: avis Gauss-Seidel, compiled loop",
 "native: libcosim, same .ssp" and "native: minimal C host (Jacobi)" (the master's Jacobi
 loop written in C, compiled here with ``cc -O2``: what the FMUs themselves cost, without a
 Python master) -- beside the pythonfmu rows above (``--backend pythonfmu`` FMUs) in the
-same run; the goal is >= 10x the pythonfmu pair's steps per second in the avis master.
+same run; the goal is >= 10x the pythonfmu pair's steps per second in the avis master,
+judged with both pairs in the compiled loop and shown against the pythonfmu pair in the
+Python loop too.
 ``--no-native`` skips them.
 
 Isolation (issue 10, ``--isolation``): the same plant + controller loops with the FMUs in the
@@ -112,6 +124,7 @@ class CaseResult:
     seconds: float
     worst_seconds: float
     simulated_s: float
+    cpu_seconds: float | None = None  # least CPU time of this process (or the C host) over the repeats
 
     @property
     def steps_per_s(self) -> float:
@@ -125,6 +138,10 @@ class CaseResult:
     def real_time_factor(self) -> float:
         return self.simulated_s / self.seconds
 
+    @property
+    def cpu_us_per_step(self) -> float | None:
+        return None if self.cpu_seconds is None else 1e6 * self.cpu_seconds / self.n_steps
+
 
 @dataclass
 class Report:
@@ -135,8 +152,9 @@ class Report:
     agreement: dict[str, float] = field(default_factory=dict)  # max |diff| / peak
     startup: dict[tuple[str, str], float] = field(default_factory=dict)  # isolation rows: 10-step run [s]
 
-    def find(self, controller: str, case: str) -> CaseResult | None:
-        return next((c for c in self.cases if c.controller == controller and c.case == case), None)
+    def find(self, controller: str, case: str, excitation: str | None = None) -> CaseResult | None:
+        return next((c for c in self.cases if c.controller == controller and c.case == case
+                     and excitation in (None, c.excitation)), None)
 
 
 # ---------------------------------------------------------------------------- set-up
@@ -173,24 +191,34 @@ def base_step_system(plant: Path, controller: Path):
                   loop.name)
 
 
-def best_of(repeat: int, run: Callable[[], object]) -> tuple[tuple[float, float], object]:
-    """((best, worst) wall time [s] over ``repeat`` calls of ``run``, its last output)."""
-    times, out = [], None
+def best_of(repeat: int, run: Callable[[], object]) -> tuple[tuple[float, float, float], object]:
+    """((best, worst) wall time [s], least CPU time of this process [s]) over ``repeat``
+    calls of ``run``, and its last output. On a loaded machine the wall time includes
+    waiting for a core; the CPU time does not."""
+    times, cpu, out = [], [], None
     for _ in range(repeat):
-        t = time.perf_counter()
+        c, t = time.process_time(), time.perf_counter()
         out = run()
         times.append(time.perf_counter() - t)
-    return (min(times), max(times)), out
+        cpu.append(time.process_time() - c)
+    return (min(times), max(times), min(cpu)), out
 
 
 # ---------------------------------------------------------------------------- runners
-def time_avis(system, cfg: BenchmarkConfig, ordering: str, isolate: str = "foreign"):
+def time_avis(system, cfg: BenchmarkConfig, ordering: str, isolate: str = "foreign",
+              fast: bool = True):
+    """((best, worst, CPU) seconds, the last result) of ``Master.run``; ``fast``: the
+    compiled loop (checked: the run says it ran) or the Python loop."""
     from avis.harness.master import Master
 
-    with Master(system, isolate=isolate) as master:
+    with Master(system, isolate=isolate, fast=fast) as master:
         master.run(10 * cfg.step, cfg.step, ordering=ordering, record=list(RECORD), progress=False)
-        return best_of(cfg.repeat, lambda: master.run(cfg.duration, cfg.step, ordering=ordering,
-                                                      record=list(RECORD), progress=False))
+        timing, result = best_of(cfg.repeat, lambda: master.run(
+            cfg.duration, cfg.step, ordering=ordering, record=list(RECORD), progress=False))
+    wanted = "compiled" if fast else "python"
+    if result.metadata["loop"] != wanted:
+        raise RuntimeError(f"the {wanted} loop did not run: {result.metadata['loop_note']}")
+    return timing, result
 
 
 def foreign_copy(fmu: Path, target: Path) -> Path:
@@ -236,7 +264,7 @@ def run_isolation(cfg: BenchmarkConfig, workdir: Path, command: str,
                 ("Gauss-Seidel, in process", local, "gauss-seidel", "none")):
             record = TOY_RECORD if kind == "toy" else RECORD
             seconds, startup, result = time_isolation_case(system, cfg, ordering, isolate, record)
-            row = CaseResult(kind, case, "random", n, *seconds, n * h)
+            row = CaseResult(kind, case, "random", n, seconds[0], seconds[1], n * h, seconds[2])
             report.cases.append(row)
             report.startup[(kind, case)] = startup
             log(f"  {kind:4s} {case:38s} {row.steps_per_s:10,.0f} steps/s  "
@@ -257,7 +285,8 @@ def time_isolation_case(system, cfg: BenchmarkConfig, ordering: str, isolate: st
     instantiation, initialisation), the same in the long one."""
     from avis.harness.master import Master
 
-    with Master(system, isolate=isolate) as master:
+    # the Python loop in every row: the compiled loop does not drive worker processes
+    with Master(system, isolate=isolate, fast=False) as master:
         short, _ = best_of(cfg.repeat, lambda: master.run(10 * cfg.step, cfg.step, ordering=ordering,
                                                           record=list(record), progress=False))
         seconds, result = best_of(cfg.repeat, lambda: master.run(
@@ -316,7 +345,8 @@ def isolation_section(report: Report) -> str:
 The plant FMU + controller FMU loops of the section above (random base motion, communication
 step {cfg.step * 1e3:g} ms, {cfg.duration:g} s simulated, {cfg.n_steps} steps; best and worst of
 {cfg.repeat} runs per row) with the FMUs in the master's process and in worker processes
-(docs/master.md, "Foreign FMUs in worker processes"). "Controller in a worker": a copy of the avis controller FMU
+(docs/master.md, "Foreign FMUs in worker processes"), every row in the master's Python loop (the
+compiled loop does not drive worker processes). "Controller in a worker": a copy of the avis controller FMU
 with another generationTool, which the master runs in a worker as it would another team's
 FMU. "Start-up": the best time of a 10-step run (check, start of the worker processes,
 instantiation, initialisation), which every run pays once; "us/step after start-up":
@@ -357,7 +387,7 @@ def time_libcosim(ssp_path: Path, cfg: BenchmarkConfig, *, observe: bool, drive=
 
     log_output_level(CosimLogLevel.WARNING)
     n = cfg.n_steps
-    times, series = [], {}
+    times, cpu, series = [], [], {}
     for _ in range(cfg.repeat):
         execution = CosimExecution.from_ssp_file(str(ssp_path))
         index = {s.name.decode(): s.index for s in execution.slave_infos()}
@@ -370,19 +400,21 @@ def time_libcosim(ssp_path: Path, cfg: BenchmarkConfig, *, observe: bool, drive=
                 c, v = name.split(".", 1)
                 observer.start_time_series(index[c], refs[c][v], CosimVariableType.REAL)
         if drive is None:
-            t = time.perf_counter()
+            c, t = time.process_time(), time.perf_counter()
             assert execution.step(n)
             times.append(time.perf_counter() - t)
+            cpu.append(time.process_time() - c)
         else:
             manipulator = CosimManipulator.create_override()
             assert execution.add_manipulator(manipulator)
             slave, vrs = index["plant"], [refs["plant"]["base_z"], refs["plant"]["base_z_dot"]]
             rows = drive[:n].tolist()
-            t = time.perf_counter()
+            c, t = time.process_time(), time.perf_counter()
             for row in rows:
                 manipulator.slave_real_values(slave, vrs, row)
                 execution.step(1)
             times.append(time.perf_counter() - t)
+            cpu.append(time.process_time() - c)
             if execution.status().current_time != round(n * cfg.step * 1e9):
                 raise RuntimeError("libcosim did not reach the stop time")
         if observe:
@@ -392,7 +424,7 @@ def time_libcosim(ssp_path: Path, cfg: BenchmarkConfig, *, observe: bool, drive=
                 _, _, first = observer.time_series_real_samples(index[c], refs[c][v], 0, 2)
                 _, _, rest = observer.time_series_real_samples(index[c], refs[c][v], 1, n)
                 series[name] = np.array([first[0], *rest])
-    return (min(times), max(times)), series
+    return (min(times), max(times), min(cpu)), series
 
 
 def monolithic_matrices(model, controller: str, h: float):
@@ -449,12 +481,13 @@ def run_benchmark(cfg: BenchmarkConfig, workdir: Path, command: str,
     motion = vertical_test_motion(n * h, h, seed=SEED)
     position, rate = motion.position[:n + 1, 2], motion.rate[:n + 1, 2]
 
-    def record(controller, case, excitation, seconds):
-        result = CaseResult(controller, case, excitation, n, *seconds, n * h)
+    def record(controller, case, excitation, timing):
+        best, worst, cpu = timing
+        result = CaseResult(controller, case, excitation, n, best, worst, n * h, cpu)
         report.cases.append(result)
-        log(f"  {controller:4s} {case:34s} {result.steps_per_s:10,.0f} steps/s  "
+        log(f"  {controller:4s} {case:44s} {result.steps_per_s:10,.0f} steps/s  "
             f"{result.real_time_factor:7.1f}x real time  (best {result.seconds:.2f} s, "
-            f"worst {result.worst_seconds:.2f} s)")
+            f"worst {result.worst_seconds:.2f} s, CPU {result.cpu_seconds:.2f} s)")
 
     pythonfmu_random: dict[str, object] = {}
     for kind in cfg.controllers:
@@ -464,13 +497,21 @@ def run_benchmark(cfg: BenchmarkConfig, workdir: Path, command: str,
         ssp_random = write_ssp(rand, workdir / f"plant_{kind}.ssp", stop_time=n * h, step=h)
         ssp_step = write_ssp(step_sys, workdir / f"plant_{kind}_step.ssp", stop_time=n * h, step=h)
 
-        seconds, ours_random = time_avis(rand, cfg, "jacobi")
+        seconds, ours_random = time_avis(rand, cfg, "jacobi", fast=False)
         record(kind, "avis Jacobi", "random", seconds)
         pythonfmu_random[kind] = ours_random
-        seconds, _ = time_avis(rand, cfg, "gauss-seidel")
+        seconds, compiled = time_avis(rand, cfg, "jacobi")
+        record(kind, COMPILED_JACOBI, "random", seconds)
+        report.agreement[f"{kind}: avis Jacobi, compiled loop vs Python loop, random"] = \
+            deviation(ours_random, compiled)
+        seconds, _ = time_avis(rand, cfg, "gauss-seidel", fast=False)
         record(kind, "avis Gauss-Seidel", "random", seconds)
-        seconds, ours_step = time_avis(step_sys, cfg, "jacobi")
+        seconds, _ = time_avis(rand, cfg, "gauss-seidel")
+        record(kind, "avis Gauss-Seidel, compiled loop", "random", seconds)
+        seconds, ours_step = time_avis(step_sys, cfg, "jacobi", fast=False)
         record(kind, "avis Jacobi", "base step", seconds)
+        seconds, _ = time_avis(step_sys, cfg, "jacobi")
+        record(kind, COMPILED_JACOBI, "base step", seconds)
 
         seconds, theirs = time_libcosim(ssp_step, cfg, observe=True)
         record(kind, "libcosim, same .ssp", "base step", seconds)
@@ -497,6 +538,8 @@ def run_benchmark(cfg: BenchmarkConfig, workdir: Path, command: str,
 
 # ---------------------------------------------------------------------------- native FMUs (issue 9)
 NATIVE_JACOBI = "native: avis Jacobi"
+COMPILED_JACOBI = "avis Jacobi, compiled loop"
+NATIVE_COMPILED = "native: avis Jacobi, compiled loop"
 
 
 def build_native_fmus(folder: Path, controllers: Sequence[str]) -> tuple[Path, dict[str, Path]]:
@@ -515,8 +558,9 @@ def build_native_fmus(folder: Path, controllers: Sequence[str]) -> tuple[Path, d
 
 def run_native_rows(cfg: BenchmarkConfig, workdir: Path, report: Report, record, position,
                     rate, pythonfmu_random: dict, log: Callable[[str], None]) -> None:
-    """The native pair: avis master (random, base step) and libcosim on the same .ssp, with
-    the deviation from the pythonfmu pair's recordings (the same loop)."""
+    """The native pair: avis master with its Python loop and its compiled loop (random,
+    base step), libcosim on the same .ssp and a minimal C host, with the deviation from the
+    pythonfmu pair's recordings (the same loop)."""
     from avis.harness.ssp import write_ssp
 
     n, h = cfg.n_steps, cfg.step
@@ -528,13 +572,21 @@ def run_native_rows(cfg: BenchmarkConfig, workdir: Path, report: Report, record,
         step_sys = base_step_system(plant, fmus[kind])
         ssp_step = write_ssp(step_sys, workdir / f"native_{kind}_step.ssp", stop_time=n * h,
                              step=h)
-        seconds, ours = time_avis(rand, cfg, "jacobi")
+        seconds, ours = time_avis(rand, cfg, "jacobi", fast=False)
         record(kind, NATIVE_JACOBI, "random", seconds)
         if kind in pythonfmu_random:
             report.agreement[f"{kind}: native vs pythonfmu pair, avis Jacobi, random"] = \
                 deviation(pythonfmu_random[kind], ours)
-        seconds, ours_step = time_avis(step_sys, cfg, "jacobi")
+        seconds, compiled = time_avis(rand, cfg, "jacobi")
+        record(kind, NATIVE_COMPILED, "random", seconds)
+        report.agreement[f"{kind}: native, compiled loop vs Python loop, random"] = \
+            deviation(ours, compiled)
+        seconds, _ = time_avis(rand, cfg, "gauss-seidel")
+        record(kind, "native: avis Gauss-Seidel, compiled loop", "random", seconds)
+        seconds, ours_step = time_avis(step_sys, cfg, "jacobi", fast=False)
         record(kind, NATIVE_JACOBI, "base step", seconds)
+        seconds, _ = time_avis(step_sys, cfg, "jacobi")
+        record(kind, NATIVE_COMPILED, "base step", seconds)
         seconds, theirs = time_libcosim(ssp_step, cfg, observe=True)
         record(kind, "native: libcosim, same .ssp", "base step", seconds)
         report.agreement[f"{kind}: native libcosim vs native avis Jacobi, base step"] = \
@@ -596,8 +648,9 @@ int main(int argc, char **argv) {
     ((fmi2ExitInitializationModeTYPE *)dlsym(hp, "fmi2ExitInitializationMode"))(p.c);
     ((fmi2ExitInitializationModeTYPE *)dlsym(hc, "fmi2ExitInitializationMode"))(c.c);
     double *out = malloc(sizeof(double) * 3 * (size_t)(n + 1)), a[8], v[8];
-    struct timespec t0, t1;
+    struct timespec t0, t1, c0, c1;
     clock_gettime(CLOCK_MONOTONIC, &t0);
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &c0);
     for (int k = 0; k <= n; k++) {
         p.get(p.c, acc, 8, a);          /* Jacobi: every output at t_k, then every step */
         c.get(c.c, cout, 8, v);
@@ -611,7 +664,9 @@ int main(int argc, char **argv) {
             return 4;
     }
     clock_gettime(CLOCK_MONOTONIC, &t1);
-    printf("%.9f\n", (t1.tv_sec - t0.tv_sec) + 1e-9 * (t1.tv_nsec - t0.tv_nsec));
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &c1);
+    printf("%.9f %.9f\n", (t1.tv_sec - t0.tv_sec) + 1e-9 * (t1.tv_nsec - t0.tv_nsec),
+           (c1.tv_sec - c0.tv_sec) + 1e-9 * (c1.tv_nsec - c0.tv_nsec));
     FILE *f = fopen(argv[7], "wb");
     fwrite(out, sizeof(double), 3 * (size_t)(n + 1), f);
     fclose(f);
@@ -621,7 +676,7 @@ int main(int argc, char **argv) {
 
 
 def time_c_host(plant: Path, controller: Path, cfg: BenchmarkConfig, folder: Path):
-    """((best, worst) loop time [s], recordings) of the native pair in a minimal C host:
+    """((best, worst, CPU) loop time [s], recordings) of the native pair in a minimal C host:
     the master's Jacobi loop (read every output at t_k, set, step) with the base held at
     BASE_STEP_M, compiled with ``cc -O2``; recordings as RECORD."""
     from fmpy import extract, read_model_description
@@ -649,31 +704,52 @@ def time_c_host(plant: Path, controller: Path, cfg: BenchmarkConfig, folder: Pat
                     "-ldl"], check=True)
     libs = [d / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
             for d, md in zip(dirs, mds)]
-    times = []
+    times, cpu = [], []
     for _ in range(cfg.repeat):
         run = subprocess.run([str(exe), str(libs[0]), mds[0].guid, str(libs[1]), mds[1].guid,
                               str(cfg.n_steps), repr(cfg.step), str(folder / "out.bin")],
                              capture_output=True, text=True, check=True)
-        times.append(float(run.stdout.strip()))
+        wall, used = map(float, run.stdout.split())
+        times.append(wall)
+        cpu.append(used)
     data = np.fromfile(folder / "out.bin").reshape(-1, 3)
-    return (min(times), max(times)), dict(zip(RECORD, data.T))
+    return (min(times), max(times), min(cpu)), dict(zip(RECORD, data.T))
 
 
 def native_goals(report: Report) -> list[str]:
     """Issue 9's goal: the native pair >= 10x the pythonfmu pair in the avis master (1 ms,
-    random base motion, best times)."""
+    random base motion, best times), judged like for like (both in the master's compiled
+    loop, its default) and shown against the pythonfmu pair in the Python loop (the loop of
+    the issue's baseline); with the CPU-time ratios, which a loaded machine distorts less."""
     lines = []
     for kind in report.config.controllers:
-        ours, theirs = report.find(kind, NATIVE_JACOBI), report.find(kind, "avis Jacobi")
-        if ours is None or theirs is None:
+        native = report.find(kind, NATIVE_COMPILED, "random")
+        native_python = report.find(kind, NATIVE_JACOBI, "random")
+        theirs = report.find(kind, COMPILED_JACOBI, "random")
+        theirs_python = report.find(kind, "avis Jacobi", "random")
+        if native is None or theirs is None or theirs_python is None:
             continue
-        ratio = ours.steps_per_s / theirs.steps_per_s
+        ratio = native.steps_per_s / theirs.steps_per_s
+        ratio_python = native.steps_per_s / theirs_python.steps_per_s
+        cpu = theirs.cpu_seconds / native.cpu_seconds
+        cpu_python = theirs_python.cpu_seconds / native.cpu_seconds
         host = report.find(kind, "native: minimal C host (Jacobi)")
-        extra = (f"; in a minimal C host {host.steps_per_s:,.0f} steps/s, "
-                 f"{host.steps_per_s / theirs.steps_per_s:.0f}x" if host is not None else "")
-        lines.append(f"- native plant + native {kind.upper()} in the avis master: "
-                     f"{ours.steps_per_s:,.0f} steps/s, {ratio:.1f}x the pythonfmu pair "
-                     f"(goal >= 10x {'met' if ratio >= 10 else 'NOT met'}){extra}.")
+        lines.append(
+            f"- native plant + native {kind.upper()} in the avis master, compiled loop: "
+            f"{native.steps_per_s:,.0f} steps/s = {ratio:.1f}x the pythonfmu pair in the same "
+            f"loop ({theirs.steps_per_s:,.0f} steps/s; goal >= 10x "
+            f"{'met' if ratio >= 10 else 'NOT met'}) and {ratio_python:.1f}x the pythonfmu pair "
+            f"in the Python loop ({theirs_python.steps_per_s:,.0f} steps/s). CPU time per step "
+            f"{native.cpu_us_per_step:.2f} us against {theirs.cpu_us_per_step:.1f} and "
+            f"{theirs_python.cpu_us_per_step:.1f} us: {cpu:.1f}x and {cpu_python:.1f}x "
+            "(an estimate of the idle-machine ratios).")
+        if native_python is not None:
+            lines.append(
+                f"  The native pair's own speed-up from the compiled loop: "
+                f"{native.steps_per_s / native_python.steps_per_s:.1f}x "
+                f"({native_python.steps_per_s:,.0f} steps/s in the Python loop)"
+                + (f"; the minimal C host: {host.steps_per_s:,.0f} steps/s"
+                   if host is not None else "") + ".")
     return lines
 
 
@@ -711,36 +787,39 @@ def load_average() -> str:
 
 
 def goals(report: Report) -> list[str]:
-    """The issue's two goals per controller, from the best times. The 3x goal is judged
-    like for like (both record the same signals every step) and, separately, against
-    libcosim recording nothing (its most favourable figure)."""
+    """The issue's two goals per controller and avis loop, from the best times. The 3x goal
+    is judged like for like (both record the same signals every step) and, separately,
+    against libcosim recording nothing (its most favourable figure)."""
     def verdict(ok: bool) -> str:
         return "met" if ok else "NOT met"
 
     lines = []
     for kind in report.config.controllers:
-        ours = report.find(kind, "avis Jacobi")
-        ours_step = next(c for c in report.cases
-                         if c.controller == kind and c.case == "avis Jacobi" and c.excitation == "base step")
         theirs = report.find(kind, "libcosim, same .ssp")
         bare = report.find(kind, "libcosim, same .ssp, no observer")
-        ratio, ratio_bare = ours_step.steps_per_s / theirs.steps_per_s, ours_step.steps_per_s / bare.steps_per_s
-        lines.append(
-            f"- plant + {kind.upper()}: avis Jacobi / libcosim on the same .ssp = {ratio:.1f}x like "
-            f"for like (goal >= 3x {verdict(ratio >= 3)}), {ratio_bare:.1f}x against libcosim "
-            f"recording nothing ({verdict(ratio_bare >= 3)}); real-time factor "
-            f"{ours.real_time_factor:.1f}x under random base motion (goal >= 10x "
-            f"{verdict(ours.real_time_factor >= 10)}).")
+        for case, label in (("avis Jacobi", "Python loop"), (COMPILED_JACOBI, "compiled loop")):
+            ours = report.find(kind, case, "random")
+            ours_step = report.find(kind, case, "base step")
+            if ours is None or ours_step is None or theirs is None or bare is None:
+                continue
+            ratio, ratio_bare = ours_step.steps_per_s / theirs.steps_per_s, ours_step.steps_per_s / bare.steps_per_s
+            lines.append(
+                f"- plant + {kind.upper()}, {label}: avis Jacobi / libcosim on the same .ssp = "
+                f"{ratio:.1f}x like for like (goal >= 3x {verdict(ratio >= 3)}), {ratio_bare:.1f}x "
+                f"against libcosim recording nothing ({verdict(ratio_bare >= 3)}); real-time "
+                f"factor {ours.real_time_factor:.1f}x under random base motion (goal >= 10x "
+                f"{verdict(ours.real_time_factor >= 10)}).")
     return lines
 
 
 def table(report: Report) -> str:
     rows = ["| controller | configuration | excitation | steps/s (best) | steps/s (worst) "
-            "| us/step (best) | x real time (best) |",
-            "| --- | --- | --- | ---: | ---: | ---: | ---: |"]
+            "| us/step (best) | CPU us/step | x real time (best) |",
+            "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: |"]
     for c in report.cases:
+        cpu = "" if c.cpu_us_per_step is None else f"{c.cpu_us_per_step:.2f}"
         rows.append(f"| {c.controller.upper()} | {c.case} | {c.excitation} | {c.steps_per_s:,.0f} | "
-                    f"{c.worst_steps_per_s:,.0f} | {1e6 / c.steps_per_s:.1f} | "
+                    f"{c.worst_steps_per_s:,.0f} | {1e6 / c.steps_per_s:.2f} | {cpu} | "
                     f"{c.real_time_factor:.1f} |")
     return "\n".join(rows)
 
@@ -763,6 +842,16 @@ Machine: {m['cpu']}, {m['logical_cpus']} logical CPUs, {m['os']}; Python {m['pyt
 
 {table(report)}
 
+Loops: rows "avis ..." without "compiled loop" run the master's Python loop (`fast=False`);
+rows "..., compiled loop" run the same steps in C (`avis.harness.fast_loop`, the master's
+default when every FMU is in its process and every external input is an array; the same
+calls and the same results bit for bit, see the self-check). Every avis row times a whole
+`Master.run` (check, instantiation, initialisation, steps, recording, the result object),
+so its fixed cost of a few ms weighs on the fastest rows. "CPU us/step": the least CPU time
+of the benchmark's process over the repeats (for the C host, of the host process; for
+libcosim, all its threads), which excludes the time spent waiting for a core on a loaded
+machine.
+
 Excitation *random*: band-limited random vertical base motion (1 um rms, seed {SEED}), an
 external input in avis, set by an override manipulator before every `execution.step(1)` in
 libcosim. *Base step*: `plant.base_z` = 1 um from t0 as a parameter value inside the .ssp,
@@ -773,7 +862,7 @@ exact discrete loop the master runs, simulated with `scipy.signal.dlsim` and wit
 loop `z = F z + (G u)_k`.
 
 Goals of issue 3 (from the best times; avis Jacobi with the base step, the same work as
-libcosim's unaided run, against libcosim on the same .ssp):
+libcosim's unaided run, against libcosim on the same .ssp; for each avis loop):
 
 {chr(10).join(goals(report))}
 
@@ -782,12 +871,13 @@ avis and libcosim rows the pythonfmu FMUs (`--backend pythonfmu`). "native: mini
 host (Jacobi)" is the master's Jacobi loop (read every output at t_k, set the inputs, step
 both FMUs) written in C and compiled by the script: the cost of the native FMUs
 themselves, with no Python in the loop (its recordings equal the avis master's, see the
-self-check). Goal of issue 9 (best times, random base motion):
+self-check). Goal of issue 9 (best times, random base motion; the machine's load, given
+above, stretches every wall time, so the CPU-time ratios are given too, as an estimate):
 
 {chr(10).join(native_goals(report)) or "- (native rows not run)"}
 
-Self-check, largest difference from the avis Jacobi recordings relative to each signal's
-peak (the runs compute the same loop):
+Self-check, largest difference from the avis Jacobi recordings (Python loop) relative to
+each signal's peak (the runs compute the same loop; compiled against Python loop must be 0):
 
 {agreement}
 """
