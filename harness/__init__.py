@@ -1,7 +1,8 @@
 """Co-simulation: the master, systems and SSP files, results, base-motion disturbances.
 
 The master co-simulates FMI 2.0 and 3.0 co-simulation FMUs loaded with fmpy, foreign ones in
-worker processes (docs/master.md);
+worker processes, and steps the FMUs of its own process in C (:mod:`.fast_loop`) when it can
+(docs/master.md);
 :mod:`.disturbances` generates six-coordinate base motion (docs/disturbances.md);
 :mod:`.transmissibility` measures Z2/Z1 by co-simulation as the paper did; :mod:`.cosim`
 runs a system under a floor disturbance and summarises it (``avis cosim``).

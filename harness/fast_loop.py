@@ -258,8 +258,8 @@ class CompiledLoop:
         base = z.ctypes.data
         slots = (_Slot * len(self.steps))()
         for slot, (native, source, view) in zip(slots, self.steps):
-            if view.base is not z and len(view):
-                raise ValueError("the input view must be a view of z")
+            if len(view) and not np.shares_memory(view, z):
+                raise ValueError("an FMU's input view must be a part of z")
             sets, gets = self._calls(native.sets), self._calls(native.gets)
             source = _intp(source)
             self._keep += [sets, gets, source]
