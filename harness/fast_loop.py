@@ -40,6 +40,7 @@ import ctypes
 import hashlib
 import os
 import platform
+import shlex
 import shutil
 import subprocess
 import tempfile
@@ -83,23 +84,23 @@ class LoopUnavailable(Exception):
 
 # ---------------------------------------------------------------------------- the library
 def find_compiler() -> str | None:
-    """The C compiler to build the loop with: ``$CC``, else ``cc``, else ``gcc`` on the
-    PATH; None if there is none."""
+    """The C compiler to build the loop with: ``$CC`` (a command line, e.g. ``ccache gcc``),
+    else ``cc``, else ``gcc`` on the PATH; None if there is none."""
     return os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
 
 
 def compile_command(compiler: str, out: Path) -> list[str]:
     """The command that compiles :data:`SOURCE` into the shared library ``out``. FMA
     contraction and fast-math stay off: ``t0 + k*h`` must round as in Python."""
-    return [compiler, *_FLAGS, "-o", str(out), str(SOURCE), "-lm"]
+    return [*shlex.split(compiler), *_FLAGS, "-o", str(out), str(SOURCE), "-lm"]
 
 
 def _cache_key(compiler: str) -> str:
     """Hash of what the binary depends on: the source, the flags, the compiler (its path
     and its version banner) and the machine."""
     try:
-        banner = subprocess.run([compiler, "--version"], capture_output=True, text=True,
-                                timeout=30).stdout
+        banner = subprocess.run([*shlex.split(compiler), "--version"], capture_output=True,
+                                text=True, timeout=30).stdout
     except (OSError, subprocess.SubprocessError):
         banner = ""
     digest = hashlib.sha256()
