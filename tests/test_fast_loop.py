@@ -133,20 +133,25 @@ def test_native_plant_and_controller_equal_the_python_loop(natives, kind, versio
     np.testing.assert_array_equal(compiled["plant.v_A1"], compiled["controller.v_A1"])
 
 
-@pytest.mark.slow
-def test_pythonfmu_plant_and_controller_equal_the_python_loop(tmp_path_factory):
-    """pythonfmu FMUs are ordinary FMI libraries to the compiled loop (their Python runs
-    inside their own fmi2DoStep)."""
+@pytest.fixture(scope="module")
+def pythonfmu_pair(tmp_path_factory):
+    """The plant and the SISO controller as pythonfmu FMUs (``--backend pythonfmu``)."""
     from avis.build_scripts.build_plant import build_plant_fmu
     from avis.controllers.build import build_controller_fmu
     from avis.controllers.design import siso_design
     from avis.physics import TableModel, reference_table
 
     folder = tmp_path_factory.mktemp("pythonfmu_pair")
-    plant = build_plant_fmu(None, folder / "plant.fmu", backend="pythonfmu")
-    controller = build_controller_fmu(siso_design(TableModel(reference_table())),
-                                      folder / "siso.fmu", backend="pythonfmu")
-    system = closed_loop_system(plant, controller)
+    return (build_plant_fmu(None, folder / "plant.fmu", backend="pythonfmu"),
+            build_controller_fmu(siso_design(TableModel(reference_table())), folder / "siso.fmu",
+                                 backend="pythonfmu"))
+
+
+@pytest.mark.slow
+def test_pythonfmu_plant_and_controller_equal_the_python_loop(pythonfmu_pair):
+    """pythonfmu FMUs are ordinary FMI libraries to the compiled loop (their Python runs
+    inside their own fmi2DoStep)."""
+    system = closed_loop_system(*pythonfmu_pair)
     system = system.with_signals({system.external_inputs[0].targets: base_motion(0.5)})
     for ordering in ("jacobi", "gauss-seidel"):
         compiled, python = both_loops(system, 0.5, H, ordering=ordering, record=LOOP_RECORD,
@@ -420,14 +425,19 @@ _INTERRUPTED_RUN = textwrap.dedent("""
 
 
 @pytest.mark.slow
-def test_ctrl_c_in_the_compiled_loop_ends_the_run_at_once(natives, tmp_path):
-    """A 1e5 s run of the native pair, interrupted after a few seconds: exit 130 within a
-    second or two, "interrupted at t = ...", the rows up to t kept."""
+@pytest.mark.parametrize("backend", ["native", "pythonfmu"])
+def test_ctrl_c_in_the_compiled_loop_ends_the_run_at_once(natives, pythonfmu_pair, tmp_path,
+                                                          backend):
+    """A 1e5 s run, interrupted after a few seconds: exit 130 within seconds, "interrupted
+    at t = ...", the rows up to t kept. Native FMUs: the interrupt is seen when a chunk
+    returns; pythonfmu FMUs: mostly inside the FMU's own Python code, which turns it into
+    fmi2Fatal, still an interrupt."""
     script = tmp_path / "interrupted.py"
     script.write_text(_INTERRUPTED_RUN)
-    proc = subprocess.Popen([sys.executable, str(script), str(natives[("plant", 2)]),
-                             str(natives[("siso", 2)])], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    fmus = ((natives[("plant", 2)], natives[("siso", 2)]) if backend == "native"
+            else pythonfmu_pair)
+    proc = subprocess.Popen([sys.executable, str(script), *map(str, fmus)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert proc.stdout.readline().strip() == "running"
     time.sleep(4.0)
     sent = time.perf_counter()
@@ -436,6 +446,7 @@ def test_ctrl_c_in_the_compiled_loop_ends_the_run_at_once(natives, tmp_path):
     latency = time.perf_counter() - sent
     assert proc.returncode == 130, (stdout, stderr)
     assert "avis: interrupted at t = " in stderr and "Traceback" not in stderr, stderr
+    assert "fmi2Fatal" not in stderr
     report = json.loads(stdout)
     assert report["loop"] == "compiled" and report["status"] == "interrupted"
     t = report["time"]
