@@ -120,16 +120,22 @@ def _load(table_path):
 
 
 def _build_native(table_path, dest: Path, fmi_version: int, cross: bool | None) -> Path:
-    from avis.physics import TableModel
+    from avis import physics
+    from avis.physics.plant_interface import PlantInterface
 
     from .native import build_native_fmu, plant_spec
 
     table = _load(table_path)
-    TableModel(table)  # every [[effect]] problem, before building
+    PlantInterface(table).model()  # every [[effect]] and model problem, before building
     if dest.suffix != ".fmu":
         raise ValueError(f"dest must be a .fmu file path, got {str(dest)!r}")
+    # the description it was built from travels with the FMU (resources/table.toml, as in
+    # the pythonfmu FMU): avis measure and check-controller read it; the binary does not
+    text = (physics.table_to_toml(table) if table_path is None
+            else Path(table_path).read_text(encoding="utf-8"))
     return build_native_fmu(plant_spec(table, PLANT_MODEL_NAME), dest,
-                            fmi_version=fmi_version, cross=cross).path
+                            fmi_version=fmi_version, cross=cross,
+                            resources={"table.toml": text.encode("utf-8")}).path
 
 
 def _build_pythonfmu(table_path, dest: Path) -> Path:
