@@ -11,8 +11,10 @@ from typing import Mapping
 __all__ = ["table_from_text", "nominal_design"]
 
 
+@functools.lru_cache(maxsize=16)
 def table_from_text(table_text: str):
-    """The table description of a TOML text (what a task carries instead of a file)."""
+    """The table description of a TOML text (what a task carries instead of a file; cached
+    per process: every run of a sweep shares it)."""
     from avis.physics import table_from_dict
 
     return table_from_dict(tomllib.loads(table_text), source="sweep table")

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import atexit
 import dataclasses
-import functools
 import hashlib
 import io
 import json
@@ -116,7 +115,6 @@ def fmu_file(data: bytes, name: str) -> Path:
 
 
 # ----------------------------------------------------------------------------- designs
-@functools.lru_cache(maxsize=16)
 def apply_controller_parameters(design, parameters: Mapping[str, float]):
     """A copy of ``design`` whose gains are the controller FMU ``parameters`` (so the
     analytic stability describes the loop the FMU runs)."""
