@@ -13,14 +13,16 @@ Campaigns (each measured once per module):
 * noisy: white accelerometer noise of 1e-3 m/s^2 rms (a general-purpose piezoelectric
   accelerometer's broadband noise) and ground motion of 100 um rms per axis, flat in
   0.5-3 Hz, which keeps the coherence of every test below 0.9 everywhere under 3 Hz; with
-  16 s Welch segments (7 averages). Why 16 s: with 8 s segments the Hann window's
+  128 s records and 32 s Welch segments (7 averages). Why 32 s: the Hann window's
   resolution bias (about (df / B_r)^2 / 3 at a mode of half-power bandwidth B_r = 2.1-3 Hz)
-  raises the fitted dampings by 0.15-0.3 %, which is 3.2-5.1 of their standard errors (the
-  standard errors count the random error only; measured with seeds 20240 and 1). Halving
-  df cuts that bias fourfold while the random error grows by sqrt(2), so the bias falls
-  well under the standard error (largest |error / SE| 1.7-2.8 over seeds 20240, 1, 2).
-  At 16 s the 50 um default ground motion leaves coherence up to 0.95 under 3 Hz (fewer
-  averages bias the coherence estimate up), hence 100 um.
+  raises the fitted dampings. With d2 tied to d1 (the paper's assumption, now the
+  default), d1 is fitted from the x and the y tests, so its standard error is about
+  1/sqrt(2) of what it was and the bias counts for more of it: at 16 s segments d1 came
+  out at +3.03 standard errors (seed 20240; +1.90 at seed 1). 32 s segments cut the bias
+  fourfold; the largest |error / SE| was then 1.75, 1.61, 2.71 at seeds 20240, 1, 2
+  (measured 2026-12-16 with a script looping over seeds around this module's settings).
+  The 100 um ground motion (not the 50 um default) keeps the coherence under 3 Hz below
+  0.9 with only 7 averages (few averages bias the coherence estimate up).
 
 Run with ``-rP`` to see the measured errors printed by each test.
 """
@@ -43,7 +45,7 @@ START = {n: TRUE[n] * (1.3 if k % 2 == 0 else 0.7) for k, n in enumerate(IDENTIF
 #: The joint fit's settings, the same for every campaign so round trips compare like with like.
 JOINT = dict(method="joint", start=START, starts=4, seed=0)
 
-NOISY_OPTIONS = MeasureOptions(segment_s=16.0, sensor_noise=1e-3,
+NOISY_OPTIONS = MeasureOptions(duration_s=128.0, segment_s=32.0, sensor_noise=1e-3,
                                ground_noise=GroundNoise(rms_m=100e-6), keep_timeseries=True)
 
 
