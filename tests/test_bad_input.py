@@ -228,3 +228,19 @@ def test_concurrent_builds_to_one_path_leave_a_valid_fmu(tmp_path):
     with zipfile.ZipFile(dest) as zf:
         assert zf.testzip() is None and "modelDescription.xml" in zf.namelist()
     assert [p.name for p in tmp_path.iterdir()] == ["plant.fmu"]
+
+
+@pytest.mark.parametrize("command", [
+    lambda dest: ["table", "--write", str(dest / "table.toml")],
+    lambda dest: ["build", "--out", str(dest / "IsolationTable.fmu")],
+], ids=["table", "build"])
+def test_an_unwritable_destination_is_an_input_error_naming_it(command, capsys):
+    """/proc takes no new files, for root too (CI runs as root, so a chmod would not
+    stop it): the command exits 2 and names the file it was asked to write, not a
+    temporary name of its own."""
+    dest = Path("/proc")
+    args = command(dest)
+    assert avis(args) == 2
+    err = capsys.readouterr().err
+    assert args[-1] in err, err
+    assert ".part" not in err, err

@@ -42,8 +42,12 @@ def atomic_write(path: str | Path, write: Callable[[Path], Any]) -> Path:
     exception (or Ctrl-C) the temporary file is removed and ``path`` is untouched.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    except OSError as exc:
+        # name the file the caller asked for, not the temporary one beside it
+        raise OSError(exc.errno, f"cannot write {path}: {exc.strerror}") from exc
     os.close(fd)
     tmp_path = Path(tmp)
     try:
