@@ -7,8 +7,9 @@ validated FMI 2.0 or 3.0 co-simulation FMU out.
   (:mod:`.affine`); the parameters that are not become ``calculatedParameter`` with
   ``variability="fixed"`` and say so in their description.
 * ``sources/`` holds everything needed to rebuild the binary: the runtime
-  (fmu_src/native: avis_model.c, avis_step.c, avis_state.c, avis_linalg.c and the FMI 2
-  or 3 wrapper), the generated model data, the FMI headers (from fmpy's copy of the
+  (fmu_src/native: avis_model.c, avis_step.c, avis_state.c, avis_linalg.c, the model's
+  component avis_model_fmu.c, the FMI layer avis_fmu.c and the FMI 2 or 3 wrapper
+  fmi2_cs.c / fmi3_cs.c, which every native FMU shares), the generated model data, the FMI headers (from fmpy's copy of the
   standard's headers); FMI 2 lists them in ``<SourceFiles>``, FMI 3 in
   ``sources/buildDescription.xml``. Compile with
   ``cc -shared -fPIC -Isources sources/*.c -lm``.
@@ -26,6 +27,7 @@ import uuid
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable, Sequence
 from xml.dom.minidom import parseString
 from xml.etree import ElementTree as ET
 
@@ -39,11 +41,14 @@ from .compiler import compile_binaries
 from .spec import NativeModelSpec
 
 __all__ = ["NativeBuild", "build_native_fmu", "runtime_dir", "STRUCTURAL_NOTE",
-           "fmu_platforms", "headers_dir", "fmi_token", "build_description", "package_fmu"]
+           "fmu_platforms", "headers_dir", "fmi_token", "build_description", "package_fmu",
+           "assemble_fmu"]
 
 STRUCTURAL_NOTE = "(structural: fixed at build time; rebuild with avis build --table to change it)"
 _RUNTIME = ("avis_model.h", "avis_internal.h", "avis_model.c", "avis_step.c", "avis_state.c",
-            "avis_linalg.h", "avis_linalg.c")
+            "avis_linalg.h", "avis_linalg.c", "avis_model_fmu.c")
+# The FMI layer every native FMU shares (fmu_src/native/avis_fmu.h), over its component.
+_FMI_LAYER = ("avis_fmu.h", "avis_fmu.c")
 _HEADERS = {2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
             3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")}
 _CATEGORIES = (("logStatusError", "errors: bad values, a model that does not build "
@@ -257,29 +262,49 @@ def build_native_fmu(spec: NativeModelSpec, dest: str | Path, *, fmi_version: in
     if dest.suffix != ".fmu":
         raise ValueError(f"dest must be a .fmu file path, got {str(dest)!r}")
     model = affine_model(spec) if model is None else model
-    wrapper = f"fmi{fmi_version}_cs.c"
-    sources = ["model_data.c", "avis_model.c", "avis_step.c", "avis_state.c", "avis_linalg.c",
-               wrapper]
     draft = model_data_source(model, "TOKEN")
     token = fmi_token(f"{fmi_version}\n{draft}")
-    data_source = model_data_source(model, token)
     tool = f"avis {__version__} (native C runtime)"
-    description = _model_description(model, fmi_version, token, sources, tool)
+    binaries = assemble_fmu(
+        dest, spec.model_identifier, fmi_version, _RUNTIME,
+        {"model_data.c": model_data_source(model, token)},
+        lambda sources: _model_description(model, fmi_version, token, sources, tool),
+        cross=cross, resources=resources)
+    return NativeBuild(dest, fmi_version, tuple(sorted(binaries)), tuple(model.settable),
+                       dict(model.structural), model.max_error)
+
+
+def assemble_fmu(dest: Path, model_identifier: str, fmi_version: int, runtime: Sequence[str],
+                 generated: dict[str, str], model_description: Callable[[list[str]], bytes], *,
+                 cross: bool | None = None,
+                 resources: dict[str, bytes] | None = None) -> dict[str, Path]:
+    """Stage, compile and package one native FMU at ``dest``; returns its binaries
+    ({platform folder: path}, gone once packaged).
+
+    sources/ gets the component's ``runtime`` files (from fmu_src/native), the shared FMI
+    layer and the FMI ``fmi_version`` wrapper, the FMI headers and the ``generated`` files
+    (name -> C text); every .c of them is compiled (generated first) and listed, for FMI 3
+    in sources/buildDescription.xml. ``model_description(sources)`` gives
+    modelDescription.xml for that list; ``resources`` as for :func:`package_fmu`.
+    """
+    wrapper = f"fmi{fmi_version}_cs.c"
+    copied = (*runtime, *_FMI_LAYER, wrapper)
+    sources = [n for n in (*generated, *copied) if n.endswith(".c")]
     with tempfile.TemporaryDirectory(prefix="avis_native_") as tmp:
         root = Path(tmp)
         src = root / "sources"
         src.mkdir()
-        for name in (*_RUNTIME, wrapper):
+        for name in copied:
             shutil.copyfile(runtime_dir() / name, src / name)
         for name in _HEADERS[fmi_version]:
             shutil.copyfile(headers_dir() / name, src / name)
-        (src / "model_data.c").write_text(data_source, encoding="utf-8")
+        for name, text in generated.items():
+            (src / name).write_text(text, encoding="utf-8")
         if fmi_version == 3:
-            (src / "buildDescription.xml").write_bytes(
-                build_description(spec.model_identifier, sources))
-        binaries = compile_binaries([src / s for s in sources], src, spec.model_identifier,
+            (src / "buildDescription.xml").write_bytes(build_description(model_identifier,
+                                                                         sources))
+        binaries = compile_binaries([src / s for s in sources], src, model_identifier,
                                     fmi_version, root / "binaries", cross)
-        (root / "modelDescription.xml").write_bytes(description)
+        (root / "modelDescription.xml").write_bytes(model_description(sources))
         package_fmu(dest, root / "modelDescription.xml", binaries, src, resources)
-    return NativeBuild(dest, fmi_version, tuple(sorted(binaries)), tuple(model.settable),
-                       dict(model.structural), model.max_error)
+    return binaries

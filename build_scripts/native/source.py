@@ -29,8 +29,6 @@ is the record: start t0, stop the last sample, step h.
 from __future__ import annotations
 
 import json
-import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,8 +42,7 @@ from avis.physics.rigid_body import COORDINATE_UNITS, COORDINATES
 
 from ..model_description import parse_unit
 from .codegen import c_string
-from .compiler import compile_binaries
-from .fmu import build_description, fmi_token, headers_dir, package_fmu, runtime_dir
+from .fmu import assemble_fmu, fmi_token
 
 __all__ = ["FloorSourceSpec", "SourceBuild", "build_floor_source_fmu", "source_output_names",
            "OFF_GRID", "INITIALIZATION", "DEFAULT_SOURCE_IDENTIFIER"]
@@ -54,10 +51,8 @@ OFF_GRID = ("ramp", "error")
 INITIALIZATION = ("zero", "first-sample")
 DEFAULT_SOURCE_IDENTIFIER = "FloorMotion"
 _RATE_UNITS = {"m": "m/s", "rad": "rad/s"}
-_RUNTIME = ("avis_source.h", "avis_source.c")
-_WRAPPER = {2: "avis_source_fmi2.c", 3: "avis_source_fmi3.c"}
-_HEADERS = {2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
-            3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")}
+# The source core and its component for the FMI layer all native FMUs share
+_RUNTIME = ("avis_source.h", "avis_source.c", "avis_source_fmu.c")
 _DESCRIPTION = ("Floor (base) motion source: the six base coordinates and their rates, sampled "
                 "on a uniform grid and compiled in; outputs named as the isolation table's "
                 "base inputs")
@@ -296,8 +291,6 @@ def build_floor_source_fmu(spec: FloorSourceSpec, dest: str | Path, *, fmi_versi
     dest = Path(dest)
     if dest.suffix != ".fmu":
         raise InputError(f"{dest}: the floor source must be written to a .fmu file")
-    wrapper = _WRAPPER[fmi_version]
-    sources = ["source_data.c", "avis_source.c", wrapper]
     draft = _data_source(spec, "TOKEN")
     token = fmi_token(f"{fmi_version}\n{draft}")
     data_source = _data_source(spec, token)
@@ -312,23 +305,10 @@ def build_floor_source_fmu(spec: FloorSourceSpec, dest: str | Path, *, fmi_versi
               "moved": list(moved), "rate_kind": spec.rate_kind, "off_grid": spec.off_grid,
               "grid_tolerance": spec.grid_tolerance, "initialization": spec.initialization,
               "motion_metadata": spec.metadata}
-    with tempfile.TemporaryDirectory(prefix="avis_source_") as tmp:
-        root = Path(tmp)
-        src = root / "sources"
-        src.mkdir()
-        for name in (*_RUNTIME, wrapper):
-            shutil.copyfile(runtime_dir() / name, src / name)
-        for name in _HEADERS[fmi_version]:
-            shutil.copyfile(headers_dir() / name, src / name)
-        (src / "source_data.c").write_text(data_source, encoding="utf-8")
-        if fmi_version == 3:
-            (src / "buildDescription.xml").write_bytes(
-                build_description(spec.model_identifier, sources))
-        binaries = compile_binaries([src / s for s in sources], src, spec.model_identifier,
-                                    fmi_version, root / "binaries", cross)
-        (root / "modelDescription.xml").write_bytes(
-            _model_description(spec, fmi_version, token, sources, description))
-        package_fmu(dest, root / "modelDescription.xml", binaries, src,
-                    {**(resources or {}),
-                     "floor_motion.json": (json.dumps(record, indent=2) + "\n").encode()})
+    binaries = assemble_fmu(
+        dest, spec.model_identifier, fmi_version, _RUNTIME, {"source_data.c": data_source},
+        lambda sources: _model_description(spec, fmi_version, token, sources, description),
+        cross=cross,
+        resources={**(resources or {}),
+                   "floor_motion.json": (json.dumps(record, indent=2) + "\n").encode()})
     return SourceBuild(dest, fmi_version, tuple(sorted(binaries)), moved)

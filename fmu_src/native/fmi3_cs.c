@@ -1,50 +1,43 @@
-/* FMI 3.0 co-simulation interface of an avis native FMU: an adapter over avis_model.c.
+/* FMI 3.0 co-simulation interface of every avis native FMU: the standard's signatures over
+ * the FMI layer (avis_fmu.c) and the FMU's component (AVIS_COMPONENT: the model core of
+ * plant and controller FMUs, or the sampled source).
  *
  * Float64 scalars only (value references as in the FMI 2 FMU; the independent variable
- * `time` has the value reference after the last parameter). No event mode, no
+ * `time` has the value reference after the component's last variable). No event mode, no
  * intermediate update, no clocks: those functions answer fmi3Error. Errors are always
  * passed to the logger (category logStatusError); other categories only with logging on.
  */
-#include <math.h>
-#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "fmi3Functions.h"
-#include "avis_model.h"
-
-extern const avis_model_data AVIS_MODEL;
-
-static const char *const CATEGORIES[] = {"logStatusError", "logStatusWarning", "logAll"};
-#define N_CATEGORIES 3
-#define TIME_VR ((fmi3ValueReference)AVIS_MODEL.n_variables)
+#include "avis_fmu.h"
 
 typedef struct {
-    avis_instance *core;
+    avis_fmu base;  /* first: an avis_fmu * is an fmu3 * */
     fmi3LogMessageCallback logger;
     fmi3InstanceEnvironment env;
-    int enabled[N_CATEGORIES];
 } fmu3;
 
-static void log_adapter(void *env, int status, const char *category, const char *message) {
-    fmu3 *fmu = env;
-    if (!fmu->logger) return;
-    if (status < AVIS_ERROR) {
-        int on = 0;
-        for (int i = 0; i < N_CATEGORIES; i++)
-            if (fmu->enabled[i] && strcmp(category, CATEGORIES[i]) == 0) on = 1;
-        if (!on) return;
-    }
-    fmu->logger(fmu->env, (fmi3Status)status, category, message);
+static void emit(const avis_fmu *base, int status, const char *category, const char *message) {
+    const fmu3 *fmu = (const fmu3 *)base;
+    if (fmu->logger) fmu->logger(fmu->env, (fmi3Status)status, category, message);
 }
 
 #define FMU ((fmu3 *)instance)
-#define CORE (FMU->core)
+#define BASE (&FMU->base)
 #define REQUIRE(c) do { if (!(c)) return fmi3Error; } while (0)
+#define CALL(expr) return (fmi3Status)(expr)
 
 static fmi3Status refuse(fmi3Instance instance, const char *function, const char *why) {
-    avis_log(CORE, AVIS_ERROR, "logStatusError", "%s: %s", function, why);
-    return fmi3Error;
+    return (fmi3Status)avis_fmu_refuse(BASE, function, why);
+}
+
+/* A message before there is an instance. */
+static fmi3Instance no_instance(fmi3InstanceEnvironment env, fmi3LogMessageCallback logMessage,
+                                const char *message) {
+    if (logMessage) logMessage(env, fmi3Error, "logStatusError", message);
+    return NULL;
 }
 
 const char *fmi3GetVersion(void) { return fmi3Version; }
@@ -52,26 +45,8 @@ const char *fmi3GetVersion(void) { return fmi3Version; }
 fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
                                const fmi3String categories[]) {
     REQUIRE(instance);
-    if (nCategories == 0)
-        for (int i = 0; i < N_CATEGORIES; i++) FMU->enabled[i] = loggingOn;
-    for (size_t k = 0; k < nCategories; k++) {
-        int found = 0;
-        for (int i = 0; i < N_CATEGORIES; i++)
-            if (categories[k] && strcmp(categories[k], CATEGORIES[i]) == 0) {
-                FMU->enabled[i] = loggingOn;
-                found = 1;
-            }
-        if (!found) {
-            avis_log(CORE, AVIS_ERROR, "logStatusError", "fmi3SetDebugLogging: unknown log "
-                     "category %s (known: logStatusError, logStatusWarning, logAll)",
-                     categories[k] ? categories[k] : "(null)");
-            return fmi3Error;
-        }
-    }
-    int any = 0;
-    for (int i = 0; i < N_CATEGORIES; i++) any |= FMU->enabled[i];
-    avis_set_logging(CORE, loggingOn && any);
-    return fmi3OK;
+    CALL(avis_fmu_set_debug_logging(BASE, "fmi3SetDebugLogging", loggingOn, nCategories,
+                                    categories));
 }
 
 fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
@@ -81,10 +56,8 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
                                           fmi3LogMessageCallback logMessage) {
     (void)instanceName; (void)instantiationToken; (void)resourcePath; (void)visible;
     (void)loggingOn;
-    if (logMessage)
-        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                   "fmi3InstantiateModelExchange: this FMU supports co-simulation only");
-    return NULL;
+    return no_instance(instanceEnvironment, logMessage,
+                       "fmi3InstantiateModelExchange: this FMU supports co-simulation only");
 }
 
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
@@ -99,35 +72,24 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
     (void)resourcePath; (void)visible; (void)earlyReturnAllowed;
     (void)requiredIntermediateVariables; (void)nRequiredIntermediateVariables;
     (void)intermediateUpdate;
-    if (!instantiationToken || strcmp(instantiationToken, AVIS_MODEL.token) != 0) {
-        if (logMessage)
-            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                       "fmi3InstantiateCoSimulation: the instantiation token does not match "
-                       "this FMU's modelDescription.xml");
-        return NULL;
-    }
-    if (eventModeUsed) {
-        if (logMessage)
-            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                       "fmi3InstantiateCoSimulation: event mode is not supported "
-                       "(hasEventMode is false)");
-        return NULL;
-    }
+    if (!instantiationToken || strcmp(instantiationToken, AVIS_COMPONENT.token()) != 0)
+        return no_instance(instanceEnvironment, logMessage,
+                           "fmi3InstantiateCoSimulation: the instantiation token does not "
+                           "match this FMU's modelDescription.xml");
+    if (eventModeUsed)
+        return no_instance(instanceEnvironment, logMessage,
+                           "fmi3InstantiateCoSimulation: event mode is not supported "
+                           "(hasEventMode is false)");
     fmu3 *fmu = calloc(1, sizeof *fmu);
     if (!fmu) return NULL;
+    fmu->base.emit = emit;
     fmu->logger = logMessage;
     fmu->env = instanceEnvironment;
-    for (int i = 0; i < N_CATEGORIES; i++) fmu->enabled[i] = loggingOn;
-    fmu->core = avis_new(&AVIS_MODEL, log_adapter, fmu, instanceName);
-    if (!fmu->core) {
-        if (logMessage)
-            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                       "fmi3InstantiateCoSimulation: out of memory, or the start values do not "
-                       "make a model (see the message before)");
+    if (avis_fmu_start(&fmu->base, "fmi3InstantiateCoSimulation", instanceName, loggingOn)
+        != AVIS_FMU_OK) {
         free(fmu);
         return NULL;
     }
-    avis_set_logging(fmu->core, loggingOn);
     return fmu;
 }
 
@@ -142,15 +104,13 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName,
                                                fmi3UnlockPreemptionCallback unlockPreemption) {
     (void)instanceName; (void)instantiationToken; (void)resourcePath; (void)visible;
     (void)loggingOn; (void)clockUpdate; (void)lockPreemption; (void)unlockPreemption;
-    if (logMessage)
-        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                   "fmi3InstantiateScheduledExecution: this FMU supports co-simulation only");
-    return NULL;
+    return no_instance(instanceEnvironment, logMessage,
+                       "fmi3InstantiateScheduledExecution: this FMU supports co-simulation only");
 }
 
 void fmi3FreeInstance(fmi3Instance instance) {
     if (!instance) return;
-    avis_free(CORE);
+    avis_fmu_stop(BASE);
     free(FMU);
 }
 
@@ -159,15 +119,14 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
                                        fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
     (void)toleranceDefined; (void)tolerance; (void)stopTimeDefined; (void)stopTime;
     REQUIRE(instance);
-    if (!isfinite(startTime))
-        return refuse(instance, "fmi3EnterInitializationMode", "startTime is not finite");
-    avis_set_start_time(CORE, startTime);
-    return (fmi3Status)avis_enter_initialization(CORE);
+    const int status = avis_fmu_set_start_time(BASE, startTime, "fmi3EnterInitializationMode");
+    if (status != AVIS_FMU_OK) return (fmi3Status)status;
+    CALL(AVIS_COMPONENT.enter_initialization(BASE->core));
 }
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
     REQUIRE(instance);
-    return (fmi3Status)avis_exit_initialization(CORE);
+    CALL(AVIS_COMPONENT.exit_initialization(BASE->core));
 }
 
 fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
@@ -177,50 +136,27 @@ fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
 
 fmi3Status fmi3Terminate(fmi3Instance instance) {
     REQUIRE(instance);
-    return (fmi3Status)avis_terminate(CORE);
+    CALL(AVIS_COMPONENT.terminate(BASE->core));
 }
 
 fmi3Status fmi3Reset(fmi3Instance instance) {
     REQUIRE(instance);
-    avis_reset(CORE);
-    return fmi3OK;
+    CALL(AVIS_COMPONENT.reset(BASE->core));
 }
 
 /* ------------------------------------------------------------------------- Float64 */
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, fmi3Float64 values[], size_t nValues) {
     REQUIRE(instance);
-    if (nValueReferences == 0) return fmi3OK;
-    REQUIRE(valueReferences && values);
-    if (nValues != nValueReferences)
-        return refuse(instance, "fmi3GetFloat64", "nValues must equal nValueReferences "
-                      "(every variable is a scalar)");
-    for (size_t i = 0; i < nValueReferences; i++) {
-        if (valueReferences[i] == TIME_VR) {  /* rare: one variable at a time */
-            for (size_t j = 0; j < nValueReferences; j++) {
-                if (valueReferences[j] == TIME_VR) values[j] = avis_time(CORE);
-                else if (avis_get(CORE, &valueReferences[j], 1, &values[j]) != AVIS_OK)
-                    return fmi3Error;
-            }
-            return fmi3OK;
-        }
-    }
-    return (fmi3Status)avis_get(CORE, valueReferences, nValueReferences, values);
+    CALL(avis_fmu_get(BASE, "fmi3GetFloat64", valueReferences, nValueReferences, values,
+                      nValues, 1));
 }
 
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, const fmi3Float64 values[], size_t nValues) {
     REQUIRE(instance);
-    if (nValueReferences == 0) return fmi3OK;
-    REQUIRE(valueReferences && values);
-    if (nValues != nValueReferences)
-        return refuse(instance, "fmi3SetFloat64", "nValues must equal nValueReferences "
-                      "(every variable is a scalar)");
-    for (size_t i = 0; i < nValueReferences; i++)
-        if (valueReferences[i] == TIME_VR)
-            return refuse(instance, "fmi3SetFloat64", "time is the independent variable and "
-                          "cannot be set");
-    return (fmi3Status)avis_set(CORE, valueReferences, nValueReferences, values);
+    CALL(avis_fmu_set(BASE, "fmi3SetFloat64", valueReferences, nValueReferences, values,
+                      nValues, 1));
 }
 
 /* ------------------------------------------------------------------------- other types */
@@ -322,52 +258,42 @@ fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference
 }
 
 /* ------------------------------------------------------------------------- FMU state */
+/* The component's; the sampled source keeps none. */
+#define NO_STATE "not provided (canGetAndSetFMUState and canSerializeFMUState are false)"
+
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
-    REQUIRE(instance && FMUState);
-    avis_state *s = avis_get_state(CORE, (avis_state *)*FMUState);
-    if (!s) return refuse(instance, "fmi3GetFMUState", "out of memory");
-    *FMUState = s;
-    return fmi3OK;
+    REQUIRE(instance);
+    CALL(avis_fmu_get_state(BASE, "fmi3GetFMUState", NO_STATE, FMUState));
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
     REQUIRE(instance);
-    if (!FMUState) return refuse(instance, "fmi3SetFMUState", "no state given");
-    return (fmi3Status)avis_set_state(CORE, (const avis_state *)FMUState);
+    CALL(avis_fmu_set_state(BASE, "fmi3SetFMUState", NO_STATE, FMUState));
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
     REQUIRE(instance);
-    if (FMUState) {
-        avis_free_state((avis_state *)*FMUState);
-        *FMUState = NULL;
-    }
-    return fmi3OK;
+    CALL(avis_fmu_free_state(BASE, "fmi3FreeFMUState", NO_STATE, FMUState));
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
-    REQUIRE(instance && size);
-    if (!FMUState) return refuse(instance, "fmi3SerializedFMUStateSize", "no state given");
-    *size = avis_serialized_size(CORE, (const avis_state *)FMUState);
-    return fmi3OK;
+    REQUIRE(instance);
+    CALL(avis_fmu_serialized_size(BASE, "fmi3SerializedFMUStateSize", NO_STATE, FMUState,
+                                  size));
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState,
                                  fmi3Byte serializedState[], size_t size) {
     REQUIRE(instance);
-    if (!FMUState) return refuse(instance, "fmi3SerializeFMUState", "no state given");
-    return (fmi3Status)avis_serialize(CORE, (const avis_state *)FMUState,
-                                      (char *)serializedState, size);
+    CALL(avis_fmu_serialize(BASE, "fmi3SerializeFMUState", NO_STATE, FMUState,
+                            (char *)serializedState, size));
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[],
                                    size_t size, fmi3FMUState *FMUState) {
-    REQUIRE(instance && FMUState);
-    avis_state *s = avis_deserialize(CORE, (const char *)serializedState, size);
-    if (!s) return fmi3Error;
-    avis_free_state((avis_state *)*FMUState);
-    *FMUState = s;
-    return fmi3OK;
+    REQUIRE(instance);
+    CALL(avis_fmu_deserialize(BASE, "fmi3DeserializeFMUState", NO_STATE,
+                              (const char *)serializedState, size, FMUState));
 }
 
 /* ------------------------------------------------------------------------- not provided */
@@ -393,8 +319,7 @@ fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueRefere
 
 fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance) {
     REQUIRE(instance);
-    return refuse(instance, "fmi3EnterConfigurationMode", "this FMU has no structural "
-                  "parameters in the FMI 3 sense (rebuild with avis build --table)");
+    return refuse(instance, "fmi3EnterConfigurationMode", AVIS_COMPONENT.no_configuration);
 }
 
 fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance) {
@@ -555,8 +480,7 @@ fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueRefere
     (void)valueReferences; (void)orders; (void)values; (void)nValues;
     REQUIRE(instance);
     if (nValueReferences == 0) return fmi3OK;
-    return refuse(instance, "fmi3GetOutputDerivatives", "output derivatives are not provided "
-                  "(maxOutputDerivativeOrder is 0)");
+    return refuse(instance, "fmi3GetOutputDerivatives", AVIS_COMPONENT.no_output_derivatives);
 }
 
 fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
@@ -566,11 +490,12 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
                       fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
     (void)noSetFMUStatePriorToCurrentPoint;
     REQUIRE(instance);
-    const int status = avis_do_step(CORE, currentCommunicationPoint, communicationStepSize);
+    const int status = AVIS_COMPONENT.do_step(BASE->core, currentCommunicationPoint,
+                                              communicationStepSize);
     if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;
     if (earlyReturn) *earlyReturn = fmi3False;
-    if (lastSuccessfulTime) *lastSuccessfulTime = avis_time(CORE);
+    if (lastSuccessfulTime) *lastSuccessfulTime = AVIS_COMPONENT.time(BASE->core);
     return (fmi3Status)status;
 }
 
