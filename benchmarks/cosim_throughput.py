@@ -71,9 +71,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import json
-import platform
 import re
 import shlex
 import shutil
@@ -82,16 +80,17 @@ import sys
 import tempfile
 import time
 from dataclasses import asdict, dataclass, field
-from importlib import metadata
 from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
+from _common import load_average, machine_info, markdown_table, update_doc
 
 RECORD = ("plant.disp_M1_z", "plant.acc1", "controller.v_A1")
 TOY_RECORD = ("plant.y", "controller.u")
 BASE_STEP_M = 1e-6  # m, the base step of the unaided excitation
 SEED = 3
+PACKAGES = ("numpy", "scipy", "fmpy", "pythonfmu", "libcosimpy")
 SECTION = "## Co-simulation throughput (issue 3)"
 ISOLATION_SECTION = "## FMUs in worker processes (issue 10)"
 
@@ -236,18 +235,25 @@ def foreign_copy(fmu: Path, target: Path) -> Path:
     return target
 
 
+def start_run(cfg: BenchmarkConfig, workdir: Path, command: str, log: Callable[[str], None]):
+    """What both runs start with: an empty report, the FMUs, and the vertical base motion
+    (position and rate, n + 1 samples)."""
+    from avis.harness.transmissibility import vertical_test_motion
+
+    report = Report(cfg, machine_info(PACKAGES), command)
+    n, h = cfg.n_steps, cfg.step
+    log(f"building FMUs in {workdir}")
+    plant, fmus, model = build_fmus(workdir, cfg.controllers)
+    motion = vertical_test_motion(n * h, h, seed=SEED)
+    return report, plant, fmus, model, (motion.position[:n + 1, 2], motion.rate[:n + 1, 2])
+
+
 def run_isolation(cfg: BenchmarkConfig, workdir: Path, command: str,
                   log: Callable[[str], None]) -> Report:
     """The isolation rows (see the module docstring); each compared with the recordings of
     the loop in process, which it must equal bit for bit."""
-    from avis.harness.transmissibility import vertical_test_motion
-
-    report = Report(cfg, machine_info(), command)
+    report, plant, fmus, _model, (position, rate) = start_run(cfg, workdir, command, log)
     n, h = cfg.n_steps, cfg.step
-    log(f"building FMUs in {workdir}")
-    plant, fmus, _model = build_fmus(workdir, cfg.controllers)
-    motion = vertical_test_motion(n * h, h, seed=SEED)
-    position, rate = motion.position[:n + 1, 2], motion.rate[:n + 1, 2]
     loops = {kind: (random_system(plant, fmus[kind], position, rate),
                     random_system(plant, foreign_copy(fmus[kind], workdir / f"{kind}_foreign.fmu"),
                                   position, rate)) for kind in cfg.controllers}
@@ -319,10 +325,18 @@ def toy_loops(workdir: Path):
     return loop(gain), loop(foreign_copy(gain, folder / "gain_foreign.fmu"))
 
 
+def agreement_list(report: Report) -> str:
+    """The self-check: one Markdown item per signal."""
+    return "\n".join(f"- {k}: {v:.1e}" for k, v in report.agreement.items())
+
+
+ISOLATION_COLUMNS = ("controller", "configuration", "steps/s (best)", "steps/s (worst)",
+                     "start-up (s)", "us/step after start-up", "added us/step",
+                     "x real time (best)")
+
+
 def isolation_table(report: Report) -> str:
-    rows = ["| controller | configuration | steps/s (best) | steps/s (worst) | start-up (s) "
-            "| us/step after start-up | added us/step | x real time (best) |",
-            "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    rows = []
     for c in report.cases:
         ordering = "Gauss-Seidel" if c.case.startswith("Gauss-Seidel") else "Jacobi"
         base_name = "in process" if ordering == "Jacobi" else "Gauss-Seidel, in process"
@@ -330,16 +344,16 @@ def isolation_table(report: Report) -> str:
         startup = report.startup[(c.controller, c.case)]
         per_step = marginal_us(c, startup)
         added = per_step - marginal_us(base, report.startup[(c.controller, base_name)])
-        label = c.case if ordering == "Gauss-Seidel" else "Jacobi, " + c.case
-        rows.append(f"| {'toy loop' if c.controller == 'toy' else c.controller.upper()} | {label} | {c.steps_per_s:,.0f} | "
-                    f"{c.worst_steps_per_s:,.0f} | {startup:.2f} | {per_step:.1f} | "
-                    f"{added:+.1f} | {c.real_time_factor:.1f} |")
-    return "\n".join(rows)
+        rows.append(["toy loop" if c.controller == "toy" else c.controller.upper(),
+                     c.case if ordering == "Gauss-Seidel" else "Jacobi, " + c.case,
+                     f"{c.steps_per_s:,.0f}", f"{c.worst_steps_per_s:,.0f}", f"{startup:.2f}",
+                     f"{per_step:.1f}", f"{added:+.1f}", f"{c.real_time_factor:.1f}"])
+    return markdown_table(ISOLATION_COLUMNS, rows, text_columns=2)
 
 
 def isolation_section(report: Report) -> str:
     cfg, m = report.config, report.machine
-    agreement = "\n".join(f"- {k}: {v:.1e}" for k, v in report.agreement.items())
+    agreement = agreement_list(report)
     return f"""{ISOLATION_SECTION}
 
 The plant FMU + controller FMU loops of the section above (random base motion, communication
@@ -472,14 +486,9 @@ def deviation(reference: dict[str, np.ndarray], other: dict[str, np.ndarray],
 def run_benchmark(cfg: BenchmarkConfig, workdir: Path, command: str,
                   log: Callable[[str], None]) -> Report:
     from avis.harness.ssp import write_ssp
-    from avis.harness.transmissibility import vertical_test_motion
 
-    report = Report(cfg, machine_info(), command)
+    report, plant, fmus, model, (position, rate) = start_run(cfg, workdir, command, log)
     n, h = cfg.n_steps, cfg.step
-    log(f"building FMUs in {workdir}")
-    plant, fmus, model = build_fmus(workdir, cfg.controllers)
-    motion = vertical_test_motion(n * h, h, seed=SEED)
-    position, rate = motion.position[:n + 1, 2], motion.rate[:n + 1, 2]
 
     def record(controller, case, excitation, timing):
         best, worst, cpu = timing
@@ -754,38 +763,6 @@ def native_goals(report: Report) -> list[str]:
 
 
 # ---------------------------------------------------------------------------- reporting
-def machine_info() -> dict[str, str]:
-    def version(dist: str) -> str:
-        try:
-            return metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            return "not installed"
-
-    cpu = platform.processor() or platform.machine()
-    try:
-        lscpu = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-        found = re.search(r"^Model name:\s*(.+)$", lscpu, re.MULTILINE)
-        cpu = found.group(1).strip() if found else cpu
-    except (OSError, subprocess.CalledProcessError):
-        pass
-    import os
-    return {"cpu": cpu, "logical_cpus": str(os.cpu_count()),
-            "os": f"{platform.system()} {platform.release()}",
-            "python": platform.python_version(), "numpy": version("numpy"),
-            "scipy": version("scipy"), "fmpy": version("fmpy"), "pythonfmu": version("pythonfmu"),
-            "libcosimpy": version("libcosimpy"), "date": _dt.date.today().isoformat(),
-            "load_average": load_average()}
-
-
-def load_average() -> str:
-    """1-minute load average (other processes on the machine slow every row)."""
-    import os
-    try:
-        return f"{os.getloadavg()[0]:.2f}"
-    except OSError:
-        return "unknown"
-
-
 def goals(report: Report) -> list[str]:
     """The issue's two goals per controller and avis loop, from the best times. The 3x goal
     is judged like for like (both record the same signals every step) and, separately,
@@ -812,21 +789,21 @@ def goals(report: Report) -> list[str]:
     return lines
 
 
+THROUGHPUT_COLUMNS = ("controller", "configuration", "excitation", "steps/s (best)",
+                      "steps/s (worst)", "us/step (best)", "CPU us/step", "x real time (best)")
+
+
 def table(report: Report) -> str:
-    rows = ["| controller | configuration | excitation | steps/s (best) | steps/s (worst) "
-            "| us/step (best) | CPU us/step | x real time (best) |",
-            "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: |"]
-    for c in report.cases:
-        cpu = "" if c.cpu_us_per_step is None else f"{c.cpu_us_per_step:.2f}"
-        rows.append(f"| {c.controller.upper()} | {c.case} | {c.excitation} | {c.steps_per_s:,.0f} | "
-                    f"{c.worst_steps_per_s:,.0f} | {1e6 / c.steps_per_s:.2f} | {cpu} | "
-                    f"{c.real_time_factor:.1f} |")
-    return "\n".join(rows)
+    rows = [[c.controller.upper(), c.case, c.excitation, f"{c.steps_per_s:,.0f}",
+             f"{c.worst_steps_per_s:,.0f}", f"{1e6 / c.steps_per_s:.2f}",
+             "" if c.cpu_us_per_step is None else f"{c.cpu_us_per_step:.2f}",
+             f"{c.real_time_factor:.1f}"] for c in report.cases]
+    return markdown_table(THROUGHPUT_COLUMNS, rows, text_columns=3)
 
 
 def markdown_section(report: Report) -> str:
     cfg, m = report.config, report.machine
-    agreement = "\n".join(f"- {k}: {v:.1e}" for k, v in report.agreement.items())
+    agreement = agreement_list(report)
     return f"""{SECTION}
 
 Plant FMU + controller FMU (SISO and MIMO designs of the reference table), communication
@@ -883,18 +860,6 @@ each signal's peak (the runs compute the same loop; compiled against Python loop
 """
 
 
-def update_doc(path: Path, section: str, heading: str = SECTION) -> None:
-    """Replace the section under ``heading`` of ``path`` (up to the next ``## `` heading), or
-    append it; other sections are kept as they are."""
-    text = path.read_text() if path.exists() else "# Performance\n"
-    pattern = re.compile(rf"^{re.escape(heading)}\n.*?(?=^## |\Z)", re.MULTILINE | re.DOTALL)
-    if pattern.search(text):
-        text = pattern.sub(lambda _: section.rstrip() + "\n\n", text, count=1).rstrip() + "\n"
-    else:
-        text = text.rstrip() + "\n\n" + section.rstrip() + "\n"
-    path.write_text(text)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--duration", type=float, default=60.0, help="simulated time [s]")
@@ -948,7 +913,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         update_doc(args.write_doc, isolation_section(report), ISOLATION_SECTION)
         log(f"wrote the issue 10 section of {args.write_doc}")
     elif args.write_doc:
-        update_doc(args.write_doc, markdown_section(report))
+        update_doc(args.write_doc, markdown_section(report), SECTION)
         log(f"wrote the issue 3 section of {args.write_doc}")
     return 0
 

@@ -26,19 +26,15 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
-import os
-import platform
-import re
 import shlex
-import subprocess
 import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
-from importlib import metadata
 from pathlib import Path
 from typing import Callable, Sequence
+
+from _common import load_average, machine_info, update_doc
 
 SECTION = "## Identification campaign (issue 4)"
 
@@ -58,34 +54,6 @@ class Phase:
     @property
     def worst(self) -> float:
         return max(self.seconds)
-
-
-def load_average() -> str:
-    try:
-        return f"{os.getloadavg()[0]:.2f}"
-    except OSError:
-        return "unknown"
-
-
-def machine_info() -> dict[str, str]:
-    def version(dist: str) -> str:
-        try:
-            return metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            return "not installed"
-
-    cpu = platform.processor() or platform.machine()
-    try:
-        lscpu = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-        found = re.search(r"^Model name:\s*(.+)$", lscpu, re.MULTILINE)
-        cpu = found.group(1).strip() if found else cpu
-    except (OSError, subprocess.CalledProcessError):
-        pass
-    return {"cpu": cpu, "logical_cpus": str(os.cpu_count()),
-            "os": f"{platform.system()} {platform.release()}",
-            "python": platform.python_version(),
-            **{name: version(name) for name in ("numpy", "scipy", "fmpy", "pythonfmu")},
-            "date": _dt.date.today().isoformat(), "load_average": load_average()}
 
 
 def timed(phase: Phase, run: Callable[[], object]) -> object:
@@ -171,18 +139,6 @@ fitting model is a batched 6 x 6 solve per frequency grid (docs/identification.m
 """
 
 
-def update_doc(path: Path, section: str) -> None:
-    """Replace this benchmark's section of ``path`` (up to the next ``## `` heading), or
-    append it; other sections are kept as they are."""
-    text = path.read_text() if path.exists() else "# Performance\n"
-    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.MULTILINE | re.DOTALL)
-    if pattern.search(text):
-        text = pattern.sub(lambda _: section.rstrip() + "\n\n", text, count=1).rstrip() + "\n"
-    else:
-        text = text.rstrip() + "\n\n" + section.rstrip() + "\n"
-    path.write_text(text)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeat", type=int, default=1, help="runs per phase (best and worst kept)")
@@ -194,13 +150,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv_used = sys.argv[1:] if argv is None else list(argv)
     command = " ".join([".venv/bin/python", "benchmarks/identification_time.py",
                         *map(shlex.quote, argv_used)])
-    machine = machine_info()
+    machine = machine_info(("numpy", "scipy", "fmpy", "pythonfmu"))
     phases = run_benchmark(args.repeat, lambda s: print(s, flush=True))
     machine["load_average"] += f" at start, {load_average()} at end"
     print()
     print(table(phases))
     if args.write_doc:
-        update_doc(args.write_doc, markdown_section(phases, machine, command, args.repeat))
+        update_doc(args.write_doc, markdown_section(phases, machine, command, args.repeat), SECTION)
         print(f"wrote the issue 4 section of {args.write_doc}")
     return 0
 

@@ -34,52 +34,21 @@ Usage: ``.venv/bin/python benchmarks/sweep_scaling.py --repeat 3 --write-doc doc
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import os
-import platform
-import re
 import shutil
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
-from importlib import metadata
 from pathlib import Path
 from typing import Sequence
+
+from _common import load_average, machine_info, update_doc
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = ROOT / "examples" / "sweep-siso-gains.toml"
 SECTION = "## Sweeps on Dask (issue 12)"
-
-
-def load_average() -> str:
-    try:
-        return f"{os.getloadavg()[0]:.2f}"
-    except OSError:
-        return "unknown"
-
-
-def machine_info() -> dict[str, str]:
-    def version(dist: str) -> str:
-        try:
-            return metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            return "not installed"
-
-    cpu = platform.processor() or platform.machine()
-    try:
-        lscpu = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-        found = re.search(r"^Model name:\s*(.+)$", lscpu, re.MULTILINE)
-        cpu = found.group(1).strip() if found else cpu
-    except (OSError, subprocess.CalledProcessError):
-        pass
-    return {"cpu": cpu, "logical_cpus": str(os.cpu_count()),
-            "os": f"{platform.system()} {platform.release()}",
-            "python": platform.python_version(),
-            **{name: version(name) for name in ("numpy", "fmpy", "pythonfmu", "dask",
-                                                "distributed", "pyarrow")},
-            "date": _dt.date.today().isoformat()}
+PACKAGES = ("numpy", "fmpy", "pythonfmu", "dask", "distributed", "pyarrow")
 
 
 def _noop(i: int) -> int:
@@ -231,18 +200,6 @@ def markdown_section(m: dict, machine: dict, command: str, load: tuple[str, str]
     return "\n".join(lines) + "\n"
 
 
-def update_doc(path: Path, section: str) -> None:
-    """Replace this benchmark's section of ``path`` (up to the next ``## `` heading), or
-    append it; other sections are kept as they are."""
-    text = path.read_text() if path.exists() else "# Performance\n"
-    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", re.MULTILINE | re.DOTALL)
-    if pattern.search(text):
-        text = pattern.sub(lambda _: section.rstrip() + "\n\n", text, count=1).rstrip() + "\n"
-    else:
-        text = text.rstrip() + "\n\n" + section.rstrip() + "\n"
-    path.write_text(text)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeat", type=int, default=1, help="repeats (best and worst kept)")
@@ -263,11 +220,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     load_start = load_average()
     m = measure(args.repeat, log)
-    section = markdown_section(m, machine_info(), command.strip(), (load_start, load_average()),
+    section = markdown_section(m, machine_info(PACKAGES), command.strip(),
+                               (load_start, load_average()),
                                os.getpriority(os.PRIO_PROCESS, 0))
     print(section)
     if args.write_doc:
-        update_doc(args.write_doc, section)
+        update_doc(args.write_doc, section, SECTION)
         log(f"wrote the issue 12 section of {args.write_doc}")
     return 0
 
