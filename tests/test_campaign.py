@@ -110,77 +110,38 @@ frequency_hz,real,imag,coherence
 5.0,1e-4,0,1.5
 """
 
-MALFORMED_TOML = """
+def campaign_entry(test_id: str, *more: str, drive: str = "{ A1 = 1.0 }", point: str = '"M1"',
+                   direction: str = '"z"', quantity: str = "displacement",
+                   data: str | None = "good.csv") -> str:
+    """One [[test]] table of a campaign.toml (values as TOML text; ``more``: further
+    ``key = value`` lines)."""
+    rows = ["[[test]]", f'id = "{test_id}"', f"drive = {drive}",
+            f"response = {{ point = {point}, direction = {direction} }}",
+            f'quantity = "{quantity}"', *([f'data = "{data}"'] if data else []), *more]
+    return "\n".join(rows) + "\n\n"
+
+
+MALFORMED_HEADER = """
 format = "avis-campaign/2"
 name = "broken"
 description = "every problem at once"
 site = "kept"
 
-[[test]]
-id = "ok"
-drive = { A1 = 1.0 }
-response = { point = "M1", direction = "z" }
-quantity = "displacement"
-data = "good.csv"
-
-[[test]]
-id = "ok"
-drive = { A1 = 1.0 }
-response = { point = "M1", direction = "z" }
-quantity = "displacement"
-data = "good.csv"
-
-[[test]]
-id = "missing-file"
-drive = { A1 = 1.0 }
-response = { point = "M1", direction = "z" }
-quantity = "displacement"
-data = "nowhere.csv"
-
-[[test]]
-id = "missing-column"
-drive = { A1 = 1.0 }
-response = { point = "M1", direction = "z" }
-quantity = "displacement"
-data = "no_imag.csv"
-
-[[test]]
-id = "bad-lines"
-drive = { A1 = 1.0 }
-response = { point = "M1", direction = "z" }
-quantity = "displacement"
-data = "bad.csv"
-
-[[test]]
-id = "bad-fields"
-drive = { A9 = 1.0 }
-response = { point = "M7", direction = "w" }
-quantity = "force"
-level = -1.0
-data = "good.csv"
-
-[[test]]
-id = "zero"
-drive = { A1 = 0.0, A2 = 0.0 }
-response = { point = [0.1, 0.0, 0.0], direction = [1.0, 1.0, 0.0] }
-quantity = "velocity"
-data = "good.csv"
-
-[[test]]
-id = "series"
-drive = { A1 = 1.0, A2 = -1.0 }
-response = { point = "M2", direction = "z" }
-quantity = "displacement"
-timeseries = "series.csv"
-
-[[test]]
-id = "both"
-drive = { A1 = 1.0 }
-response = { point = "M1", direction = "x" }
-quantity = "displacement"
-data = "good.csv"
-timeseries = "series.csv"
 """
+MALFORMED_TOML = MALFORMED_HEADER + "".join([
+    campaign_entry("ok"),
+    campaign_entry("ok"),
+    campaign_entry("missing-file", data="nowhere.csv"),
+    campaign_entry("missing-column", data="no_imag.csv"),
+    campaign_entry("bad-lines", data="bad.csv"),
+    campaign_entry("bad-fields", "level = -1.0", drive="{ A9 = 1.0 }", point='"M7"',
+                   direction='"w"', quantity="force"),
+    campaign_entry("zero", drive="{ A1 = 0.0, A2 = 0.0 }", point="[0.1, 0.0, 0.0]",
+                   direction="[1.0, 1.0, 0.0]", quantity="velocity"),
+    campaign_entry("series", 'timeseries = "series.csv"', drive="{ A1 = 1.0, A2 = -1.0 }",
+                   point='"M2"', data=None),
+    campaign_entry("both", 'timeseries = "series.csv"', direction='"x"'),
+])
 
 
 def test_malformed_campaign_lists_every_problem(tmp_path):
@@ -221,10 +182,9 @@ def test_malformed_campaign_lists_every_problem(tmp_path):
 
 
 def test_unknown_fields_are_kept_and_ignored(tmp_path):
-    text = MALFORMED_TOML.split("[[test]]")[0].replace("avis-campaign/2", "avis-campaign/1")
-    text += ('[[test]]\nid = "1"\ndrive = { A1 = 1.0 }\nresponse = { point = "M1", direction = "z" }\n'
-             'quantity = "displacement"\ndata = "good.csv"\ntemperature_c = 21.5\n'
-             'sensor = { model = "B&K 4381", serial = 123 }\n')
+    text = MALFORMED_HEADER.replace("avis-campaign/2", "avis-campaign/1")
+    text += campaign_entry("1", "temperature_c = 21.5",
+                           'sensor = { model = "B&K 4381", serial = 123 }')
     (tmp_path / "campaign.toml").write_text(text)
     (tmp_path / "good.csv").write_text(GOOD_CSV)
     campaign = load_campaign(tmp_path / "campaign.toml")
@@ -246,9 +206,8 @@ def test_missing_and_unparsable_campaign_toml(tmp_path):
 def test_line_problems_are_capped_per_file(tmp_path):
     rows = "\n".join(f"{k},nan,0" for k in range(1, 51))
     (tmp_path / "nan.csv").write_text("frequency_hz,real,imag\n" + rows + "\n")
-    (tmp_path / "campaign.toml").write_text(
-        'format = "avis-campaign/1"\nname = "n"\n[[test]]\nid = "1"\ndrive = { A1 = 1.0 }\n'
-        'response = { point = "M1", direction = "z" }\nquantity = "displacement"\ndata = "nan.csv"\n')
+    (tmp_path / "campaign.toml").write_text('format = "avis-campaign/1"\nname = "n"\n'
+                                            + campaign_entry("1", data="nan.csv"))
     with pytest.raises(CampaignError) as info:
         load_campaign(tmp_path)
     assert len(info.value.problems) == 21
