@@ -35,6 +35,8 @@ __all__ = ["FAILURE_KINDS", "TOY_SOURCES", "build_all_toys", "build_crashing_con
            "build_toy", "set_generation_tool"]
 
 # pythonfmu 0.7 has no unit attribute; this adapter adds one to the generated XML only.
+# Toy: the toys' base; variable() sets an attribute and registers it (value references in
+# the order of the calls). pythonfmu builds the Fmi2Slave class of longest hierarchy.
 _UNIT_ADAPTER = '''
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 
@@ -54,6 +56,39 @@ class RealWithUnit(Real):
 def parameter(name, unit):
     return RealWithUnit(name, unit=unit, causality=Fmi2Causality.parameter,
                         variability=Fmi2Variability.tunable)
+
+
+class Toy(Fmi2Slave):
+    author = "avis tests"
+
+    def variable(self, name, unit, causality, start=0.0):
+        setattr(self, name, start)
+        if causality == "parameter":
+            self.register_variable(parameter(name, unit))
+        else:
+            self.register_variable(RealWithUnit(name, unit=unit,
+                                                causality=getattr(Fmi2Causality, causality)))
+'''
+
+_GAIN = _UNIT_ADAPTER + '''
+
+
+class Gain(Toy):
+    description = "proportional controller u = k (r - y), computed in the step"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.variable("k", "N/m", "parameter", 1.0)
+        self.variable("y", "m", "input")
+        self.variable("r", "m", "input")
+        self.variable("u", "N", "output")
+
+    def law(self):
+        return self.k * (self.r - self.y)
+
+    def do_step(self, current_time, step_size):
+        self.u = self.law()
+        return True
 '''
 
 TOY_SOURCES: dict[str, str] = {
@@ -61,22 +96,16 @@ TOY_SOURCES: dict[str, str] = {
 import math
 
 
-class LowPass(Fmi2Slave):
-    author = "avis tests"
+class LowPass(Toy):
     description = "first-order low-pass plant, exact for an input held over the step"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.tau = 0.01
-        self.gain = 1.0
-        self.y0 = 0.0
-        self.u = 0.0
-        self.y = 0.0
-        self.register_variable(parameter("tau", "s"))
-        self.register_variable(parameter("gain", "m/N"))
-        self.register_variable(parameter("y0", "m"))
-        self.register_variable(RealWithUnit("u", unit="N", causality=Fmi2Causality.input))
-        self.register_variable(RealWithUnit("y", unit="m", causality=Fmi2Causality.output))
+        self.variable("tau", "s", "parameter", 0.01)
+        self.variable("gain", "m/N", "parameter", 1.0)
+        self.variable("y0", "m", "parameter")
+        self.variable("u", "N", "input")
+        self.variable("y", "m", "output")
 
     def exit_initialization_mode(self):
         self.y = self.y0
@@ -86,75 +115,32 @@ class LowPass(Fmi2Slave):
         self.y = a * self.y + (1.0 - a) * self.gain * self.u
         return True
 ''',
-    "avis_toy_gain": _UNIT_ADAPTER + '''
+    "avis_toy_gain": _GAIN,
+    "avis_toy_gain_init": _GAIN + '''
 
 
-class Gain(Fmi2Slave):
-    author = "avis tests"
-    description = "proportional controller u = k (r - y), computed in the step"
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.k = 1.0
-        self.y = 0.0
-        self.r = 0.0
-        self.u = 0.0
-        self.register_variable(parameter("k", "N/m"))
-        self.register_variable(RealWithUnit("y", unit="m", causality=Fmi2Causality.input))
-        self.register_variable(RealWithUnit("r", unit="m", causality=Fmi2Causality.input))
-        self.register_variable(RealWithUnit("u", unit="N", causality=Fmi2Causality.output))
-
-    def do_step(self, current_time, step_size):
-        self.u = self.k * (self.r - self.y)
-        return True
-''',
-    "avis_toy_gain_init": _UNIT_ADAPTER + '''
-
-
-class GainInit(Fmi2Slave):
-    author = "avis tests"
+class GainInit(Gain):
     description = "u = k (r - y), computed in the step and also when initialisation ends"
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.k = 1.0
-        self.y = 0.0
-        self.r = 0.0
-        self.u = 0.0
-        self.register_variable(parameter("k", "N/m"))
-        self.register_variable(RealWithUnit("y", unit="m", causality=Fmi2Causality.input))
-        self.register_variable(RealWithUnit("r", unit="m", causality=Fmi2Causality.input))
-        self.register_variable(RealWithUnit("u", unit="N", causality=Fmi2Causality.output))
-
     def exit_initialization_mode(self):
-        self.u = self.k * (self.r - self.y)
-
-    def do_step(self, current_time, step_size):
-        self.u = self.k * (self.r - self.y)
-        return True
+        self.u = self.law()
 ''',
     "avis_toy_probe": _UNIT_ADAPTER + '''
 
 
-class Probe(Fmi2Slave):
-    author = "avis tests"
+class Probe(Toy):
     description = "records communication points and FMI call counts"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.x = 0.0
-        self.x_seen = 0.0
-        self.t_seen = -1.0
-        self.get_calls = 0.0
-        self.set_calls = 0.0
-        self.steps = 0
         self._get = 0
         self._set = 0
-        self.register_variable(RealWithUnit("x", unit="m", causality=Fmi2Causality.input))
-        self.register_variable(RealWithUnit("x_seen", unit="m", causality=Fmi2Causality.output))
-        self.register_variable(RealWithUnit("t_seen", unit="s", causality=Fmi2Causality.output))
-        self.register_variable(Real("get_calls", causality=Fmi2Causality.output))
-        self.register_variable(Real("set_calls", causality=Fmi2Causality.output))
+        self.variable("x", "m", "input")
+        self.variable("x_seen", "m", "output")
+        self.variable("t_seen", "s", "output", -1.0)
+        self.variable("get_calls", None, "output")
+        self.variable("set_calls", None, "output")
+        self.steps = 0
         self.register_variable(Integer("steps", causality=Fmi2Causality.output,
                                        variability=Fmi2Variability.discrete))
 
@@ -179,16 +165,13 @@ class Probe(Fmi2Slave):
     "avis_toy_failing": _UNIT_ADAPTER + '''
 
 
-class Failing(Fmi2Slave):
-    author = "avis tests"
+class Failing(Toy):
     description = "raises in do_step from fail_time on"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.fail_time = 0.5
-        self.y = 0.0
-        self.register_variable(parameter("fail_time", "s"))
-        self.register_variable(RealWithUnit("y", unit="m", causality=Fmi2Causality.output))
+        self.variable("fail_time", "s", "parameter", 0.5)
+        self.variable("y", "m", "output")
 
     def do_step(self, current_time, step_size):
         if current_time >= self.fail_time - 1e-12:
@@ -211,19 +194,15 @@ _FAILURES = {
 _CRASHING_CONTROLLER = _UNIT_ADAPTER + '''
 
 
-class {cls}(Fmi2Slave):
-    author = "avis tests"
+class {cls}(Toy):
     description = "a contract-conforming controller whose do_step will {kind} from fail_time on"
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.fail_time = 0.005
-        self.register_variable(parameter("fail_time", "s"))
+        self.variable("fail_time", "s", "parameter", 0.005)
         for i in range(1, 9):
-            setattr(self, f"acc{{i}}", 0.0)
-            self.register_variable(RealWithUnit(f"acc{{i}}", unit="m/s2", causality=Fmi2Causality.input))
-            setattr(self, f"v_A{{i}}", 0.0)
-            self.register_variable(RealWithUnit(f"v_A{{i}}", unit="V", causality=Fmi2Causality.output))
+            self.variable(f"acc{{i}}", "m/s2", "input")
+            self.variable(f"v_A{{i}}", "V", "output")
 
     def do_step(self, current_time, step_size):
         if current_time >= self.fail_time - 1e-12:
@@ -237,21 +216,25 @@ class {cls}(Fmi2Slave):
 FAILURE_KINDS = tuple(_FAILURES)
 
 
-def build_crashing_controller(kind: str, directory: Path, *, foreign: bool = True) -> Path:
-    """A controller FMU ``avis_toy_<kind>.fmu`` (kind: ``segfault``, ``exit``, ``hang``)
-    that conforms to the contract until its ``doStep`` at ``t >= fail_time`` (parameter,
-    default 0.005 s) crashes the process with SIGSEGV, calls ``os._exit(0)`` or never
-    returns. It carries pythonfmu's generationTool (a foreign FMU) unless ``foreign=False``."""
+def _build(name: str, source: str, directory: Path) -> Path:
+    """The pythonfmu FMU ``directory/<name>.fmu`` of the script ``source``."""
     from pythonfmu import FmuBuilder
 
     directory = Path(directory)
     source_dir = directory / "src"
     source_dir.mkdir(parents=True, exist_ok=True)
-    name = f"avis_toy_{kind}"
     script = source_dir / f"{name}.py"
-    script.write_text(textwrap.dedent(_CRASHING_CONTROLLER).format(
-        cls=kind.capitalize() + "Controller", kind=kind, failure=_FAILURES[kind]))
-    fmu = Path(FmuBuilder.build_FMU(script, dest=directory / f"{name}.fmu"))
+    script.write_text(source)
+    return Path(FmuBuilder.build_FMU(script, dest=directory / f"{name}.fmu"))
+
+
+def build_crashing_controller(kind: str, directory: Path, *, foreign: bool = True) -> Path:
+    """A controller FMU ``avis_toy_<kind>.fmu`` (kind: ``segfault``, ``exit``, ``hang``)
+    that conforms to the contract until its ``doStep`` at ``t >= fail_time`` (parameter,
+    default 0.005 s) crashes the process with SIGSEGV, calls ``os._exit(0)`` or never
+    returns. It carries pythonfmu's generationTool (a foreign FMU) unless ``foreign=False``."""
+    fmu = _build(f"avis_toy_{kind}", textwrap.dedent(_CRASHING_CONTROLLER).format(
+        cls=kind.capitalize() + "Controller", kind=kind, failure=_FAILURES[kind]), directory)
     # A well-formed FMU (units, InitialUnknowns: fmpy validates it), so the checker reaches the run.
     units = {"fail_time": "s", **{f"acc{i}": "m/s2" for i in range(1, 9)},
              **{f"v_A{i}": "V" for i in range(1, 9)}}
@@ -266,14 +249,7 @@ def build_toy(name: str, directory: Path, *, foreign: bool = False) -> Path:
     The toys are the project's own test FMUs, so they carry avis's generationTool and the
     master runs them in its process; ``foreign=True`` keeps pythonfmu's generationTool, as
     another team's FMU would have, so that the master runs it in a worker process."""
-    from pythonfmu import FmuBuilder
-
-    directory = Path(directory)
-    source_dir = directory / "src"
-    source_dir.mkdir(parents=True, exist_ok=True)
-    script = source_dir / f"{name}.py"
-    script.write_text(textwrap.dedent(TOY_SOURCES[name]))
-    fmu = Path(FmuBuilder.build_FMU(script, dest=directory / f"{name}.fmu"))
+    fmu = _build(name, textwrap.dedent(TOY_SOURCES[name]), directory)
     if not foreign:
         set_generation_tool(fmu, f"{GENERATION_TOOL} test toy (PythonFMU)")
     return fmu
