@@ -30,9 +30,10 @@ import zipfile
 from pathlib import Path
 
 from avis.build_scripts.model_description import GENERATION_TOOL, finalize_model_description
+from avis.harness.system import Component, Connection, System
 
 __all__ = ["FAILURE_KINDS", "TOY_SOURCES", "build_all_toys", "build_crashing_controller",
-           "build_toy", "set_generation_tool"]
+           "build_toy", "probe_loop", "set_generation_tool"]
 
 # pythonfmu 0.7 has no unit attribute; this adapter adds one to the generated XML only.
 # Toy: the toys' base; variable() sets an attribute and registers it (value references in
@@ -271,3 +272,15 @@ def set_generation_tool(fmu: Path, tool: str) -> Path:
 def build_all_toys(directory: Path) -> dict[str, Path]:
     """Build every toy into ``directory``; returns {toy name: FMU path}."""
     return {name: build_toy(name, directory) for name in TOY_SOURCES}
+
+
+def probe_loop(toys: dict[str, Path]) -> System:
+    """Low-pass plant (y0 = 1) -> probe -> gain controller -> plant: the probe counts the
+    calls it gets and echoes the plant's output to the controller."""
+    return System(
+        [Component("plant", toys["avis_toy_lowpass"], {"y0": 1.0}),
+         Component("probe", toys["avis_toy_probe"]),
+         Component("controller", toys["avis_toy_gain"])],
+        [Connection("plant.y", "probe.x"), Connection("probe.x_seen", "controller.y"),
+         Connection("controller.u", "plant.u")],
+        keep_start=["controller.r"])

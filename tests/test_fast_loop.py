@@ -30,10 +30,11 @@ from avis.harness.master import DivergenceError, DivergenceRule, FmuStatusError,
 from avis.harness.system import Component, Connection, ExternalInput, System
 from avis.harness.transmissibility import closed_loop_system, vertical_test_motion
 
-from fmu_toys import build_all_toys
+from fmu_toys import build_all_toys, probe_loop
 from test_master import RECORD as TOY_RECORD
 from test_master import closed_loop
-from test_reference_fmus import SHARED, keep_all_inputs, reference_fmu
+from test_reference_fmus import (SHARED, keep_all_inputs, reference_fmu,
+                                 stair_feedthrough_system)
 
 H = 1e-3
 KINDS = ("passive", "siso", "mimo", "lti")
@@ -164,13 +165,7 @@ def test_toy_loop_both_orderings_and_call_counts(toys):
     for ordering in ("jacobi", "gauss-seidel"):
         identical(*both_loops(closed_loop(toys), 0.2, H, record=TOY_RECORD, ordering=ordering))
     # one batched get and one set per FMU and step, counted inside the probe FMU
-    system = System(
-        [Component("plant", toys["avis_toy_lowpass"], {"y0": 1.0}),
-         Component("probe", toys["avis_toy_probe"]),
-         Component("controller", toys["avis_toy_gain"])],
-        [Connection("plant.y", "probe.x"), Connection("probe.x_seen", "controller.y"),
-         Connection("controller.u", "plant.u")],
-        keep_start=["controller.r"])
+    system = probe_loop(toys)
     compiled, python = both_loops(system, 50 * H, H, record=["probe.get_calls", "probe.set_calls",
                                                              "probe.steps", "plant.y"])
     identical(compiled, python)
@@ -223,17 +218,7 @@ def test_stop_request_ends_a_three_fmu_chain_alike():
     h, stop = 0.2, 10.0
     n = round(stop / h)
     flags = (np.arange(n + 1) % 4 == 1).astype(float)
-    ft2, ft3 = reference_fmu("fmi2", "Feedthrough"), reference_fmu("fmi3", "Feedthrough")
-    system = System(
-        [Component("stair", reference_fmu("fmi2", "Stair")), Component("ft2", ft2),
-         Component("ft3", ft3, {"UInt8_input": 200})],
-        [Connection("stair.counter", "ft2.Int32_input"),
-         Connection("ft2.Int32_output", "ft3.Int32_input"),
-         Connection("ft2.Boolean_output", "ft3.Boolean_input")],
-        external_inputs=[ExternalInput("ft2.Boolean_input", flags)],
-        keep_start=[t for t in keep_all_inputs(ft2, "ft2") + keep_all_inputs(ft3, "ft3")
-                    if t not in ("ft2.Int32_input", "ft2.Boolean_input", "ft3.Int32_input",
-                                 "ft3.Boolean_input", "ft3.UInt8_input")])
+    system = stair_feedthrough_system(flags)
     record = ["stair.counter", "ft2.Int32_output", "ft3.Int32_output", "ft3.Boolean_output",
               "ft3.UInt8_output"]
     for ordering in ("jacobi", "gauss-seidel"):

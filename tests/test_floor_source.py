@@ -37,6 +37,7 @@ from avis.harness.ssp import read_ssp, ssd_schema_problems, write_ssp
 from avis.harness.transmissibility import (closed_loop_system, drive_base, plant_base_rate,
                                            vertical_test_motion)
 
+from support import fmi2_slave
 from test_native_plant import NO_PYTHON_ENV, TOOLS, needs_tools
 
 H = 1e-3
@@ -126,22 +127,7 @@ def test_model_description_states_the_contract(sources, motion):
 
 
 def _slave(fmu: Path, messages: list):
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-    from fmpy import calloc, free
-
-    md = read_model_description(str(fmu))
-    callbacks = fmi2CallbackFunctions()
-    callbacks.logger = fmi2CallbackLoggerTYPE(
-        lambda env, inst, status, cat, msg: messages.append((status, msg.decode())))
-    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-    slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
-                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="floor")
-    slave.instantiate(callbacks=callbacks)
-    slave._callbacks = callbacks  # keep the logger alive as long as the slave
-    return slave
+    return fmi2_slave(fmu, "floor", messages)[0]
 
 
 def test_off_the_grid_the_outputs_ramp_from_the_last_sample(sources, motion):

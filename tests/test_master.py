@@ -29,7 +29,7 @@ from avis.harness.results import RunResult
 from avis.harness.ssp import read_ssp, write_ssp
 from avis.harness.system import Component, Connection, ExternalInput, System, SystemCheckError
 
-from fmu_toys import build_all_toys
+from fmu_toys import build_all_toys, probe_loop
 
 H = 1e-3
 TAU, GAIN, Y0, K = 0.004, 2.0, 1.0, 0.8
@@ -116,13 +116,7 @@ def test_last_step_is_clipped_at_stop_time(toys):
 @pytest.mark.parametrize("ordering", ["jacobi", "gauss-seidel"])
 def test_one_get_and_one_set_call_per_fmu_per_step(toys, ordering):
     """The probe counts the fmi2GetReal/fmi2SetReal calls it receives between two doSteps."""
-    system = System(
-        [Component("plant", toys["avis_toy_lowpass"], {"y0": 1.0}),
-         Component("probe", toys["avis_toy_probe"]),
-         Component("controller", toys["avis_toy_gain"])],
-        [Connection("plant.y", "probe.x"), Connection("probe.x_seen", "controller.y"),
-         Connection("controller.u", "plant.u")],
-        keep_start=["controller.r"])
+    system = probe_loop(toys)
     result = run(system, 50 * H, H, ordering=ordering,
                  record=["probe.get_calls", "probe.set_calls", "probe.x_seen", "plant.y"])
     np.testing.assert_array_equal(result["probe.get_calls"][1:], 1.0)

@@ -15,8 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
+from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from avis.controllers import laws
@@ -25,6 +24,7 @@ from avis.controllers.contract import CONTROLLER_INPUTS, CONTROLLER_OUTPUTS, che
 from avis.controllers.design import mimo_design, passive_design, siso_design
 from avis.physics import TableModel, reference_table
 
+from support import fmi2_slave
 from test_native_plant import TOOLS, check_in_hosts, needs_tools
 
 H = 1e-3
@@ -80,11 +80,7 @@ def zoh_reference(source, u: np.ndarray) -> np.ndarray:
 
 
 def run_fmu2(fmu: Path, u: np.ndarray, parameters=None) -> np.ndarray:
-    md = read_model_description(str(fmu))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
-                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="c")
-    s.instantiate()
+    s, vr = fmi2_slave(fmu, "c")
     s.setupExperiment(startTime=0.0)
     s.enterInitializationMode()
     if parameters:
@@ -179,22 +175,8 @@ def test_gains_set_before_initialisation_are_used(sources, native, tmp_path):
 def test_bad_gain_is_an_error_naming_it(native):
     from fmpy.fmi1 import FMICallException
 
-    fmu = native[("siso", 2)]
-    md = read_model_description(str(fmu))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
     messages = []
-    from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-    from fmpy import calloc, free
-    from fmpy.fmi2 import fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE
-
-    callbacks = fmi2CallbackFunctions()
-    callbacks.logger = fmi2CallbackLoggerTYPE(
-        lambda env, inst, status, cat, msg: messages.append((status, msg.decode())))
-    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-    s = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
-                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bad")
-    s.instantiate(callbacks=callbacks)
+    s, vr = fmi2_slave(native[("siso", 2)], "bad", messages)
     s.setupExperiment(startTime=0.0)
     s.enterInitializationMode()
     s.setReal([vr["wc"]], [-1.0])

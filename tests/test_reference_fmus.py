@@ -76,6 +76,24 @@ def keep_all_inputs(fmu: Path, component: str = "m") -> list[str]:
     return [f"{component}.{v.name}" for v in md.modelVariables if v.causality == "input"]
 
 
+def stair_feedthrough_system(flags) -> System:
+    """Stair (FMI 2) -> Feedthrough (FMI 2) -> Feedthrough (FMI 3): Int32 to Int32, Boolean
+    to Boolean, ``flags`` as the external Boolean input of ft2, ft3's UInt8 input at 200;
+    every other input kept at its start value."""
+    ft2, ft3 = reference_fmu("fmi2", "Feedthrough"), reference_fmu("fmi3", "Feedthrough")
+    return System(
+        [Component("stair", reference_fmu("fmi2", "Stair")),
+         Component("ft2", ft2),
+         Component("ft3", ft3, {"UInt8_input": 200})],
+        [Connection("stair.counter", "ft2.Int32_input"),
+         Connection("ft2.Int32_output", "ft3.Int32_input"),
+         Connection("ft2.Boolean_output", "ft3.Boolean_input")],
+        external_inputs=[ExternalInput("ft2.Boolean_input", flags)],
+        keep_start=[t for t in keep_all_inputs(ft2, "ft2") + keep_all_inputs(ft3, "ft3")
+                    if t not in ("ft2.Int32_input", "ft2.Boolean_input", "ft3.Int32_input",
+                                 "ft3.Boolean_input", "ft3.UInt8_input")])
+
+
 def assert_matches_fmusim(result, header, rows, component: str = "m") -> float:
     """Every numeric fmusim column equals the avis recording to 1e-12 of its peak; returns
     the largest difference relative to the peak."""
@@ -179,18 +197,7 @@ def test_integer_and_boolean_connections_across_fmi_versions(tmp_path):
     h, stop = 0.25, 5.0
     n = round(stop / h)
     flags = (np.arange(n + 1) % 4 == 1).astype(float)
-    ft2, ft3 = reference_fmu("fmi2", "Feedthrough"), reference_fmu("fmi3", "Feedthrough")
-    system = System(
-        [Component("stair", reference_fmu("fmi2", "Stair")),
-         Component("ft2", ft2),
-         Component("ft3", ft3, {"UInt8_input": 200})],
-        [Connection("stair.counter", "ft2.Int32_input"),
-         Connection("ft2.Int32_output", "ft3.Int32_input"),
-         Connection("ft2.Boolean_output", "ft3.Boolean_input")],
-        external_inputs=[ExternalInput("ft2.Boolean_input", flags)],
-        keep_start=[t for t in keep_all_inputs(ft2, "ft2") + keep_all_inputs(ft3, "ft3")
-                    if t not in ("ft2.Int32_input", "ft2.Boolean_input", "ft3.Int32_input",
-                                 "ft3.Boolean_input", "ft3.UInt8_input")])
+    system = stair_feedthrough_system(flags)
     record = ["stair.counter", "ft2.Int32_output", "ft3.Int32_output", "ft2.Boolean_output",
               "ft3.Boolean_output", "ft3.UInt8_output"]
     for isolate in ("foreign", "none"):

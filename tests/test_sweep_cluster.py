@@ -171,32 +171,48 @@ def _processes_in_group(pgid: int) -> list[int]:
     return pids
 
 
-def test_resume_after_a_killed_sweep(client, siso_fmus, tmp_path):
-    """`avis sweep` is killed (SIGKILL to its process group: the CLI, its scheduler and
-    worker) after a few runs; the same sweep then runs only what is missing."""
-    out = tmp_path / "killed"
+def _start_sweep(siso_fmus, out: Path, cwd: Path) -> tuple[subprocess.Popen, Journal]:
+    """`avis sweep` of the SISO gains example (short runs, one worker) into ``out``, in its
+    own process group; with the journal it writes."""
     _seed_fmus(siso_fmus, out)
     cmd = [sys.executable, "-m", "avis.cli", "sweep", str(EXAMPLES / "sweep-siso-gains.toml"),
            "--out", str(out), "--workers", "1", "--no-report"]
     cmd += [f"--set={k}={json.dumps(v)}" for k, v in SHORT.items()]
     process = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                               start_new_session=True, cwd=tmp_path)
-    journal = Journal(out / "runs.jsonl")
+                               start_new_session=True, cwd=cwd)
+    return process, Journal(out / "runs.jsonl")
+
+
+def _wait_for_runs(process: subprocess.Popen, journal: Journal, n: int) -> None:
+    """Until the journal holds ``n`` runs (the sweep still running, within 300 s)."""
     deadline = time.monotonic() + 300
+    while len(journal.load()) < n:
+        assert process.poll() is None, process.stderr.read().decode()
+        assert time.monotonic() < deadline, f"the sweep did not finish {n} runs in 300 s"
+        time.sleep(0.2)
+
+
+def _assert_group_gone(pid: int) -> None:
+    """Within 10 s, no process of the group ``pid`` is left running."""
+    for _ in range(100):
+        if not _processes_in_group(pid):
+            break
+        time.sleep(0.1)
+    assert not _processes_in_group(pid)
+
+
+def test_resume_after_a_killed_sweep(client, siso_fmus, tmp_path):
+    """`avis sweep` is killed (SIGKILL to its process group: the CLI, its scheduler and
+    worker) after a few runs; the same sweep then runs only what is missing."""
+    out = tmp_path / "killed"
+    process, journal = _start_sweep(siso_fmus, out, tmp_path)
     try:
-        while len(journal.load()) < 3:
-            assert process.poll() is None, process.stderr.read().decode()
-            assert time.monotonic() < deadline, "the sweep did not finish 3 runs in 300 s"
-            time.sleep(0.2)
+        _wait_for_runs(process, journal, 3)
     finally:
         os.killpg(process.pid, signal.SIGKILL)
         process.wait(timeout=60)
         process.stderr.close()
-    for _ in range(100):  # the group's processes are gone (none left running)
-        if not _processes_in_group(process.pid):
-            break
-        time.sleep(0.1)
-    assert not _processes_in_group(process.pid)
+    _assert_group_gone(process.pid)
     before = journal.load()
     assert 3 <= len(before) < 16
     assert not (out / "results.parquet").exists()
@@ -215,19 +231,9 @@ def test_ctrl_c_saves_what_finished_and_exits_130(siso_fmus, tmp_path):
     """SIGINT to `avis sweep` while runs are under way: exit status 130, the runs that
     finished are in results.parquet (the same as in the journal), the cluster is closed."""
     out = tmp_path / "interrupted"
-    _seed_fmus(siso_fmus, out)
-    cmd = [sys.executable, "-m", "avis.cli", "sweep", str(EXAMPLES / "sweep-siso-gains.toml"),
-           "--out", str(out), "--workers", "1", "--no-report"]
-    cmd += [f"--set={k}={json.dumps(v)}" for k, v in SHORT.items()]
-    process = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                               start_new_session=True, cwd=tmp_path)
-    journal = Journal(out / "runs.jsonl")
-    deadline = time.monotonic() + 300
+    process, journal = _start_sweep(siso_fmus, out, tmp_path)
     try:
-        while len(journal.load()) < 2:
-            assert process.poll() is None, process.stderr.read().decode()
-            assert time.monotonic() < deadline, "the sweep did not finish 2 runs in 300 s"
-            time.sleep(0.2)
+        _wait_for_runs(process, journal, 2)
         os.kill(process.pid, signal.SIGINT)
         assert process.wait(timeout=120) == 130
         err = process.stderr.read().decode()
@@ -240,11 +246,7 @@ def test_ctrl_c_saves_what_finished_and_exits_130(siso_fmus, tmp_path):
     rows, _ = read_results(out / "results.parquet")
     done = journal.load()
     assert 2 <= len(rows) < 16 and {r["key"] for r in rows} == set(done)
-    for _ in range(100):  # no worker or scheduler process left behind
-        if not _processes_in_group(process.pid):
-            break
-        time.sleep(0.1)
-    assert not _processes_in_group(process.pid)
+    _assert_group_gone(process.pid)  # no worker or scheduler process left behind
 
 
 def _start(cmd: list[str], log: Path) -> subprocess.Popen:

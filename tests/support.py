@@ -1,0 +1,30 @@
+"""Helpers shared by the tests that drive FMUs through fmpy directly."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def fmi2_slave(fmu: Path, instance_name: str, messages: list | None = None):
+    """An instantiated fmpy FMU2Slave of ``fmu`` and its {name: value reference}.
+
+    ``messages``: the logger appends (status, message) to it (the callbacks stay alive as
+    long as the slave); None: fmpy's default callbacks."""
+    from fmpy import calloc, extract, free, read_model_description
+    from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+
+    md = read_model_description(str(fmu))
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance_name)
+    if messages is None:
+        slave.instantiate()
+    else:
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(
+            lambda env, inst, status, cat, msg: messages.append((status, msg.decode())))
+        callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        slave.instantiate(callbacks=callbacks)
+        slave._callbacks = callbacks  # keep the logger alive as long as the slave
+    return slave, {v.name: v.valueReference for v in md.modelVariables}
