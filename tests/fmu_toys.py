@@ -36,8 +36,8 @@ __all__ = ["FAILURE_KINDS", "TOY_SOURCES", "build_all_toys", "build_crashing_con
            "build_toy", "probe_loop", "set_generation_tool"]
 
 # pythonfmu 0.7 has no unit attribute; this adapter adds one to the generated XML only.
-# Toy: the toys' base; variable() sets an attribute and registers it (value references in
-# the order of the calls). pythonfmu builds the Fmi2Slave class of longest hierarchy.
+# Toy: the toys' base; it registers the Real variables of VARIABLES (value references in
+# that order), variable() sets one attribute and registers it. pythonfmu builds the Fmi2Slave class of longest hierarchy.
 _UNIT_ADAPTER = '''
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 
@@ -61,6 +61,12 @@ def parameter(name, unit):
 
 class Toy(Fmi2Slave):
     author = "avis tests"
+    VARIABLES = ()  # (name, unit, causality[, start]) in value-reference order
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        for spec in self.VARIABLES:
+            self.variable(*spec)
 
     def variable(self, name, unit, causality, start=0.0):
         setattr(self, name, start)
@@ -77,12 +83,8 @@ _GAIN = _UNIT_ADAPTER + '''
 class Gain(Toy):
     description = "proportional controller u = k (r - y), computed in the step"
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.variable("k", "N/m", "parameter", 1.0)
-        self.variable("y", "m", "input")
-        self.variable("r", "m", "input")
-        self.variable("u", "N", "output")
+    VARIABLES = (("k", "N/m", "parameter", 1.0), ("y", "m", "input"), ("r", "m", "input"),
+                 ("u", "N", "output"))
 
     def law(self):
         return self.k * (self.r - self.y)
@@ -100,13 +102,8 @@ import math
 class LowPass(Toy):
     description = "first-order low-pass plant, exact for an input held over the step"
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.variable("tau", "s", "parameter", 0.01)
-        self.variable("gain", "m/N", "parameter", 1.0)
-        self.variable("y0", "m", "parameter")
-        self.variable("u", "N", "input")
-        self.variable("y", "m", "output")
+    VARIABLES = (("tau", "s", "parameter", 0.01), ("gain", "m/N", "parameter", 1.0),
+                 ("y0", "m", "parameter"), ("u", "N", "input"), ("y", "m", "output"))
 
     def exit_initialization_mode(self):
         self.y = self.y0
@@ -132,15 +129,13 @@ class GainInit(Gain):
 class Probe(Toy):
     description = "records communication points and FMI call counts"
 
+    VARIABLES = (("x", "m", "input"), ("x_seen", "m", "output"), ("t_seen", "s", "output", -1.0),
+                 ("get_calls", None, "output"), ("set_calls", None, "output"))
+
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self._get = 0
         self._set = 0
-        self.variable("x", "m", "input")
-        self.variable("x_seen", "m", "output")
-        self.variable("t_seen", "s", "output", -1.0)
-        self.variable("get_calls", None, "output")
-        self.variable("set_calls", None, "output")
         self.steps = 0
         self.register_variable(Integer("steps", causality=Fmi2Causality.output,
                                        variability=Fmi2Variability.discrete))
@@ -169,10 +164,7 @@ class Probe(Toy):
 class Failing(Toy):
     description = "raises in do_step from fail_time on"
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.variable("fail_time", "s", "parameter", 0.5)
-        self.variable("y", "m", "output")
+    VARIABLES = (("fail_time", "s", "parameter", 0.5), ("y", "m", "output"))
 
     def do_step(self, current_time, step_size):
         if current_time >= self.fail_time - 1e-12:
@@ -198,12 +190,8 @@ _CRASHING_CONTROLLER = _UNIT_ADAPTER + '''
 class {cls}(Toy):
     description = "a contract-conforming controller whose do_step will {kind} from fail_time on"
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        self.variable("fail_time", "s", "parameter", 0.005)
-        for i in range(1, 9):
-            self.variable(f"acc{{i}}", "m/s2", "input")
-            self.variable(f"v_A{{i}}", "V", "output")
+    VARIABLES = (("fail_time", "s", "parameter", 0.005),) + tuple(
+        v for i in range(1, 9) for v in ((f"acc{{i}}", "m/s2", "input"), (f"v_A{{i}}", "V", "output")))
 
     def do_step(self, current_time, step_size):
         if current_time >= self.fail_time - 1e-12:

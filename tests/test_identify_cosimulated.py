@@ -116,6 +116,17 @@ def test_noisy_campaign_has_coherence_below_0p9_under_3_hz(noisy_measurement):
                for t in campaign.tests)
 
 
+def _assert_identifies_the_same(back, joint, label: str, *, values: float, errors: float):
+    """The joint identification of the campaign read ``back`` equals ``joint``: every value
+    to ``values`` and every standard error to ``errors`` (relative)."""
+    again = identify(back, **JOINT)
+    worst = max(abs(again.values[n] / joint.values[n] - 1) for n in IDENTIFIED_PARAMETERS)
+    print(f"{label} round trip: largest relative change of a value {worst:.2e}")
+    for n in IDENTIFIED_PARAMETERS:
+        assert again.values[n] == pytest.approx(joint.values[n], rel=values, abs=0)
+        assert again.standard_errors[n] == pytest.approx(joint.standard_errors[n], rel=errors)
+
+
 def test_noisy_joint_within_3_percent_and_3_standard_errors(noisy_joint):
     errors = _relative_errors(noisy_joint)
     normalised = {n: (noisy_joint.values[n] - TRUE[n]) / noisy_joint.standard_errors[n]
@@ -143,12 +154,7 @@ def test_uff_58_round_trip_gives_the_same_identification(noisy_measurement, nois
     for a, b in zip(campaign.tests, back.tests):
         assert np.array_equal(a.frequency_hz, b.frequency_hz) and np.array_equal(a.H, b.H)
         assert np.array_equal(a.coherence, b.coherence) and a.averages == b.averages
-    again = identify(back, **JOINT)
-    worst = max(abs(again.values[n] / noisy_joint.values[n] - 1) for n in IDENTIFIED_PARAMETERS)
-    print(f"UFF 58 round trip: largest relative change of a value {worst:.2e}")
-    for n in IDENTIFIED_PARAMETERS:
-        assert again.values[n] == pytest.approx(noisy_joint.values[n], rel=1e-12, abs=0)
-        assert again.standard_errors[n] == pytest.approx(noisy_joint.standard_errors[n], rel=1e-9)
+    _assert_identifies_the_same(back, noisy_joint, "UFF 58", values=1e-12, errors=1e-9)
 
 
 def test_time_series_round_trip_gives_the_same_identification(noisy_measurement, noisy_joint,
@@ -166,9 +172,4 @@ def test_time_series_round_trip_gives_the_same_identification(noisy_measurement,
         assert np.array_equal(a.frequency_hz, b.frequency_hz) and a.averages == b.averages
         np.testing.assert_allclose(b.H, a.H, rtol=1e-13, atol=0)
         np.testing.assert_allclose(b.coherence, a.coherence, rtol=0, atol=1e-13)
-    again = identify(back, **JOINT)
-    worst = max(abs(again.values[n] / noisy_joint.values[n] - 1) for n in IDENTIFIED_PARAMETERS)
-    print(f"time-series round trip: largest relative change of a value {worst:.2e}")
-    for n in IDENTIFIED_PARAMETERS:
-        assert again.values[n] == pytest.approx(noisy_joint.values[n], rel=1e-9, abs=0)
-        assert again.standard_errors[n] == pytest.approx(noisy_joint.standard_errors[n], rel=1e-6)
+    _assert_identifies_the_same(back, noisy_joint, "time-series", values=1e-9, errors=1e-6)

@@ -55,24 +55,22 @@ def test_a_variable_may_be_varied_in_one_place_only():
 
 
 def test_grid_cases_and_draws_combine_as_a_product_in_a_fixed_order():
-    spec = spec_from_dict(_base(
-        grid=[{"variable": "design.stiffness_ratio", "values": [0.5, 1.0]},
-              {"variable": "design.damping_ratio", "linspace": [0.2, 0.6, 3]}],
-        case=[{"floor.seed": 1}, {"floor.seed": 2}],
-        random={"draws": 4, "seed": 7,
-                "variable": [{"variable": "table.m", "normal": [19.3, 0.1]}]}))
+    def build():
+        return spec_from_dict(_base(
+            grid=[{"variable": "design.stiffness_ratio", "values": [0.5, 1.0]},
+                  {"variable": "design.damping_ratio", "linspace": [0.2, 0.6, 3]}],
+            case=[{"floor.seed": 1}, {"floor.seed": 2}],
+            random={"draws": 4, "seed": 7,
+                    "variable": [{"variable": "table.m", "normal": [19.3, 0.1]}]}))
+
+    spec = build()
     runs = spec.assignments()
     assert len(runs) == 2 * 3 * 2 * 4
     assert runs[0]["design.stiffness_ratio"] == 0.5 and runs[-1]["design.stiffness_ratio"] == 1.0
     assert [r["design.damping_ratio"] for r in runs[:24:8]] == pytest.approx([0.2, 0.4, 0.6])
     assert spec.variables == ["design.stiffness_ratio", "design.damping_ratio", "floor.seed",
                               "table.m"]
-    again = spec_from_dict(_base(
-        grid=[{"variable": "design.stiffness_ratio", "values": [0.5, 1.0]},
-              {"variable": "design.damping_ratio", "linspace": [0.2, 0.6, 3]}],
-        case=[{"floor.seed": 1}, {"floor.seed": 2}],
-        random={"draws": 4, "seed": 7,
-                "variable": [{"variable": "table.m", "normal": [19.3, 0.1]}]}))
+    again = build()
     assert again.assignments() == runs  # the draws are reproducible from the seed
 
 
