@@ -88,6 +88,13 @@ static int move_to(avis_source *src, double t, const char *function) {
     return AVIS_SOURCE_OK;
 }
 
+/* AVIS_SOURCE_OK in `mode`; else an error saying `why`. */
+static int require_mode(avis_source *src, int mode, const char *why) {
+    if (src->mode == mode) return AVIS_SOURCE_OK;
+    avis_source_log(src, AVIS_SOURCE_ERROR, CATEGORY_ERROR, "%s", why);
+    return AVIS_SOURCE_ERROR;
+}
+
 avis_source *avis_source_new(const avis_source_data *data, avis_source_log_fn log, void *env) {
     avis_source *src = calloc(1, sizeof *src);
     if (!src) return NULL;
@@ -124,40 +131,30 @@ int avis_source_reset(avis_source *src) {
 }
 
 int avis_source_set_start_time(avis_source *src, double t) {
-    if (src->mode != MODE_INSTANTIATED) {
-        avis_source_log(src, AVIS_SOURCE_ERROR, CATEGORY_ERROR, "setup experiment: only "
-                        "before initialisation");
+    if (require_mode(src, MODE_INSTANTIATED, "setup experiment: only before initialisation"))
         return AVIS_SOURCE_ERROR;
-    }
     return move_to(src, t, "setup experiment (start time)");
 }
 
 int avis_source_enter_initialization(avis_source *src) {
-    if (src->mode != MODE_INSTANTIATED) {
-        avis_source_log(src, AVIS_SOURCE_ERROR, CATEGORY_ERROR, "enter initialisation: the "
-                        "instance was initialised already (reset it first)");
+    if (require_mode(src, MODE_INSTANTIATED, "enter initialisation: the instance was "
+                     "initialised already (reset it first)"))
         return AVIS_SOURCE_ERROR;
-    }
     src->mode = MODE_INITIALISING;
     return AVIS_SOURCE_OK;
 }
 
 int avis_source_exit_initialization(avis_source *src) {
-    if (src->mode != MODE_INITIALISING) {
-        avis_source_log(src, AVIS_SOURCE_ERROR, CATEGORY_ERROR, "exit initialisation: not in "
-                        "initialisation mode");
+    if (require_mode(src, MODE_INITIALISING, "exit initialisation: not in initialisation mode"))
         return AVIS_SOURCE_ERROR;
-    }
     src->mode = MODE_STEPPING;
     return AVIS_SOURCE_OK;
 }
 
 int avis_source_do_step(avis_source *src, double t, double h) {
-    if (src->mode != MODE_STEPPING) {
-        avis_source_log(src, AVIS_SOURCE_ERROR, CATEGORY_ERROR, "do step: the instance is not "
-                        "in step mode (initialisation must end first)");
+    if (require_mode(src, MODE_STEPPING, "do step: the instance is not in step mode "
+                     "(initialisation must end first)"))
         return AVIS_SOURCE_ERROR;
-    }
     if (!(isfinite(h) && h > 0.0) || !isfinite(t)) {
         avis_source_log(src, AVIS_SOURCE_ERROR, CATEGORY_ERROR, "do step: the step size must "
                         "be positive and finite and the time finite, got h = %.17g s at "

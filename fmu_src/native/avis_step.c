@@ -41,20 +41,26 @@ static void friction_forces(avis_instance *inst, const double *x, const double *
     }
 }
 
+/* Row i of M x + N u + F f, the friction forces f (inst->force) only with friction on:
+ * the form of the outputs and of a (sub-)step. M has n columns, N p and F k. */
+static double affine_row(const avis_instance *inst, int i, const double *M, const double *x,
+                         const double *N, const double *u, const double *F, int n) {
+    const int p = inst->md->p, k = inst->md->k;
+    double s = 0.0;
+    for (int j = 0; j < n; j++) s += M[(size_t)i * n + j] * x[j];
+    for (int j = 0; j < p; j++) s += N[(size_t)i * p + j] * u[j];
+    if (inst->use_friction)
+        for (int j = 0; j < k; j++) s += F[(size_t)i * k + j] * inst->force[j];
+    return s;
+}
+
 /* y = C x + D u + D_f f(x, u) into the output values. */
 static void outputs(avis_instance *inst, const double *x, const double *u) {
     const avis_model_data *md = inst->md;
-    const int n = md->n, p = md->p, q = md->q, k = md->k;
+    const int n = md->n, p = md->p, q = md->q;
     double *y = inst->values + p;
     if (inst->use_friction) friction_forces(inst, x, u, inst->force);
-    for (int i = 0; i < q; i++) {
-        double s = 0.0;
-        for (int j = 0; j < n; j++) s += inst->C[(size_t)i * n + j] * x[j];
-        for (int j = 0; j < p; j++) s += inst->D[(size_t)i * p + j] * u[j];
-        if (inst->use_friction)
-            for (int j = 0; j < k; j++) s += inst->Df[(size_t)i * k + j] * inst->force[j];
-        y[i] = s;
-    }
+    for (int i = 0; i < q; i++) y[i] = affine_row(inst, i, inst->C, x, inst->D, u, inst->Df, n);
 }
 
 void initial_outputs(avis_instance *inst) {
@@ -253,14 +259,7 @@ static int piecewise_step(avis_instance *inst, double t, double h) {
                 now[md->ramp_position[r]] = held[md->ramp_position[r]]
                                             + elapsed * held[md->ramp_rate[r]];
             if (inst->use_friction) friction_forces(inst, x, now, inst->force);
-            for (int i = 0; i < n; i++) {
-                double s = 0.0;
-                for (int j = 0; j < n; j++) s += e->Phi[(size_t)i * n + j] * x[j];
-                for (int j = 0; j < p; j++) s += e->G[(size_t)i * p + j] * now[j];
-                if (inst->use_friction)
-                    for (int j = 0; j < md->k; j++) s += e->Gf[(size_t)i * md->k + j] * inst->force[j];
-                xn[i] = s;
-            }
+            for (int i = 0; i < n; i++) xn[i] = affine_row(inst, i, e->Phi, x, e->G, now, e->Gf, n);
             memcpy(x, xn, (size_t)n * sizeof(double));
             elapsed += dt;
         }

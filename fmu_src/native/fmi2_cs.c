@@ -46,7 +46,14 @@ static void emit(const avis_fmu *base, int status, const char *category, const c
 #define REQUIRE(c) do { if (!(c)) return fmi2Error; } while (0)
 #define CALL(expr) return (fmi2Status)(expr)
 #define REFUSE(function, why) REQUIRE(c); CALL(avis_fmu_refuse(BASE, function, why))
-#define NO_ME(function) REFUSE(function, "model exchange is not supported")
+/* A function this FMU does not provide: an error naming it and why (its parameters, the
+ * standard's, are not read: their unused-parameter warnings are off from here on). */
+#define REFUSED(NAME, WHY, ...)                                                              \
+    fmi2Status NAME(__VA_ARGS__) { REFUSE(#NAME, WHY); }
+#define NO_ME "model exchange is not supported"
+#if defined(__GNUC__)
+#pragma GCC diagnostic ignored "-Wunused-parameter"
+#endif
 #define NO_STATE "not provided (canGetAndSetFMUstate is false)"
 #define NO_SERIALIZING "not provided (canSerializeFMUstate is false)"
 
@@ -194,41 +201,24 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serialized[],
                               size, state));
 }
 
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown[],
-                                        size_t nUnknown, const fmi2ValueReference vKnown[],
-                                        size_t nKnown, const fmi2Real dvKnown[],
-                                        fmi2Real dvUnknown[]) {
-    (void)vUnknown; (void)nUnknown; (void)vKnown; (void)nKnown; (void)dvKnown; (void)dvUnknown;
-    REFUSE("fmi2GetDirectionalDerivative", "not provided (providesDirectionalDerivative is false)");
-}
+REFUSED(fmi2GetDirectionalDerivative, "not provided (providesDirectionalDerivative is false)",
+        fmi2Component c, const fmi2ValueReference vUnknown[], size_t nUnknown,
+        const fmi2ValueReference vKnown[], size_t nKnown, const fmi2Real dvKnown[],
+        fmi2Real dvUnknown[])
 
 /* Model exchange is not supported. */
-fmi2Status fmi2EnterEventMode(fmi2Component c) { NO_ME("fmi2EnterEventMode"); }
-fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info) {
-    (void)info; NO_ME("fmi2NewDiscreteStates");
-}
-fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) { NO_ME("fmi2EnterContinuousTimeMode"); }
-fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
-                                       fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation) {
-    (void)noSetFMUStatePriorToCurrentPoint; (void)enterEventMode; (void)terminateSimulation;
-    NO_ME("fmi2CompletedIntegratorStep");
-}
-fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) { (void)time; NO_ME("fmi2SetTime"); }
-fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t nx) {
-    (void)x; (void)nx; NO_ME("fmi2SetContinuousStates");
-}
-fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx) {
-    (void)derivatives; (void)nx; NO_ME("fmi2GetDerivatives");
-}
-fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni) {
-    (void)eventIndicators; (void)ni; NO_ME("fmi2GetEventIndicators");
-}
-fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
-    (void)x; (void)nx; NO_ME("fmi2GetContinuousStates");
-}
-fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx) {
-    (void)x_nominal; (void)nx; NO_ME("fmi2GetNominalsOfContinuousStates");
-}
+REFUSED(fmi2EnterEventMode, NO_ME, fmi2Component c)
+REFUSED(fmi2NewDiscreteStates, NO_ME, fmi2Component c, fmi2EventInfo *info)
+REFUSED(fmi2EnterContinuousTimeMode, NO_ME, fmi2Component c)
+REFUSED(fmi2CompletedIntegratorStep, NO_ME,
+        fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
+        fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation)
+REFUSED(fmi2SetTime, NO_ME, fmi2Component c, fmi2Real time)
+REFUSED(fmi2SetContinuousStates, NO_ME, fmi2Component c, const fmi2Real x[], size_t nx)
+REFUSED(fmi2GetDerivatives, NO_ME, fmi2Component c, fmi2Real derivatives[], size_t nx)
+REFUSED(fmi2GetEventIndicators, NO_ME, fmi2Component c, fmi2Real eventIndicators[], size_t ni)
+REFUSED(fmi2GetContinuousStates, NO_ME, fmi2Component c, fmi2Real x[], size_t nx)
+REFUSED(fmi2GetNominalsOfContinuousStates, NO_ME, fmi2Component c, fmi2Real x_nominal[], size_t nx)
 
 /* Co-simulation */
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
@@ -256,39 +246,24 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     CALL(AVIS_COMPONENT.do_step(BASE->core, currentCommunicationPoint, communicationStepSize));
 }
 
-fmi2Status fmi2CancelStep(fmi2Component c) {
-    REFUSE("fmi2CancelStep", "steps are never asynchronous here");
-}
+REFUSED(fmi2CancelStep, "steps are never asynchronous here", fmi2Component c)
 
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
-    (void)s; (void)value;
-    REFUSE("fmi2GetStatus", "steps are never asynchronous here");
-}
+REFUSED(fmi2GetStatus, "steps are never asynchronous here",
+        fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
 
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    REQUIRE(c && value);
-    if (s == fmi2LastSuccessfulTime) {
-        *value = AVIS_COMPONENT.time(BASE->core);
-        return fmi2OK;
+/* The one status of its type that is provided: KIND, whose value is VALUE. */
+#define ONE_STATUS(NAME, TYPE, KIND, VALUE)                                                  \
+    fmi2Status NAME(fmi2Component c, const fmi2StatusKind s, TYPE *value) {                   \
+        REQUIRE(c && value);                                                                  \
+        if (s != KIND) { REFUSE(#NAME, "only " #KIND " is provided"); }                       \
+        *value = VALUE;                                                                       \
+        return fmi2OK;                                                                        \
     }
-    REFUSE("fmi2GetRealStatus", "only fmi2LastSuccessfulTime is provided");
-}
+ONE_STATUS(fmi2GetRealStatus, fmi2Real, fmi2LastSuccessfulTime, AVIS_COMPONENT.time(BASE->core))
+ONE_STATUS(fmi2GetBooleanStatus, fmi2Boolean, fmi2Terminated, fmi2False)
 
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
-    (void)s; (void)value;
-    REFUSE("fmi2GetIntegerStatus", "not provided");
-}
+REFUSED(fmi2GetIntegerStatus, "not provided",
+        fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
 
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    REQUIRE(c && value);
-    if (s == fmi2Terminated) {
-        *value = fmi2False;
-        return fmi2OK;
-    }
-    REFUSE("fmi2GetBooleanStatus", "only fmi2Terminated is provided");
-}
-
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
-    (void)s; (void)value;
-    REFUSE("fmi2GetStringStatus", "not provided");
-}
+REFUSED(fmi2GetStringStatus, "not provided",
+        fmi2Component c, const fmi2StatusKind s, fmi2String *value)

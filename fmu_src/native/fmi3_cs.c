@@ -28,6 +28,19 @@ static void emit(const avis_fmu *base, int status, const char *category, const c
 #define BASE (&FMU->base)
 #define REQUIRE(c) do { if (!(c)) return fmi3Error; } while (0)
 #define CALL(expr) return (fmi3Status)(expr)
+/* A function this FMU does not provide: an error naming it and why (its parameters, the
+ * standard's, are not read: their unused-parameter warnings are off from here on). */
+#define REFUSED(NAME, WHY, ...)                                                              \
+    fmi3Status NAME(__VA_ARGS__) {                                                            \
+        REQUIRE(instance);                                                                    \
+        return refuse(instance, #NAME, WHY);                                                  \
+    }
+#define NO_ME "model exchange is not supported"
+#define NO_CLOCKS "this FMU has no clocks"
+#define NO_DEPENDENCIES "not provided (the dependencies are in modelDescription.xml)"
+#if defined(__GNUC__)
+#pragma GCC diagnostic ignored "-Wunused-parameter"
+#endif
 
 static fmi3Status refuse(fmi3Instance instance, const char *function, const char *why) {
     return (fmi3Status)avis_fmu_refuse(BASE, function, why);
@@ -129,10 +142,7 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
     CALL(AVIS_COMPONENT.exit_initialization(BASE->core));
 }
 
-fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
-    REQUIRE(instance);
-    return refuse(instance, "fmi3EnterEventMode", "event mode is not supported");
-}
+REFUSED(fmi3EnterEventMode, "event mode is not supported", fmi3Instance instance)
 
 fmi3Status fmi3Terminate(fmi3Instance instance) {
     REQUIRE(instance);
@@ -235,27 +245,13 @@ fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference valueRef
 }
 
 /* ------------------------------------------------------------------------- dependencies */
-fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance,
-                                               fmi3ValueReference valueReference,
-                                               size_t *nDependencies) {
-    (void)valueReference; (void)nDependencies;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3GetNumberOfVariableDependencies", "not provided (the "
-                  "dependencies are in modelDescription.xml)");
-}
+REFUSED(fmi3GetNumberOfVariableDependencies, NO_DEPENDENCIES,
+        fmi3Instance instance, fmi3ValueReference valueReference, size_t *nDependencies)
 
-fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference dependent,
-                                       size_t elementIndicesOfDependent[],
-                                       fmi3ValueReference independents[],
-                                       size_t elementIndicesOfIndependents[],
-                                       fmi3DependencyKind dependencyKinds[],
-                                       size_t nDependencies) {
-    (void)dependent; (void)elementIndicesOfDependent; (void)independents;
-    (void)elementIndicesOfIndependents; (void)dependencyKinds; (void)nDependencies;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3GetVariableDependencies", "not provided (the dependencies "
-                  "are in modelDescription.xml)");
-}
+REFUSED(fmi3GetVariableDependencies, NO_DEPENDENCIES,
+        fmi3Instance instance, fmi3ValueReference dependent, size_t elementIndicesOfDependent[],
+        fmi3ValueReference independents[], size_t elementIndicesOfIndependents[],
+        fmi3DependencyKind dependencyKinds[], size_t nDependencies)
 
 /* ------------------------------------------------------------------------- FMU state */
 /* The component's; the sampled source keeps none. */
@@ -297,165 +293,60 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
 }
 
 /* ------------------------------------------------------------------------- not provided */
-fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
-                                        size_t nUnknowns, const fmi3ValueReference knowns[],
-                                        size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
-                                        fmi3Float64 sensitivity[], size_t nSensitivity) {
-    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed;
-    (void)sensitivity; (void)nSensitivity;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3GetDirectionalDerivative", "not provided");
-}
+REFUSED(fmi3GetDirectionalDerivative, "not provided",
+        fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
+        const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
+        fmi3Float64 sensitivity[], size_t nSensitivity)
 
-fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
-                                    size_t nUnknowns, const fmi3ValueReference knowns[],
-                                    size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
-                                    fmi3Float64 sensitivity[], size_t nSensitivity) {
-    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed;
-    (void)sensitivity; (void)nSensitivity;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3GetAdjointDerivative", "not provided");
-}
+REFUSED(fmi3GetAdjointDerivative, "not provided",
+        fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
+        const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
+        fmi3Float64 sensitivity[], size_t nSensitivity)
 
-fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance) {
-    REQUIRE(instance);
-    return refuse(instance, "fmi3EnterConfigurationMode", AVIS_COMPONENT.no_configuration);
-}
+REFUSED(fmi3EnterConfigurationMode, AVIS_COMPONENT.no_configuration, fmi3Instance instance)
 
-fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance) {
-    REQUIRE(instance);
-    return refuse(instance, "fmi3ExitConfigurationMode", "not in configuration mode");
-}
+REFUSED(fmi3ExitConfigurationMode, "not in configuration mode", fmi3Instance instance)
 
-fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                                  size_t nValueReferences, fmi3Float64 intervals[],
-                                  fmi3IntervalQualifier qualifiers[]) {
-    (void)valueReferences; (void)nValueReferences; (void)intervals; (void)qualifiers;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3GetIntervalDecimal", "this FMU has no clocks");
-}
+/* Clocks (the functions' first three parameters) */
+#define CLOCKS fmi3Instance instance, const fmi3ValueReference valueReferences[], \
+    size_t nValueReferences
+REFUSED(fmi3GetIntervalDecimal, NO_CLOCKS, CLOCKS, fmi3Float64 intervals[],
+        fmi3IntervalQualifier qualifiers[])
+REFUSED(fmi3GetIntervalFraction, NO_CLOCKS, CLOCKS, fmi3UInt64 counters[],
+        fmi3UInt64 resolutions[], fmi3IntervalQualifier qualifiers[])
+REFUSED(fmi3GetShiftDecimal, NO_CLOCKS, CLOCKS, fmi3Float64 shifts[])
+REFUSED(fmi3GetShiftFraction, NO_CLOCKS, CLOCKS, fmi3UInt64 counters[], fmi3UInt64 resolutions[])
+REFUSED(fmi3SetIntervalDecimal, NO_CLOCKS, CLOCKS, const fmi3Float64 intervals[])
+REFUSED(fmi3SetIntervalFraction, NO_CLOCKS, CLOCKS, const fmi3UInt64 counters[],
+        const fmi3UInt64 resolutions[])
+REFUSED(fmi3SetShiftDecimal, NO_CLOCKS, CLOCKS, const fmi3Float64 shifts[])
+REFUSED(fmi3SetShiftFraction, NO_CLOCKS, CLOCKS, const fmi3UInt64 counters[],
+        const fmi3UInt64 resolutions[])
 
-fmi3Status fmi3GetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                                   size_t nValueReferences, fmi3UInt64 counters[],
-                                   fmi3UInt64 resolutions[], fmi3IntervalQualifier qualifiers[]) {
-    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
-    (void)qualifiers;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3GetIntervalFraction", "this FMU has no clocks");
-}
+REFUSED(fmi3EvaluateDiscreteStates, "event mode is not supported", fmi3Instance instance)
 
-fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                               size_t nValueReferences, fmi3Float64 shifts[]) {
-    (void)valueReferences; (void)nValueReferences; (void)shifts;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3GetShiftDecimal", "this FMU has no clocks");
-}
-
-fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                                size_t nValueReferences, fmi3UInt64 counters[],
-                                fmi3UInt64 resolutions[]) {
-    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3GetShiftFraction", "this FMU has no clocks");
-}
-
-fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                                  size_t nValueReferences, const fmi3Float64 intervals[]) {
-    (void)valueReferences; (void)nValueReferences; (void)intervals;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3SetIntervalDecimal", "this FMU has no clocks");
-}
-
-fmi3Status fmi3SetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                                   size_t nValueReferences, const fmi3UInt64 counters[],
-                                   const fmi3UInt64 resolutions[]) {
-    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3SetIntervalFraction", "this FMU has no clocks");
-}
-
-fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                               size_t nValueReferences, const fmi3Float64 shifts[]) {
-    (void)valueReferences; (void)nValueReferences; (void)shifts;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3SetShiftDecimal", "this FMU has no clocks");
-}
-
-fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                                size_t nValueReferences, const fmi3UInt64 counters[],
-                                const fmi3UInt64 resolutions[]) {
-    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3SetShiftFraction", "this FMU has no clocks");
-}
-
-fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance) {
-    REQUIRE(instance);
-    return refuse(instance, "fmi3EvaluateDiscreteStates", "event mode is not supported");
-}
-
-fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
-                                    fmi3Boolean *terminateSimulation,
-                                    fmi3Boolean *nominalsOfContinuousStatesChanged,
-                                    fmi3Boolean *valuesOfContinuousStatesChanged,
-                                    fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime) {
-    (void)discreteStatesNeedUpdate; (void)terminateSimulation;
-    (void)nominalsOfContinuousStatesChanged; (void)valuesOfContinuousStatesChanged;
-    (void)nextEventTimeDefined; (void)nextEventTime;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3UpdateDiscreteStates", "event mode is not supported");
-}
+REFUSED(fmi3UpdateDiscreteStates, "event mode is not supported",
+        fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
+        fmi3Boolean *terminateSimulation, fmi3Boolean *nominalsOfContinuousStatesChanged,
+        fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
+        fmi3Float64 *nextEventTime)
 
 /* Model exchange */
-#define NOT_ME(NAME) return refuse(instance, NAME, "model exchange is not supported")
-
-fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
-    REQUIRE(instance);
-    NOT_ME("fmi3EnterContinuousTimeMode");
-}
-fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance,
-                                       fmi3Boolean noSetFMUStatePriorToCurrentPoint,
-                                       fmi3Boolean *enterEventMode,
-                                       fmi3Boolean *terminateSimulation) {
-    (void)noSetFMUStatePriorToCurrentPoint; (void)enterEventMode; (void)terminateSimulation;
-    REQUIRE(instance);
-    NOT_ME("fmi3CompletedIntegratorStep");
-}
-fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
-    (void)time;
-    REQUIRE(instance);
-    NOT_ME("fmi3SetTime");
-}
-fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
-                                   size_t nContinuousStates) {
-    (void)continuousStates; (void)nContinuousStates;
-    REQUIRE(instance);
-    NOT_ME("fmi3SetContinuousStates");
-}
-fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
-                                             size_t nContinuousStates) {
-    (void)derivatives; (void)nContinuousStates;
-    REQUIRE(instance);
-    NOT_ME("fmi3GetContinuousStateDerivatives");
-}
-fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[],
-                                  size_t nEventIndicators) {
-    (void)eventIndicators; (void)nEventIndicators;
-    REQUIRE(instance);
-    NOT_ME("fmi3GetEventIndicators");
-}
-fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
-                                   size_t nContinuousStates) {
-    (void)continuousStates; (void)nContinuousStates;
-    REQUIRE(instance);
-    NOT_ME("fmi3GetContinuousStates");
-}
-fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[],
-                                             size_t nContinuousStates) {
-    (void)nominals; (void)nContinuousStates;
-    REQUIRE(instance);
-    NOT_ME("fmi3GetNominalsOfContinuousStates");
-}
+REFUSED(fmi3EnterContinuousTimeMode, NO_ME, fmi3Instance instance)
+REFUSED(fmi3CompletedIntegratorStep, NO_ME,
+        fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+        fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation)
+REFUSED(fmi3SetTime, NO_ME, fmi3Instance instance, fmi3Float64 time)
+REFUSED(fmi3SetContinuousStates, NO_ME,
+        fmi3Instance instance, const fmi3Float64 continuousStates[], size_t nContinuousStates)
+REFUSED(fmi3GetContinuousStateDerivatives, NO_ME,
+        fmi3Instance instance, fmi3Float64 derivatives[], size_t nContinuousStates)
+REFUSED(fmi3GetEventIndicators, NO_ME,
+        fmi3Instance instance, fmi3Float64 eventIndicators[], size_t nEventIndicators)
+REFUSED(fmi3GetContinuousStates, NO_ME,
+        fmi3Instance instance, fmi3Float64 continuousStates[], size_t nContinuousStates)
+REFUSED(fmi3GetNominalsOfContinuousStates, NO_ME,
+        fmi3Instance instance, fmi3Float64 nominals[], size_t nContinuousStates)
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
     REQUIRE(instance && nEventIndicators);
     *nEventIndicators = 0;
@@ -468,11 +359,8 @@ fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nConti
 }
 
 /* ------------------------------------------------------------------------- co-simulation */
-fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
-    REQUIRE(instance);
-    return refuse(instance, "fmi3EnterStepMode", "event mode is not supported: the FMU is in "
-                  "step mode after fmi3ExitInitializationMode");
-}
+REFUSED(fmi3EnterStepMode, "event mode is not supported: the FMU is in step mode after "
+        "fmi3ExitInitializationMode", fmi3Instance instance)
 
 fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                                     size_t nValueReferences, const fmi3Int32 orders[],
@@ -499,9 +387,5 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     return (fmi3Status)status;
 }
 
-fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference,
-                                      fmi3Float64 activationTime) {
-    (void)clockReference; (void)activationTime;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3ActivateModelPartition", "scheduled execution is not supported");
-}
+REFUSED(fmi3ActivateModelPartition, "scheduled execution is not supported",
+        fmi3Instance instance, fmi3ValueReference clockReference, fmi3Float64 activationTime)
