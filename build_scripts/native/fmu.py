@@ -42,7 +42,7 @@ from .spec import NativeModelSpec
 
 __all__ = ["NativeBuild", "build_native_fmu", "runtime_dir", "STRUCTURAL_NOTE",
            "fmu_platforms", "headers_dir", "fmi_token", "build_description", "package_fmu",
-           "assemble_fmu"]
+           "assemble_fmu", "co_simulation"]
 
 STRUCTURAL_NOTE = "(structural: fixed at build time; rebuild with avis build --table to change it)"
 _RUNTIME = ("avis_model.h", "avis_internal.h", "avis_model.c", "avis_step.c", "avis_state.c",
@@ -137,24 +137,8 @@ def _model_description(model: AffineModel, version: int, token: str, sources: li
         ("guid" if version == 2 else "instantiationToken"): token,
         "description": spec.description, "generationTool": tool,
         "variableNamingConvention": "flat"})
-    if version == 2:
-        root.set("numberOfEventIndicators", "0")
-        cs = ET.SubElement(root, "CoSimulation", {
-            "modelIdentifier": spec.model_identifier,
-            "canHandleVariableCommunicationStepSize": "true", "canInterpolateInputs": "false",
-            "maxOutputDerivativeOrder": "0", "canNotUseMemoryManagementFunctions": "true",
-            "canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true",
-            "providesDirectionalDerivative": "false"})
-        files = ET.SubElement(cs, "SourceFiles")
-        for name in sources:
-            ET.SubElement(files, "File", name=name)
-    else:
-        ET.SubElement(root, "CoSimulation", {
-            "modelIdentifier": spec.model_identifier,
-            "canHandleVariableCommunicationStepSize": "true", "canGetAndSetFMUState": "true",
-            "canSerializeFMUState": "true", "providesDirectionalDerivatives": "false",
-            "hasEventMode": "false", "providesIntermediateUpdate": "false",
-            "canReturnEarlyAfterIntermediateUpdate": "false", "maxOutputDerivativeOrder": "0"})
+    co_simulation(root, version, spec.model_identifier, sources, variable_step=True,
+                  fmu_state=True)
     _common(root, model, version)
     variables = ET.SubElement(root, "ModelVariables")
     rows = list(_variable_rows(model))
@@ -198,6 +182,37 @@ def _model_description(model: AffineModel, version: int, token: str, sources: li
             ET.SubElement(structure, "InitialUnknown", valueReference=str(vr))
     return parseString(ET.tostring(root, encoding="UTF-8")).toprettyxml(indent="  ",
                                                                        encoding="UTF-8")
+
+
+def co_simulation(root: ET.Element, version: int, model_identifier: str, sources: list[str], *,
+                  variable_step: bool, fmu_state: bool) -> None:
+    """The <CoSimulation> element of a native FMU's modelDescription.xml (FMI 2 lists the
+    ``sources`` in it; FMI 3 in sources/buildDescription.xml): no input interpolation, no
+    output derivatives, no directional derivatives, no event mode; ``variable_step``: any
+    communication step size; ``fmu_state``: the FMU state can be got, set and serialised."""
+    def flag(on: bool) -> str:
+        return "true" if on else "false"
+
+    if version == 2:
+        root.set("numberOfEventIndicators", "0")
+        cs = ET.SubElement(root, "CoSimulation", {
+            "modelIdentifier": model_identifier,
+            "canHandleVariableCommunicationStepSize": flag(variable_step),
+            "canInterpolateInputs": "false", "maxOutputDerivativeOrder": "0",
+            "canNotUseMemoryManagementFunctions": "true",
+            "canGetAndSetFMUstate": flag(fmu_state), "canSerializeFMUstate": flag(fmu_state),
+            "providesDirectionalDerivative": "false"})
+        files = ET.SubElement(cs, "SourceFiles")
+        for name in sources:
+            ET.SubElement(files, "File", name=name)
+    else:
+        ET.SubElement(root, "CoSimulation", {
+            "modelIdentifier": model_identifier,
+            "canHandleVariableCommunicationStepSize": flag(variable_step),
+            "canGetAndSetFMUState": flag(fmu_state), "canSerializeFMUState": flag(fmu_state),
+            "providesDirectionalDerivatives": "false", "hasEventMode": "false",
+            "providesIntermediateUpdate": "false",
+            "canReturnEarlyAfterIntermediateUpdate": "false", "maxOutputDerivativeOrder": "0"})
 
 
 def build_description(model_identifier: str, sources: list[str]) -> bytes:

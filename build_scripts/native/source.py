@@ -42,7 +42,7 @@ from avis.physics.rigid_body import COORDINATE_UNITS, COORDINATES
 
 from ..model_description import parse_unit
 from .codegen import c_string
-from .fmu import assemble_fmu, fmi_token
+from .fmu import assemble_fmu, co_simulation, fmi_token
 
 __all__ = ["FloorSourceSpec", "SourceBuild", "build_floor_source_fmu", "source_output_names",
            "OFF_GRID", "INITIALIZATION", "DEFAULT_SOURCE_IDENTIFIER"]
@@ -214,26 +214,8 @@ def _model_description(spec: FloorSourceSpec, version: int, token: str, sources:
         "description": description,
         "generationTool": f"avis {__version__} (native C runtime, sampled source)",
         "variableNamingConvention": "flat"})
-    variable_step = "true" if spec.off_grid == "ramp" else "false"
-    if version == 2:
-        root.set("numberOfEventIndicators", "0")
-        cs = ET.SubElement(root, "CoSimulation", {
-            "modelIdentifier": spec.model_identifier,
-            "canHandleVariableCommunicationStepSize": variable_step,
-            "canInterpolateInputs": "false", "maxOutputDerivativeOrder": "0",
-            "canNotUseMemoryManagementFunctions": "true", "canGetAndSetFMUstate": "false",
-            "canSerializeFMUstate": "false", "providesDirectionalDerivative": "false"})
-        files = ET.SubElement(cs, "SourceFiles")
-        for name in sources:
-            ET.SubElement(files, "File", name=name)
-    else:
-        ET.SubElement(root, "CoSimulation", {
-            "modelIdentifier": spec.model_identifier,
-            "canHandleVariableCommunicationStepSize": variable_step,
-            "canGetAndSetFMUState": "false", "canSerializeFMUState": "false",
-            "providesDirectionalDerivatives": "false", "hasEventMode": "false",
-            "providesIntermediateUpdate": "false",
-            "canReturnEarlyAfterIntermediateUpdate": "false", "maxOutputDerivativeOrder": "0"})
+    co_simulation(root, version, spec.model_identifier, sources,
+                  variable_step=spec.off_grid == "ramp", fmu_state=False)
     variables = _variables()
     units = {}
     for _, unit, _ in variables:

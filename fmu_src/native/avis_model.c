@@ -34,29 +34,26 @@ void format_value(double v, char *buf, size_t size) {
     }
 }
 
+/* printf into a new string of whatever length it takes (NULL: out of memory). */
+static char *vformat(const char *fmt, va_list args) {
+    va_list again;
+    va_copy(again, args);
+    const int len = vsnprintf(NULL, 0, fmt, args);
+    char *text = len < 0 ? NULL : malloc((size_t)len + 1);
+    if (text) vsnprintf(text, (size_t)len + 1, fmt, again);
+    va_end(again);
+    return text;
+}
+
 void avis_log(avis_instance *inst, int status, const char *category, const char *fmt, ...) {
     if (!inst || !inst->log) return;
     if (status < AVIS_ERROR && !inst->logging) return;
     va_list args;
     va_start(args, fmt);
-    char small[512];
-    int len = vsnprintf(small, sizeof small, fmt, args);
+    char *text = vformat(fmt, args);
     va_end(args);
-    if (len < 0) return;
-    if ((size_t)len < sizeof small) {
-        inst->log(inst->env, status, category, small);
-        return;
-    }
-    char *big = malloc((size_t)len + 1);
-    if (!big) {
-        inst->log(inst->env, status, category, small);
-        return;
-    }
-    va_start(args, fmt);
-    vsnprintf(big, (size_t)len + 1, fmt, args);
-    va_end(args);
-    inst->log(inst->env, status, category, big);
-    free(big);
+    inst->log(inst->env, status, category, text ? text : "(out of memory for the message)");
+    free(text);
 }
 
 /* A growing text buffer for messages that list every problem. */
@@ -65,20 +62,20 @@ typedef struct { char *text; size_t len, cap; } text_buf;
 static void text_add(text_buf *t, const char *fmt, ...) {
     va_list args;
     va_start(args, fmt);
-    char piece[1024];
-    int len = vsnprintf(piece, sizeof piece, fmt, args);
+    char *piece = vformat(fmt, args);
     va_end(args);
-    if (len < 0) return;
-    if ((size_t)len >= sizeof piece) len = (int)sizeof piece - 1;
-    if (t->len + (size_t)len + 1 > t->cap) {
-        size_t cap = 2 * (t->cap + (size_t)len + 64);
+    if (!piece) return;
+    const size_t len = strlen(piece);
+    if (t->len + len + 1 > t->cap) {
+        size_t cap = 2 * (t->cap + len + 64);
         char *grown = realloc(t->text, cap);
-        if (!grown) return;
+        if (!grown) { free(piece); return; }
         t->text = grown;
         t->cap = cap;
     }
-    memcpy(t->text + t->len, piece, (size_t)len + 1);
-    t->len += (size_t)len;
+    memcpy(t->text + t->len, piece, len + 1);
+    t->len += len;
+    free(piece);
 }
 
 /* ------------------------------------------------------------------------- life cycle */

@@ -115,25 +115,13 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
     CALL(avis_fmu_set_start_time(BASE, startTime, "fmi2SetupExperiment"));
 }
 
-fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-    REQUIRE(c);
-    CALL(AVIS_COMPONENT.enter_initialization(BASE->core));
-}
-
-fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
-    REQUIRE(c);
-    CALL(AVIS_COMPONENT.exit_initialization(BASE->core));
-}
-
-fmi2Status fmi2Terminate(fmi2Component c) {
-    REQUIRE(c);
-    CALL(AVIS_COMPONENT.terminate(BASE->core));
-}
-
-fmi2Status fmi2Reset(fmi2Component c) {
-    REQUIRE(c);
-    CALL(AVIS_COMPONENT.reset(BASE->core));
-}
+/* A step of the life cycle: the component's own. */
+#define LIFE_CYCLE(NAME, STEP) \
+    fmi2Status NAME(fmi2Component c) { REQUIRE(c); CALL(AVIS_COMPONENT.STEP(BASE->core)); }
+LIFE_CYCLE(fmi2EnterInitializationMode, enter_initialization)
+LIFE_CYCLE(fmi2ExitInitializationMode, exit_initialization)
+LIFE_CYCLE(fmi2Terminate, terminate)
+LIFE_CYCLE(fmi2Reset, reset)
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                        fmi2Real value[]) {

@@ -137,22 +137,18 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
     CALL(AVIS_COMPONENT.enter_initialization(BASE->core));
 }
 
-fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
-    REQUIRE(instance);
-    CALL(AVIS_COMPONENT.exit_initialization(BASE->core));
-}
+/* A step of the life cycle: the component's own. */
+#define LIFE_CYCLE(NAME, STEP)                                                               \
+    fmi3Status NAME(fmi3Instance instance) {                                                  \
+        REQUIRE(instance);                                                                    \
+        CALL(AVIS_COMPONENT.STEP(BASE->core));                                                \
+    }
+LIFE_CYCLE(fmi3ExitInitializationMode, exit_initialization)
 
 REFUSED(fmi3EnterEventMode, "event mode is not supported", fmi3Instance instance)
 
-fmi3Status fmi3Terminate(fmi3Instance instance) {
-    REQUIRE(instance);
-    CALL(AVIS_COMPONENT.terminate(BASE->core));
-}
-
-fmi3Status fmi3Reset(fmi3Instance instance) {
-    REQUIRE(instance);
-    CALL(AVIS_COMPONENT.reset(BASE->core));
-}
+LIFE_CYCLE(fmi3Terminate, terminate)
+LIFE_CYCLE(fmi3Reset, reset)
 
 /* ------------------------------------------------------------------------- Float64 */
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
