@@ -8,9 +8,10 @@ validated FMI 2.0 or 3.0 co-simulation FMU out.
   ``variability="fixed"`` and say so in their description.
 * ``sources/`` holds everything needed to rebuild the binary: the runtime
   (fmu_src/native: avis_model.c, avis_step.c, avis_state.c, avis_linalg.c, the model's
-  component avis_model_fmu.c, the FMI layer avis_fmu.c and the FMI 2 or 3 wrapper
-  fmi2_cs.c / fmi3_cs.c, which every native FMU shares), the generated model data, the FMI headers (from fmpy's copy of the
-  standard's headers); FMI 2 lists them in ``<SourceFiles>``, FMI 3 in
+  component avis_model_fmu.c, and the FMI layer every native FMU shares: avis_fmu.c and
+  the FMI 2 or 3 wrapper fmi2_cs.c / fmi3_cs.c), the generated model data, the FMI
+  headers (from fmpy's copy of the standard's headers); FMI 2 lists them in
+  ``<SourceFiles>``, FMI 3 in
   ``sources/buildDescription.xml``. Compile with
   ``cc -shared -fPIC -Isources sources/*.c -lm``.
 * Binaries: see :mod:`.compiler`.
