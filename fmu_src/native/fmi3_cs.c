@@ -1,50 +1,56 @@
-/* FMI 3.0 co-simulation interface of an avis native FMU: an adapter over avis_model.c.
+/* FMI 3.0 co-simulation interface of every avis native FMU: the standard's signatures over
+ * the FMI layer (avis_fmu.c) and the FMU's component (AVIS_COMPONENT: the model core of
+ * plant and controller FMUs, or the sampled source).
  *
  * Float64 scalars only (value references as in the FMI 2 FMU; the independent variable
- * `time` has the value reference after the last parameter). No event mode, no
+ * `time` has the value reference after the component's last variable). No event mode, no
  * intermediate update, no clocks: those functions answer fmi3Error. Errors are always
  * passed to the logger (category logStatusError); other categories only with logging on.
  */
-#include <math.h>
-#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
 #include "fmi3Functions.h"
-#include "avis_model.h"
-
-extern const avis_model_data AVIS_MODEL;
-
-static const char *const CATEGORIES[] = {"logStatusError", "logStatusWarning", "logAll"};
-#define N_CATEGORIES 3
-#define TIME_VR ((fmi3ValueReference)AVIS_MODEL.n_variables)
+#include "avis_fmu.h"
 
 typedef struct {
-    avis_instance *core;
+    avis_fmu base;  /* first: an avis_fmu * is an fmu3 * */
     fmi3LogMessageCallback logger;
     fmi3InstanceEnvironment env;
-    int enabled[N_CATEGORIES];
 } fmu3;
 
-static void log_adapter(void *env, int status, const char *category, const char *message) {
-    fmu3 *fmu = env;
-    if (!fmu->logger) return;
-    if (status < AVIS_ERROR) {
-        int on = 0;
-        for (int i = 0; i < N_CATEGORIES; i++)
-            if (fmu->enabled[i] && strcmp(category, CATEGORIES[i]) == 0) on = 1;
-        if (!on) return;
-    }
-    fmu->logger(fmu->env, (fmi3Status)status, category, message);
+static void emit(const avis_fmu *base, int status, const char *category, const char *message) {
+    const fmu3 *fmu = (const fmu3 *)base;
+    if (fmu->logger) fmu->logger(fmu->env, (fmi3Status)status, category, message);
 }
 
 #define FMU ((fmu3 *)instance)
-#define CORE (FMU->core)
+#define BASE (&FMU->base)
 #define REQUIRE(c) do { if (!(c)) return fmi3Error; } while (0)
+#define CALL(expr) return (fmi3Status)(expr)
+/* A function this FMU does not provide: an error naming it and why (its parameters, the
+ * standard's, are not read: their unused-parameter warnings are off from here on). */
+#define REFUSED(NAME, WHY, ...)                                                              \
+    fmi3Status NAME(__VA_ARGS__) {                                                            \
+        REQUIRE(instance);                                                                    \
+        return refuse(instance, #NAME, WHY);                                                  \
+    }
+#define NO_ME "model exchange is not supported"
+#define NO_CLOCKS "this FMU has no clocks"
+#define NO_DEPENDENCIES "not provided (the dependencies are in modelDescription.xml)"
+#if defined(__GNUC__)
+#pragma GCC diagnostic ignored "-Wunused-parameter"
+#endif
 
 static fmi3Status refuse(fmi3Instance instance, const char *function, const char *why) {
-    avis_log(CORE, AVIS_ERROR, "logStatusError", "%s: %s", function, why);
-    return fmi3Error;
+    return (fmi3Status)avis_fmu_refuse(BASE, function, why);
+}
+
+/* A message before there is an instance. */
+static fmi3Instance no_instance(fmi3InstanceEnvironment env, fmi3LogMessageCallback logMessage,
+                                const char *message) {
+    if (logMessage) logMessage(env, fmi3Error, "logStatusError", message);
+    return NULL;
 }
 
 const char *fmi3GetVersion(void) { return fmi3Version; }
@@ -52,26 +58,8 @@ const char *fmi3GetVersion(void) { return fmi3Version; }
 fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories,
                                const fmi3String categories[]) {
     REQUIRE(instance);
-    if (nCategories == 0)
-        for (int i = 0; i < N_CATEGORIES; i++) FMU->enabled[i] = loggingOn;
-    for (size_t k = 0; k < nCategories; k++) {
-        int found = 0;
-        for (int i = 0; i < N_CATEGORIES; i++)
-            if (categories[k] && strcmp(categories[k], CATEGORIES[i]) == 0) {
-                FMU->enabled[i] = loggingOn;
-                found = 1;
-            }
-        if (!found) {
-            avis_log(CORE, AVIS_ERROR, "logStatusError", "fmi3SetDebugLogging: unknown log "
-                     "category %s (known: logStatusError, logStatusWarning, logAll)",
-                     categories[k] ? categories[k] : "(null)");
-            return fmi3Error;
-        }
-    }
-    int any = 0;
-    for (int i = 0; i < N_CATEGORIES; i++) any |= FMU->enabled[i];
-    avis_set_logging(CORE, loggingOn && any);
-    return fmi3OK;
+    CALL(avis_fmu_set_debug_logging(BASE, "fmi3SetDebugLogging", loggingOn, nCategories,
+                                    categories));
 }
 
 fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
@@ -81,10 +69,8 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
                                           fmi3LogMessageCallback logMessage) {
     (void)instanceName; (void)instantiationToken; (void)resourcePath; (void)visible;
     (void)loggingOn;
-    if (logMessage)
-        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                   "fmi3InstantiateModelExchange: this FMU supports co-simulation only");
-    return NULL;
+    return no_instance(instanceEnvironment, logMessage,
+                       "fmi3InstantiateModelExchange: this FMU supports co-simulation only");
 }
 
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
@@ -99,35 +85,24 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
     (void)resourcePath; (void)visible; (void)earlyReturnAllowed;
     (void)requiredIntermediateVariables; (void)nRequiredIntermediateVariables;
     (void)intermediateUpdate;
-    if (!instantiationToken || strcmp(instantiationToken, AVIS_MODEL.token) != 0) {
-        if (logMessage)
-            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                       "fmi3InstantiateCoSimulation: the instantiation token does not match "
-                       "this FMU's modelDescription.xml");
-        return NULL;
-    }
-    if (eventModeUsed) {
-        if (logMessage)
-            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                       "fmi3InstantiateCoSimulation: event mode is not supported "
-                       "(hasEventMode is false)");
-        return NULL;
-    }
+    if (!instantiationToken || strcmp(instantiationToken, AVIS_COMPONENT.token()) != 0)
+        return no_instance(instanceEnvironment, logMessage,
+                           "fmi3InstantiateCoSimulation: the instantiation token does not "
+                           "match this FMU's modelDescription.xml");
+    if (eventModeUsed)
+        return no_instance(instanceEnvironment, logMessage,
+                           "fmi3InstantiateCoSimulation: event mode is not supported "
+                           "(hasEventMode is false)");
     fmu3 *fmu = calloc(1, sizeof *fmu);
     if (!fmu) return NULL;
+    fmu->base.emit = emit;
     fmu->logger = logMessage;
     fmu->env = instanceEnvironment;
-    for (int i = 0; i < N_CATEGORIES; i++) fmu->enabled[i] = loggingOn;
-    fmu->core = avis_new(&AVIS_MODEL, log_adapter, fmu, instanceName);
-    if (!fmu->core) {
-        if (logMessage)
-            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                       "fmi3InstantiateCoSimulation: out of memory, or the start values do not "
-                       "make a model (see the message before)");
+    if (avis_fmu_start(&fmu->base, "fmi3InstantiateCoSimulation", instanceName, loggingOn)
+        != AVIS_FMU_OK) {
         free(fmu);
         return NULL;
     }
-    avis_set_logging(fmu->core, loggingOn);
     return fmu;
 }
 
@@ -142,15 +117,13 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName,
                                                fmi3UnlockPreemptionCallback unlockPreemption) {
     (void)instanceName; (void)instantiationToken; (void)resourcePath; (void)visible;
     (void)loggingOn; (void)clockUpdate; (void)lockPreemption; (void)unlockPreemption;
-    if (logMessage)
-        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                   "fmi3InstantiateScheduledExecution: this FMU supports co-simulation only");
-    return NULL;
+    return no_instance(instanceEnvironment, logMessage,
+                       "fmi3InstantiateScheduledExecution: this FMU supports co-simulation only");
 }
 
 void fmi3FreeInstance(fmi3Instance instance) {
     if (!instance) return;
-    avis_free(CORE);
+    avis_fmu_stop(BASE);
     free(FMU);
 }
 
@@ -159,68 +132,37 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
                                        fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
     (void)toleranceDefined; (void)tolerance; (void)stopTimeDefined; (void)stopTime;
     REQUIRE(instance);
-    if (!isfinite(startTime))
-        return refuse(instance, "fmi3EnterInitializationMode", "startTime is not finite");
-    avis_set_start_time(CORE, startTime);
-    return (fmi3Status)avis_enter_initialization(CORE);
+    const int status = avis_fmu_set_start_time(BASE, startTime, "fmi3EnterInitializationMode");
+    if (status != AVIS_FMU_OK) return (fmi3Status)status;
+    CALL(AVIS_COMPONENT.enter_initialization(BASE->core));
 }
 
-fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
-    REQUIRE(instance);
-    return (fmi3Status)avis_exit_initialization(CORE);
-}
+/* A step of the life cycle: the component's own. */
+#define LIFE_CYCLE(NAME, STEP)                                                               \
+    fmi3Status NAME(fmi3Instance instance) {                                                  \
+        REQUIRE(instance);                                                                    \
+        CALL(AVIS_COMPONENT.STEP(BASE->core));                                                \
+    }
+LIFE_CYCLE(fmi3ExitInitializationMode, exit_initialization)
 
-fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
-    REQUIRE(instance);
-    return refuse(instance, "fmi3EnterEventMode", "event mode is not supported");
-}
+REFUSED(fmi3EnterEventMode, "event mode is not supported", fmi3Instance instance)
 
-fmi3Status fmi3Terminate(fmi3Instance instance) {
-    REQUIRE(instance);
-    return (fmi3Status)avis_terminate(CORE);
-}
-
-fmi3Status fmi3Reset(fmi3Instance instance) {
-    REQUIRE(instance);
-    avis_reset(CORE);
-    return fmi3OK;
-}
+LIFE_CYCLE(fmi3Terminate, terminate)
+LIFE_CYCLE(fmi3Reset, reset)
 
 /* ------------------------------------------------------------------------- Float64 */
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, fmi3Float64 values[], size_t nValues) {
     REQUIRE(instance);
-    if (nValueReferences == 0) return fmi3OK;
-    REQUIRE(valueReferences && values);
-    if (nValues != nValueReferences)
-        return refuse(instance, "fmi3GetFloat64", "nValues must equal nValueReferences "
-                      "(every variable is a scalar)");
-    for (size_t i = 0; i < nValueReferences; i++) {
-        if (valueReferences[i] == TIME_VR) {  /* rare: one variable at a time */
-            for (size_t j = 0; j < nValueReferences; j++) {
-                if (valueReferences[j] == TIME_VR) values[j] = avis_time(CORE);
-                else if (avis_get(CORE, &valueReferences[j], 1, &values[j]) != AVIS_OK)
-                    return fmi3Error;
-            }
-            return fmi3OK;
-        }
-    }
-    return (fmi3Status)avis_get(CORE, valueReferences, nValueReferences, values);
+    CALL(avis_fmu_get(BASE, "fmi3GetFloat64", valueReferences, nValueReferences, values,
+                      nValues, 1));
 }
 
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                           size_t nValueReferences, const fmi3Float64 values[], size_t nValues) {
     REQUIRE(instance);
-    if (nValueReferences == 0) return fmi3OK;
-    REQUIRE(valueReferences && values);
-    if (nValues != nValueReferences)
-        return refuse(instance, "fmi3SetFloat64", "nValues must equal nValueReferences "
-                      "(every variable is a scalar)");
-    for (size_t i = 0; i < nValueReferences; i++)
-        if (valueReferences[i] == TIME_VR)
-            return refuse(instance, "fmi3SetFloat64", "time is the independent variable and "
-                          "cannot be set");
-    return (fmi3Status)avis_set(CORE, valueReferences, nValueReferences, values);
+    CALL(avis_fmu_set(BASE, "fmi3SetFloat64", valueReferences, nValueReferences, values,
+                      nValues, 1));
 }
 
 /* ------------------------------------------------------------------------- other types */
@@ -299,238 +241,108 @@ fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference valueRef
 }
 
 /* ------------------------------------------------------------------------- dependencies */
-fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance,
-                                               fmi3ValueReference valueReference,
-                                               size_t *nDependencies) {
-    (void)valueReference; (void)nDependencies;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3GetNumberOfVariableDependencies", "not provided (the "
-                  "dependencies are in modelDescription.xml)");
-}
+REFUSED(fmi3GetNumberOfVariableDependencies, NO_DEPENDENCIES,
+        fmi3Instance instance, fmi3ValueReference valueReference, size_t *nDependencies)
 
-fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference dependent,
-                                       size_t elementIndicesOfDependent[],
-                                       fmi3ValueReference independents[],
-                                       size_t elementIndicesOfIndependents[],
-                                       fmi3DependencyKind dependencyKinds[],
-                                       size_t nDependencies) {
-    (void)dependent; (void)elementIndicesOfDependent; (void)independents;
-    (void)elementIndicesOfIndependents; (void)dependencyKinds; (void)nDependencies;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3GetVariableDependencies", "not provided (the dependencies "
-                  "are in modelDescription.xml)");
-}
+REFUSED(fmi3GetVariableDependencies, NO_DEPENDENCIES,
+        fmi3Instance instance, fmi3ValueReference dependent, size_t elementIndicesOfDependent[],
+        fmi3ValueReference independents[], size_t elementIndicesOfIndependents[],
+        fmi3DependencyKind dependencyKinds[], size_t nDependencies)
 
 /* ------------------------------------------------------------------------- FMU state */
+/* The component's; the sampled source keeps none. */
+#define NO_STATE "not provided (canGetAndSetFMUState and canSerializeFMUState are false)"
+
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
-    REQUIRE(instance && FMUState);
-    avis_state *s = avis_get_state(CORE, (avis_state *)*FMUState);
-    if (!s) return refuse(instance, "fmi3GetFMUState", "out of memory");
-    *FMUState = s;
-    return fmi3OK;
+    REQUIRE(instance);
+    CALL(avis_fmu_get_state(BASE, "fmi3GetFMUState", NO_STATE, FMUState));
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
     REQUIRE(instance);
-    if (!FMUState) return refuse(instance, "fmi3SetFMUState", "no state given");
-    return (fmi3Status)avis_set_state(CORE, (const avis_state *)FMUState);
+    CALL(avis_fmu_set_state(BASE, "fmi3SetFMUState", NO_STATE, FMUState));
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
     REQUIRE(instance);
-    if (FMUState) {
-        avis_free_state((avis_state *)*FMUState);
-        *FMUState = NULL;
-    }
-    return fmi3OK;
+    CALL(avis_fmu_free_state(BASE, "fmi3FreeFMUState", NO_STATE, FMUState));
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
-    REQUIRE(instance && size);
-    if (!FMUState) return refuse(instance, "fmi3SerializedFMUStateSize", "no state given");
-    *size = avis_serialized_size(CORE, (const avis_state *)FMUState);
-    return fmi3OK;
+    REQUIRE(instance);
+    CALL(avis_fmu_serialized_size(BASE, "fmi3SerializedFMUStateSize", NO_STATE, FMUState,
+                                  size));
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState,
                                  fmi3Byte serializedState[], size_t size) {
     REQUIRE(instance);
-    if (!FMUState) return refuse(instance, "fmi3SerializeFMUState", "no state given");
-    return (fmi3Status)avis_serialize(CORE, (const avis_state *)FMUState,
-                                      (char *)serializedState, size);
+    CALL(avis_fmu_serialize(BASE, "fmi3SerializeFMUState", NO_STATE, FMUState,
+                            (char *)serializedState, size));
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[],
                                    size_t size, fmi3FMUState *FMUState) {
-    REQUIRE(instance && FMUState);
-    avis_state *s = avis_deserialize(CORE, (const char *)serializedState, size);
-    if (!s) return fmi3Error;
-    avis_free_state((avis_state *)*FMUState);
-    *FMUState = s;
-    return fmi3OK;
+    REQUIRE(instance);
+    CALL(avis_fmu_deserialize(BASE, "fmi3DeserializeFMUState", NO_STATE,
+                              (const char *)serializedState, size, FMUState));
 }
 
 /* ------------------------------------------------------------------------- not provided */
-fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
-                                        size_t nUnknowns, const fmi3ValueReference knowns[],
-                                        size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
-                                        fmi3Float64 sensitivity[], size_t nSensitivity) {
-    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed;
-    (void)sensitivity; (void)nSensitivity;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3GetDirectionalDerivative", "not provided");
-}
+REFUSED(fmi3GetDirectionalDerivative, "not provided",
+        fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
+        const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
+        fmi3Float64 sensitivity[], size_t nSensitivity)
 
-fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[],
-                                    size_t nUnknowns, const fmi3ValueReference knowns[],
-                                    size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
-                                    fmi3Float64 sensitivity[], size_t nSensitivity) {
-    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed;
-    (void)sensitivity; (void)nSensitivity;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3GetAdjointDerivative", "not provided");
-}
+REFUSED(fmi3GetAdjointDerivative, "not provided",
+        fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
+        const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[], size_t nSeed,
+        fmi3Float64 sensitivity[], size_t nSensitivity)
 
-fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance) {
-    REQUIRE(instance);
-    return refuse(instance, "fmi3EnterConfigurationMode", "this FMU has no structural "
-                  "parameters in the FMI 3 sense (rebuild with avis build --table)");
-}
+REFUSED(fmi3EnterConfigurationMode, AVIS_COMPONENT.no_configuration, fmi3Instance instance)
 
-fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance) {
-    REQUIRE(instance);
-    return refuse(instance, "fmi3ExitConfigurationMode", "not in configuration mode");
-}
+REFUSED(fmi3ExitConfigurationMode, "not in configuration mode", fmi3Instance instance)
 
-fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                                  size_t nValueReferences, fmi3Float64 intervals[],
-                                  fmi3IntervalQualifier qualifiers[]) {
-    (void)valueReferences; (void)nValueReferences; (void)intervals; (void)qualifiers;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3GetIntervalDecimal", "this FMU has no clocks");
-}
+/* Clocks (the functions' first three parameters) */
+#define CLOCKS fmi3Instance instance, const fmi3ValueReference valueReferences[], \
+    size_t nValueReferences
+REFUSED(fmi3GetIntervalDecimal, NO_CLOCKS, CLOCKS, fmi3Float64 intervals[],
+        fmi3IntervalQualifier qualifiers[])
+REFUSED(fmi3GetIntervalFraction, NO_CLOCKS, CLOCKS, fmi3UInt64 counters[],
+        fmi3UInt64 resolutions[], fmi3IntervalQualifier qualifiers[])
+REFUSED(fmi3GetShiftDecimal, NO_CLOCKS, CLOCKS, fmi3Float64 shifts[])
+REFUSED(fmi3GetShiftFraction, NO_CLOCKS, CLOCKS, fmi3UInt64 counters[], fmi3UInt64 resolutions[])
+REFUSED(fmi3SetIntervalDecimal, NO_CLOCKS, CLOCKS, const fmi3Float64 intervals[])
+REFUSED(fmi3SetIntervalFraction, NO_CLOCKS, CLOCKS, const fmi3UInt64 counters[],
+        const fmi3UInt64 resolutions[])
+REFUSED(fmi3SetShiftDecimal, NO_CLOCKS, CLOCKS, const fmi3Float64 shifts[])
+REFUSED(fmi3SetShiftFraction, NO_CLOCKS, CLOCKS, const fmi3UInt64 counters[],
+        const fmi3UInt64 resolutions[])
 
-fmi3Status fmi3GetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                                   size_t nValueReferences, fmi3UInt64 counters[],
-                                   fmi3UInt64 resolutions[], fmi3IntervalQualifier qualifiers[]) {
-    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
-    (void)qualifiers;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3GetIntervalFraction", "this FMU has no clocks");
-}
+REFUSED(fmi3EvaluateDiscreteStates, "event mode is not supported", fmi3Instance instance)
 
-fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                               size_t nValueReferences, fmi3Float64 shifts[]) {
-    (void)valueReferences; (void)nValueReferences; (void)shifts;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3GetShiftDecimal", "this FMU has no clocks");
-}
-
-fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                                size_t nValueReferences, fmi3UInt64 counters[],
-                                fmi3UInt64 resolutions[]) {
-    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3GetShiftFraction", "this FMU has no clocks");
-}
-
-fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                                  size_t nValueReferences, const fmi3Float64 intervals[]) {
-    (void)valueReferences; (void)nValueReferences; (void)intervals;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3SetIntervalDecimal", "this FMU has no clocks");
-}
-
-fmi3Status fmi3SetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                                   size_t nValueReferences, const fmi3UInt64 counters[],
-                                   const fmi3UInt64 resolutions[]) {
-    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3SetIntervalFraction", "this FMU has no clocks");
-}
-
-fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                               size_t nValueReferences, const fmi3Float64 shifts[]) {
-    (void)valueReferences; (void)nValueReferences; (void)shifts;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3SetShiftDecimal", "this FMU has no clocks");
-}
-
-fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                                size_t nValueReferences, const fmi3UInt64 counters[],
-                                const fmi3UInt64 resolutions[]) {
-    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3SetShiftFraction", "this FMU has no clocks");
-}
-
-fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance) {
-    REQUIRE(instance);
-    return refuse(instance, "fmi3EvaluateDiscreteStates", "event mode is not supported");
-}
-
-fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
-                                    fmi3Boolean *terminateSimulation,
-                                    fmi3Boolean *nominalsOfContinuousStatesChanged,
-                                    fmi3Boolean *valuesOfContinuousStatesChanged,
-                                    fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime) {
-    (void)discreteStatesNeedUpdate; (void)terminateSimulation;
-    (void)nominalsOfContinuousStatesChanged; (void)valuesOfContinuousStatesChanged;
-    (void)nextEventTimeDefined; (void)nextEventTime;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3UpdateDiscreteStates", "event mode is not supported");
-}
+REFUSED(fmi3UpdateDiscreteStates, "event mode is not supported",
+        fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
+        fmi3Boolean *terminateSimulation, fmi3Boolean *nominalsOfContinuousStatesChanged,
+        fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
+        fmi3Float64 *nextEventTime)
 
 /* Model exchange */
-#define NOT_ME(NAME) return refuse(instance, NAME, "model exchange is not supported")
-
-fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
-    REQUIRE(instance);
-    NOT_ME("fmi3EnterContinuousTimeMode");
-}
-fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance,
-                                       fmi3Boolean noSetFMUStatePriorToCurrentPoint,
-                                       fmi3Boolean *enterEventMode,
-                                       fmi3Boolean *terminateSimulation) {
-    (void)noSetFMUStatePriorToCurrentPoint; (void)enterEventMode; (void)terminateSimulation;
-    REQUIRE(instance);
-    NOT_ME("fmi3CompletedIntegratorStep");
-}
-fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
-    (void)time;
-    REQUIRE(instance);
-    NOT_ME("fmi3SetTime");
-}
-fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
-                                   size_t nContinuousStates) {
-    (void)continuousStates; (void)nContinuousStates;
-    REQUIRE(instance);
-    NOT_ME("fmi3SetContinuousStates");
-}
-fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
-                                             size_t nContinuousStates) {
-    (void)derivatives; (void)nContinuousStates;
-    REQUIRE(instance);
-    NOT_ME("fmi3GetContinuousStateDerivatives");
-}
-fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[],
-                                  size_t nEventIndicators) {
-    (void)eventIndicators; (void)nEventIndicators;
-    REQUIRE(instance);
-    NOT_ME("fmi3GetEventIndicators");
-}
-fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
-                                   size_t nContinuousStates) {
-    (void)continuousStates; (void)nContinuousStates;
-    REQUIRE(instance);
-    NOT_ME("fmi3GetContinuousStates");
-}
-fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[],
-                                             size_t nContinuousStates) {
-    (void)nominals; (void)nContinuousStates;
-    REQUIRE(instance);
-    NOT_ME("fmi3GetNominalsOfContinuousStates");
-}
+REFUSED(fmi3EnterContinuousTimeMode, NO_ME, fmi3Instance instance)
+REFUSED(fmi3CompletedIntegratorStep, NO_ME,
+        fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+        fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation)
+REFUSED(fmi3SetTime, NO_ME, fmi3Instance instance, fmi3Float64 time)
+REFUSED(fmi3SetContinuousStates, NO_ME,
+        fmi3Instance instance, const fmi3Float64 continuousStates[], size_t nContinuousStates)
+REFUSED(fmi3GetContinuousStateDerivatives, NO_ME,
+        fmi3Instance instance, fmi3Float64 derivatives[], size_t nContinuousStates)
+REFUSED(fmi3GetEventIndicators, NO_ME,
+        fmi3Instance instance, fmi3Float64 eventIndicators[], size_t nEventIndicators)
+REFUSED(fmi3GetContinuousStates, NO_ME,
+        fmi3Instance instance, fmi3Float64 continuousStates[], size_t nContinuousStates)
+REFUSED(fmi3GetNominalsOfContinuousStates, NO_ME,
+        fmi3Instance instance, fmi3Float64 nominals[], size_t nContinuousStates)
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
     REQUIRE(instance && nEventIndicators);
     *nEventIndicators = 0;
@@ -543,11 +355,8 @@ fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nConti
 }
 
 /* ------------------------------------------------------------------------- co-simulation */
-fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
-    REQUIRE(instance);
-    return refuse(instance, "fmi3EnterStepMode", "event mode is not supported: the FMU is in "
-                  "step mode after fmi3ExitInitializationMode");
-}
+REFUSED(fmi3EnterStepMode, "event mode is not supported: the FMU is in step mode after "
+        "fmi3ExitInitializationMode", fmi3Instance instance)
 
 fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference valueReferences[],
                                     size_t nValueReferences, const fmi3Int32 orders[],
@@ -555,8 +364,7 @@ fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueRefere
     (void)valueReferences; (void)orders; (void)values; (void)nValues;
     REQUIRE(instance);
     if (nValueReferences == 0) return fmi3OK;
-    return refuse(instance, "fmi3GetOutputDerivatives", "output derivatives are not provided "
-                  "(maxOutputDerivativeOrder is 0)");
+    return refuse(instance, "fmi3GetOutputDerivatives", AVIS_COMPONENT.no_output_derivatives);
 }
 
 fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
@@ -566,17 +374,14 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
                       fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
     (void)noSetFMUStatePriorToCurrentPoint;
     REQUIRE(instance);
-    const int status = avis_do_step(CORE, currentCommunicationPoint, communicationStepSize);
+    const int status = AVIS_COMPONENT.do_step(BASE->core, currentCommunicationPoint,
+                                              communicationStepSize);
     if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;
     if (earlyReturn) *earlyReturn = fmi3False;
-    if (lastSuccessfulTime) *lastSuccessfulTime = avis_time(CORE);
+    if (lastSuccessfulTime) *lastSuccessfulTime = AVIS_COMPONENT.time(BASE->core);
     return (fmi3Status)status;
 }
 
-fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference,
-                                      fmi3Float64 activationTime) {
-    (void)clockReference; (void)activationTime;
-    REQUIRE(instance);
-    return refuse(instance, "fmi3ActivateModelPartition", "scheduled execution is not supported");
-}
+REFUSED(fmi3ActivateModelPartition, "scheduled execution is not supported",
+        fmi3Instance instance, fmi3ValueReference clockReference, fmi3Float64 activationTime)
