@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Sequence
 
@@ -49,11 +50,7 @@ Use the native FMU for everything that leaves this project (another team's simul
 a C host, a system simulator). Use the pythonfmu backend when a geometry length must be
 set without rebuilding, or to step the Python core itself inside an FMI host.
 
-The native FMU is self-contained: `sources/` holds the generated model data
-(`model_data.c`), the runtime (`avis_model.c`, `avis_step.c`, `avis_state.c`,
-`avis_linalg.c`, `fmi2_cs.c` or `fmi3_cs.c`) and the FMI headers; `cc -shared -fPIC -Isources sources/*.c -lm` rebuilds
-the binary (FMI 2: `<SourceFiles>`; FMI 3: `sources/buildDescription.xml`). Its binary
-needs only the C library.
+{sources}
 
 ## Step semantics
 
@@ -119,6 +116,21 @@ def _cell(text: str | None) -> str:
     return (text or "").replace("|", "\\|")
 
 
+def _sources_paragraph(fmu_path: str | Path) -> str:
+    """What the FMU's sources/ folder holds, listed from the FMU itself."""
+    with zipfile.ZipFile(fmu_path) as zf:
+        names = sorted(Path(n).name for n in zf.namelist()
+                       if n.startswith("sources/") and n.endswith(".c"))
+    runtime = [n for n in names if n != "model_data.c"]
+    return ("The native FMU is self-contained: `sources/` holds the generated model data\n"
+            "(`model_data.c`), the C runtime and FMI layer ("
+            + ", ".join(f"`{n}`" for n in runtime)
+            + "; the FMI 3 FMU has `fmi3_cs.c` in place of `fmi2_cs.c`) and the FMI headers;\n"
+            "`cc -shared -fPIC -Isources sources/*.c -lm` rebuilds the binary (FMI 2:\n"
+            "`<SourceFiles>`; FMI 3: `sources/buildDescription.xml`). Its binary needs only\n"
+            "the C library.")
+
+
 def interfaces_markdown(fmu_path: str | Path) -> str:
     """The text of docs/interfaces.md for a built plant FMU."""
     root = read_model_description_xml(fmu_path)
@@ -137,7 +149,7 @@ def interfaces_markdown(fmu_path: str | Path) -> str:
         group = "parameter" if causality == "calculatedParameter" else causality
         (rows[group] if group in rows else other).append("| " + " | ".join(cells) + " |")
     co_sim = root.find("CoSimulation")
-    out = [_INTRO, "## Variables", "",
+    out = [_INTRO.replace("{sources}", _sources_paragraph(fmu_path)), "## Variables", "",
            f"Model `{root.get('modelName')}` (modelIdentifier "
            f"`{co_sim.get('modelIdentifier')}`), "
            f"{sum(len(r) for r in rows.values()) + len(other)} variables, all Real. "
