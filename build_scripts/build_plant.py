@@ -32,7 +32,7 @@ from typing import Sequence
 
 from avis.physics.files import atomic_write
 
-__all__ = ["build_plant_fmu", "source_hash", "stage_plant_sources", "PLANT_MODEL_NAME",
+__all__ = ["build_plant_fmu", "source_hash", "stage_slave_module", "stage_plant_sources", "PLANT_MODEL_NAME",
            "BACKENDS", "default_plant_path", "main"]
 
 PLANT_MODEL_NAME = "IsolationTable"
@@ -51,6 +51,21 @@ def source_hash(root: Path, extra: bytes = b"") -> str:
     return digest.hexdigest()[:8]
 
 
+def stage_slave_module(staging: Path, template: Path, prefix: str,
+                       rewrites: Sequence[tuple[re.Pattern, str, str]]) -> Path:
+    """Write the pythonfmu slave module ``template`` into ``staging`` as
+    ``<prefix>_<8 hex>.py`` (the hash of the written source), after replacing exactly one
+    line per ``(pattern, new line, what the line is)`` of ``rewrites``."""
+    source = template.read_text(encoding="utf-8")
+    for pattern, line, what in rewrites:
+        source, count = pattern.subn(line, source)
+        if count != 1:
+            raise RuntimeError(f"{template}: expected one line {what} to rewrite")
+    script = staging / f"{prefix}_{hashlib.sha256(source.encode()).hexdigest()[:8]}.py"
+    script.write_text(source, encoding="utf-8")
+    return script
+
+
 def stage_plant_sources(staging: Path, table_text: str) -> tuple[Path, list[Path]]:
     """Write the slave module, the embedded physics package and the table into
     ``staging``; return the slave script and the other project files."""
@@ -62,15 +77,10 @@ def stage_plant_sources(staging: Path, table_text: str) -> tuple[Path, list[Path
     shutil.copytree(physics_dir, staging / package,
                     ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
 
-    source = Path(isolation_table.__file__).read_text(encoding="utf-8")
-    source, count = _PHYSICS_LINE.subn(
-        f'PHYSICS_PACKAGE = "{package}"  # embedded copy of avis.physics', source)
-    if count != 1:
-        raise RuntimeError("fmu_src/isolation_table.py: expected one line "
-                           'PHYSICS_PACKAGE = "avis.physics" to rewrite')
-    module = f"avis_isolation_table_{hashlib.sha256(source.encode()).hexdigest()[:8]}"
-    script = staging / f"{module}.py"
-    script.write_text(source, encoding="utf-8")
+    script = stage_slave_module(
+        staging, Path(isolation_table.__file__), "avis_isolation_table",
+        [(_PHYSICS_LINE, f'PHYSICS_PACKAGE = "{package}"  # embedded copy of avis.physics',
+          'PHYSICS_PACKAGE = "avis.physics"')])
 
     table_file = staging / isolation_table.TABLE_RESOURCE
     table_file.write_text(table_text, encoding="utf-8")

@@ -48,13 +48,14 @@ import shutil
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from . import laws
-from .systems import load_matrices
+from .systems import load_matrices, tf_matrices
 from .contract import CONTROLLER_INPUTS, CONTROLLER_OUTPUTS
+from avis.build_scripts.build_plant import stage_slave_module
 from avis.physics.files import atomic_write
 from avis.errors import ControllerBuildError, ControllerDimensionError, ControllerFileError
 
@@ -138,6 +139,20 @@ def _state_units(n: int) -> list[str]:
     return list(COORDINATE_UNITS) + [f"{u}/s" for u in COORDINATE_UNITS]
 
 
+def _gain_design_spec(design, kind: str, name: str | None, what: str, description: str,
+                      parameter_names: Callable[[], list], arrays) -> ControllerSpec:
+    """The spec of a design whose gains are FMU parameters (SISO, MIMO): the contract's
+    accelerometers in, the actuators' voltages out (checked first), the parameters
+    ``parameter_names()`` with the design's values."""
+    inputs = list(design.accelerometers)
+    outputs = [f"v_{a}" for a in design.actuators]
+    _check_contract(inputs, outputs, what)
+    parameters = parameter_names()
+    values = design.parameters()
+    return ControllerSpec(kind, name or DEFAULT_MODEL_NAMES[kind], description, inputs, outputs,
+                          parameters, [values[p[0]] for p in parameters], arrays)
+
+
 def _from_design(design, name: str | None) -> ControllerSpec:
     from .design import MimoDesign, PassiveDesign, SisoDesign
 
@@ -148,29 +163,19 @@ def _from_design(design, name: str | None) -> ControllerSpec:
                               "Passive controller: every actuator voltage is zero",
                               inputs, outputs)
     if isinstance(design, SisoDesign):
-        inputs = list(design.accelerometers)
-        outputs = [f"v_{a}" for a in design.actuators]
-        _check_contract(inputs, outputs, "SISO design")
-        parameters = laws.siso_parameter_names(design.actuators)
-        values = design.parameters()
-        return ControllerSpec(
-            "siso", name or DEFAULT_MODEL_NAMES["siso"],
+        return _gain_design_spec(
+            design, "siso", name, "SISO design",
             "Decentralized sky-hook PD controller: v_r = -(kp_r + kd_r s)/(s + wc)^2 a_r "
             "on the collocated accelerometer of each actuator",
-            inputs, outputs, parameters, [values[p[0]] for p in parameters],
+            lambda: laws.siso_parameter_names(design.actuators),
             {"actuators": np.array(design.actuators)})
     if isinstance(design, MimoDesign):
-        inputs = list(design.accelerometers)
-        outputs = [f"v_{a}" for a in design.actuators]
-        _check_contract(inputs, outputs, "MIMO design")
-        parameters = laws.mimo_parameter_names(_state_units(design.A.shape[0]),
-                                               len(outputs), len(inputs))
-        values = design.parameters()
-        return ControllerSpec(
-            "mimo", name or DEFAULT_MODEL_NAMES["mimo"],
+        return _gain_design_spec(
+            design, "mimo", name, "MIMO design",
             "Observer-based state feedback v = -K xhat, full-order observer (gain L) "
             "from the eight accelerometers on the table's design model",
-            inputs, outputs, parameters, [values[p[0]] for p in parameters],
+            lambda: laws.mimo_parameter_names(_state_units(design.A.shape[0]),
+                                              len(design.actuators), len(design.accelerometers)),
             {"A": design.A, "B": design.B, "C": design.C, "D": design.D})
     raise TypeError(f"not a controller design: {type(design).__name__}")
 
@@ -179,10 +184,8 @@ def system_matrices(system) -> tuple[laws.Matrices, list[str] | None, list[str] 
     """(A, B, C, D), input labels and output labels of a continuous-time python-control
     StateSpace or TransferFunction (labels None when python-control's defaults).
 
-    A MIMO transfer function is realised without slycot, entry by entry: each
-    G_ij is realised by ``control.ss`` and the realisations are put block-diagonally,
-    input j feeding the blocks of column j and output i summing the blocks of row i.
-    The result is exact but not minimal (states: the sum of the entries' orders).
+    A MIMO transfer function is realised entry by entry, without slycot
+    (:func:`avis.controllers.systems.tf_matrices`: exact, not minimal).
     """
     import control as ct
 
@@ -194,23 +197,7 @@ def system_matrices(system) -> tuple[laws.Matrices, list[str] | None, list[str] 
             "scipy (cont2discrete) converts back; avis.controllers.systems.zoh_to_continuous "
             "inverts a zero-order-hold discretisation exactly")
     if isinstance(system, ct.TransferFunction) and (system.ninputs > 1 or system.noutputs > 1):
-        blocks = []
-        for i in range(system.noutputs):
-            for j in range(system.ninputs):
-                sij = ct.ss(ct.tf(system.num[i][j], system.den[i][j]))
-                blocks.append((i, j, sij))
-        n = sum(b[2].nstates for b in blocks)
-        p, m = system.noutputs, system.ninputs
-        A, B, C, D = np.zeros((n, n)), np.zeros((n, m)), np.zeros((p, n)), np.zeros((p, m))
-        k = 0
-        for i, j, sij in blocks:
-            q = sij.nstates
-            A[k:k + q, k:k + q] = sij.A
-            B[k:k + q, j] = np.asarray(sij.B).ravel()
-            C[i, k:k + q] = np.asarray(sij.C).ravel()
-            D[i, j] = float(np.asarray(sij.D).ravel()[0])
-            k += q
-        matrices = (A, B, C, D)
+        matrices = tf_matrices(system)
     elif isinstance(system, (ct.StateSpace, ct.TransferFunction)):
         ss = ct.ss(system)
         matrices = tuple(np.asarray(x, dtype=float) for x in (ss.A, ss.B, ss.C, ss.D))
@@ -281,16 +268,12 @@ def stage_controller_sources(staging: Path, spec: ControllerSpec) -> tuple[Path,
     laws_module = f"avis_controller_laws_{hashlib.sha256(laws_source).hexdigest()[:8]}"
     (staging / f"{laws_module}.py").write_bytes(laws_source)
 
-    source = Path(controller_slave.__file__).read_text(encoding="utf-8")
-    source, n_laws = _LAWS_LINE.subn(
-        f'LAWS_MODULE = "{laws_module}"  # embedded copy of avis.controllers.laws', source)
-    source, n_class = _CLASS_LINE.subn(f"class {spec.model_name}(Fmi2Slave):", source)
-    if n_laws != 1 or n_class != 1:
-        raise RuntimeError("controllers/controller_slave.py: expected one LAWS_MODULE line and "
-                           "one 'class ControllerSlave(Fmi2Slave):' line to rewrite")
-    module = f"avis_controller_{hashlib.sha256(source.encode()).hexdigest()[:8]}"
-    script = staging / f"{module}.py"
-    script.write_text(source, encoding="utf-8")
+    script = stage_slave_module(
+        staging, Path(controller_slave.__file__), "avis_controller",
+        [(_LAWS_LINE, f'LAWS_MODULE = "{laws_module}"  # embedded copy of avis.controllers.laws',
+          "LAWS_MODULE"),
+         (_CLASS_LINE, f"class {spec.model_name}(Fmi2Slave):",
+          "'class ControllerSlave(Fmi2Slave):'")])
 
     resource = staging / controller_slave.CONTROLLER_RESOURCE
     spec.to_npz(resource)

@@ -47,7 +47,8 @@ from . import laws
 
 __all__ = ["LoopPlant", "loop_plant", "ControllerLaw", "controller_law", "is_control_system",
            "zoh_to_continuous", "save_state_space", "load_state_space",
-           "save_plant_state_space", "PLANT_LOOP_OUTPUTS", "load_matrices", "base_input_names"]
+           "save_plant_state_space", "PLANT_LOOP_OUTPUTS", "load_matrices", "base_input_names",
+           "tf_matrices"]
 
 _DEFAULT_LABEL = re.compile(r"^[uyx]\[\d+\]$")
 _DISPLACEMENT = re.compile(r"^disp_(?P<point>.+)_(?P<axis>[xyz])$")
@@ -296,7 +297,7 @@ def _law_from_system(system, plant: LoopPlant | None) -> ControllerLaw:
                           "needs its continuous-time law (the controller FMU and the sampled "
                           f"loop discretise it exactly for the step); {_DISCRETE_HINT}")
     if isinstance(system, ct.TransferFunction) and (system.ninputs > 1 or system.noutputs > 1):
-        A, B, C, D = _tf_matrices(system)
+        A, B, C, D = tf_matrices(system)
     else:
         ss = ct.ss(system)
         A, B, C, D = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (ss.A, ss.B, ss.C, ss.D))
@@ -321,8 +322,11 @@ def _law_from_system(system, plant: LoopPlant | None) -> ControllerLaw:
     return ControllerLaw(A, B, C, D, name, "python-control")
 
 
-def _tf_matrices(system):
-    """A MIMO transfer function realised entry by entry (exact, not minimal)."""
+def tf_matrices(system):
+    """(A, B, C, D) of a MIMO python-control TransferFunction, realised without slycot
+    entry by entry: each G_ij by ``control.ss``, the realisations put block-diagonally,
+    input j feeding the blocks of column j and output i summing the blocks of row i
+    (exact, not minimal: the states are the sum of the entries' orders)."""
     import control as ct
 
     blocks = []

@@ -507,12 +507,7 @@ def recorded_floor_motion(path: str | Path, step: float, *,
     _finite("scale", scale)
     quantity = _quantity(quantity, "quantity")
     lines = _read_lines(path)
-    body = 0
-    while body < len(lines) and (lines[body].startswith("#") or not lines[body].strip()):
-        body += 1
-    if body >= len(lines):
-        raise DisturbanceError(f"{path}: no header line with column names")
-    header = [name.strip() for name in next(csv.reader([lines[body]]))]
+    body, header = _csv_header(path, lines)
     if time_column is None:
         time_column = next((n for n in ("time_s", "time", "t") if n in header), None)
         if time_column is None:
@@ -645,12 +640,7 @@ def read_psd_csv(path: str | Path) -> tuple[np.ndarray, str]:
     and increasing, values positive (interpolated log-log between rows)."""
     path = Path(path)
     lines = _read_lines(path)
-    body = 0
-    while body < len(lines) and (lines[body].startswith("#") or not lines[body].strip()):
-        body += 1
-    if body >= len(lines):
-        raise DisturbanceError(f"{path}: no header line with column names")
-    header = [name.strip() for name in next(csv.reader([lines[body]]))]
+    body, header = _csv_header(path, lines)
     found = [c for c in PSD_COLUMNS if c in header]
     if "frequency_hz" not in header or len(found) != 1:
         raise DisturbanceError(f"{path}: a PSD file needs the columns frequency_hz and one of "
@@ -1015,6 +1005,17 @@ def _read_lines(path: Path) -> list[str]:
         raise DisturbanceError(f"{path}: file not found") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise DisturbanceError(f"{path}: cannot read ({exc})") from None
+
+
+def _csv_header(path: Path, lines: list[str]) -> tuple[int, list[str]]:
+    """The index of the header line (the first that is neither blank nor a ``#`` comment)
+    and its column names."""
+    body = 0
+    while body < len(lines) and (lines[body].startswith("#") or not lines[body].strip()):
+        body += 1
+    if body >= len(lines):
+        raise DisturbanceError(f"{path}: no header line with column names")
+    return body, [name.strip() for name in next(csv.reader([lines[body]]))]
 
 
 def _parse_numbers(path: Path, lines: list[str], header_line: int, header: list[str],

@@ -35,6 +35,7 @@ Which FMUs avis built: :func:`is_avis_built` (the ``generationTool`` that
 
 from __future__ import annotations
 
+import importlib
 import re
 import tempfile
 import zipfile
@@ -246,6 +247,8 @@ class FmuInstance:
 
     major = 0
     _types: dict[str, TypeInfo] = {}
+    #: the FMI type whose get/set functions carry Enumeration values
+    _enumeration_as = ""
 
     def __init__(self, name: str, md, unzip_dir: Path, breadcrumb: np.ndarray | None):
         self.name = name
@@ -391,6 +394,15 @@ class FmuInstance:
                           *[None if f is None else _address(f) for f in status_getters],
                           calls(self._sets), calls(self._gets))
 
+    def _step_bindings(self) -> tuple:
+        """What a step closure binds as locals (for speed): the component, the C function
+        fmiXDoStep and its breadcrumb code, the batched input and output transfers,
+        whether there are any inputs and outputs, and the breadcrumb."""
+        name = f"fmi{self.major}DoStep"
+        return (self.fmu.component, getattr(self.fmu.dll, name), CALL_CODE[name],
+                self.set_inputs, self.read_outputs, bool(self._sets), bool(self._gets),
+                self.breadcrumb)
+
     def stepper(self) -> Callable[[float, float], int]:
         """``step(t, h)``: set the bound inputs, ``doStep(t, h)``, read the bound outputs;
         returns :data:`STEP_OK` or :data:`STEP_TERMINATED`; raises :class:`FmiCallError`."""
@@ -433,10 +445,16 @@ class FmuInstance:
         return int(value)
 
     def _accessor(self, direction: str, fmi_type: str) -> tuple[str, Callable]:
-        raise NotImplementedError
+        """The FMI function name and FMPy method that get or set ``fmi_type`` values."""
+        suffix = self._enumeration_as if fmi_type == "Enumeration" else fmi_type
+        return (f"fmi{self.major}{direction.capitalize()}{suffix}",
+                getattr(self.fmu, f"{direction}{suffix}"))
 
     def _load(self):
-        raise NotImplementedError
+        """FMPy's ``FMU2Slave`` or ``FMU3Slave`` over the unzipped FMU."""
+        slave = getattr(importlib.import_module(f"fmpy.fmi{self.major}"), f"FMU{self.major}Slave")
+        return slave(guid=self.md.guid, unzipDirectory=str(self.unzip_dir),
+                     modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=self.name)
 
     def instantiate(self, logging_on: bool = True) -> None:
         raise NotImplementedError
@@ -448,7 +466,7 @@ class FmuInstance:
         raise NotImplementedError
 
     def exit_initialization(self) -> None:
-        raise NotImplementedError
+        self._call(f"fmi{self.major}ExitInitializationMode", self.fmu.exitInitializationMode)
 
     def release(self) -> None:
         """Terminate and free the instance (nothing after a fatal status, which FMI forbids)."""
@@ -464,7 +482,8 @@ class FmuInstance:
         self._mark("(none)")
 
     def _release_calls(self):
-        raise NotImplementedError
+        return ((f"fmi{self.major}Terminate", self.fmu.terminate),
+                (f"fmi{self.major}FreeInstance", self.fmu.freeInstance))
 
 
 class Fmi2Instance(FmuInstance):
@@ -472,13 +491,7 @@ class Fmi2Instance(FmuInstance):
 
     major = 2
     _types = _FMI2_TYPES
-
-    def _load(self):
-        from fmpy.fmi2 import FMU2Slave
-
-        return FMU2Slave(guid=self.md.guid, unzipDirectory=str(self.unzip_dir),
-                         modelIdentifier=self.md.coSimulation.modelIdentifier,
-                         instanceName=self.name)
+    _enumeration_as = "Integer"
 
     def instantiate(self, logging_on: bool = True) -> None:
         from fmpy import calloc, free
@@ -509,23 +522,9 @@ class Fmi2Instance(FmuInstance):
     def enter_initialization(self) -> None:
         self._call("fmi2EnterInitializationMode", self.fmu.enterInitializationMode)
 
-    def exit_initialization(self) -> None:
-        self._call("fmi2ExitInitializationMode", self.fmu.exitInitializationMode)
-
-    def _accessor(self, direction: str, fmi_type: str) -> tuple[str, Callable]:
-        suffix = "Integer" if fmi_type == "Enumeration" else fmi_type
-        return f"fmi2{direction.capitalize()}{suffix}", getattr(self.fmu, f"{direction}{suffix}")
-
-    def _release_calls(self):
-        return (("fmi2Terminate", self.fmu.terminate), ("fmi2FreeInstance", self.fmu.freeInstance))
-
     def stepper(self) -> Callable[[float, float], int]:
-        component = self.fmu.component
-        do_step = self.fmu.dll.fmi2DoStep
-        set_inputs, read_outputs = self.set_inputs, self.read_outputs
-        has_sets, has_gets = bool(self._sets), bool(self._gets)
-        crumb = self.breadcrumb
-        do_step_code = CALL_CODE["fmi2DoStep"]
+        (component, do_step, do_step_code, set_inputs, read_outputs, has_sets, has_gets,
+         crumb) = self._step_bindings()
         # The common case, one Real set and one Real get, without the per-type loops.
         fast = (len(self._sets) <= 1 and len(self._gets) <= 1
                 and all(g[3] is None for g in self._sets + self._gets))
@@ -594,13 +593,7 @@ class Fmi3Instance(FmuInstance):
 
     major = 3
     _types = _FMI3_TYPES
-
-    def _load(self):
-        from fmpy.fmi3 import FMU3Slave
-
-        return FMU3Slave(guid=self.md.guid, unzipDirectory=str(self.unzip_dir),
-                         modelIdentifier=self.md.coSimulation.modelIdentifier,
-                         instanceName=self.name)
+    _enumeration_as = "Int64"
 
     def instantiate(self, logging_on: bool = True) -> None:
         def log_message(_env, status, _category, message):
@@ -622,23 +615,9 @@ class Fmi3Instance(FmuInstance):
         self._call("fmi3EnterInitializationMode",
                    lambda: self.fmu.enterInitializationMode(startTime=start, stopTime=stop))
 
-    def exit_initialization(self) -> None:
-        self._call("fmi3ExitInitializationMode", self.fmu.exitInitializationMode)
-
-    def _accessor(self, direction: str, fmi_type: str) -> tuple[str, Callable]:
-        suffix = "Int64" if fmi_type == "Enumeration" else fmi_type
-        return f"fmi3{direction.capitalize()}{suffix}", getattr(self.fmu, f"{direction}{suffix}")
-
-    def _release_calls(self):
-        return (("fmi3Terminate", self.fmu.terminate), ("fmi3FreeInstance", self.fmu.freeInstance))
-
     def stepper(self) -> Callable[[float, float], int]:
-        component = self.fmu.component
-        do_step = self.fmu.dll.fmi3DoStep
-        set_inputs, read_outputs = self.set_inputs, self.read_outputs
-        has_sets, has_gets = bool(self._sets), bool(self._gets)
-        crumb = self.breadcrumb
-        code = CALL_CODE["fmi3DoStep"]
+        (component, do_step, code, set_inputs, read_outputs, has_sets, has_gets,
+         crumb) = self._step_bindings()
         event, terminate, early, last = c_bool(False), c_bool(False), c_bool(False), c_double(0.0)
         pointers = (pointer(event), pointer(terminate), pointer(early), pointer(last))
 

@@ -35,7 +35,7 @@ import subprocess
 import sys
 import traceback
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -430,14 +430,8 @@ class _Worker:
             self.do_call(payload)
 
     def do_step(self, t: float, h: float) -> None:
-        try:
-            flag = self.step(t, h)
-        except FmiCallError as error:
-            self.reply_with(_KIND_FMI_ERROR, error.status, CALL_CODE[error.function],
-                            error.detail.encode())
-            return
-        except Exception:  # noqa: BLE001 - report, the master decides
-            self.reply_with(_KIND_PYTHON_ERROR, payload=pickle.dumps(traceback.format_exc()))
+        done, flag = self.reported(self.step, t, h)
+        if not done:
             return
         self.crumb[0] = 0
         if flag == STEP_OK:
@@ -447,16 +441,22 @@ class _Worker:
             self.reply_with(_KIND_TERMINATED, payload=self.step_outputs.tobytes(),
                             last=float("nan") if last is None else last)
 
-    def do_call(self, payload: bytes) -> None:
-        method, args = pickle.loads(payload)
+    def reported(self, call: Callable, *args) -> tuple[bool, Any]:
+        """``(True, call(*args))``; ``(False, None)`` when it raised, after replying with
+        the error (an FMI status or a Python traceback: the master decides)."""
         try:
-            result = getattr(self, f"call_{method}")(*args)
+            return True, call(*args)
         except FmiCallError as error:
             self.reply_with(_KIND_FMI_ERROR, error.status, CALL_CODE[error.function],
                             error.detail.encode())
-            return
         except Exception:  # noqa: BLE001 - report, the master decides
             self.reply_with(_KIND_PYTHON_ERROR, payload=pickle.dumps(traceback.format_exc()))
+        return False, None
+
+    def do_call(self, payload: bytes) -> None:
+        method, args = pickle.loads(payload)
+        done, result = self.reported(lambda: getattr(self, f"call_{method}")(*args))
+        if not done:
             return
         self.crumb[0] = 0
         last = getattr(self.instance, "last_successful_time", None)

@@ -24,13 +24,12 @@ import csv
 import hashlib
 import io
 import json
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from avis.physics.files import atomic_write, atomic_write_text
+from avis.physics.files import atomic_write, atomic_write_text, json_safe
 
 __all__ = ["RESULT_FORMAT_VERSION", "RunResult", "sha256_of_file", "matlab_names",
            "load_run"]
@@ -68,23 +67,6 @@ def matlab_names(names: list[str]) -> list[str]:
     return out
 
 
-def _jsonable(value: Any) -> Any:
-    """Plain JSON types for metadata (numpy scalars and arrays, paths, tuples)."""
-    if isinstance(value, Mapping):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, Path):
-        return str(value)
-    if value is None or isinstance(value, (bool, int, float, str)):
-        return value
-    raise TypeError(f"metadata value {value!r} of type {type(value).__name__} is not JSON-serialisable")
-
-
 @dataclass
 class RunResult:
     """Recorded signals of a run.
@@ -103,7 +85,7 @@ class RunResult:
         for name, values in self.signals.items():
             if values.shape != self.time.shape:
                 raise ValueError(f"signal {name!r} has shape {values.shape}, time has {self.time.shape}")
-        self.metadata = _jsonable(dict(self.metadata))
+        self.metadata = json_safe(dict(self.metadata), keep_nan=True, strict=True)
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.signals[name]

@@ -9,6 +9,8 @@ from pathlib import Path
 
 from avis.errors import InputError
 
+from .build import add_backend_arguments, cross
+
 NAME = "build-controller"
 HELP = ("build a controller FMU after checking its loop with the table model "
         "(exit code: 0 built, 1 unstable loop refused, 2 bad input)")
@@ -28,13 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--name", default=None, help="modelName / modelIdentifier of the FMU")
     parser.add_argument("--out", type=Path, default=None,
                         help="FMU to write (default dist/<name>.fmu; FMI 3: dist/<name>_fmi3.fmu)")
-    parser.add_argument("--backend", choices=("native", "pythonfmu"), default="native",
-                        help="native: generated C, loads in any FMI host (default); "
-                             "pythonfmu: FMI 2.0, needs Python in the host")
-    parser.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
-                        help="FMI version of a native FMU (default: %(default)s)")
-    parser.add_argument("--no-cross", action="store_true",
-                        help="native: build the linux binary only, even with ziglang installed")
+    add_backend_arguments(parser)
     parser.add_argument("--step", type=float, default=1e-3,
                         help="communication step of the sampled loop check, s (default: %(default)s)")
     parser.add_argument("--algorithm", choices=["jacobi", "gauss-seidel"], default="jacobi",
@@ -81,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
               "--force", file=sys.stderr)
     path = build_controller_fmu(source, args.out, name=args.name, backend=args.backend,
                                 fmi_version=args.fmi_version,
-                                cross=False if args.no_cross else None)
+                                cross=cross(args))
     print(f"wrote {path} (FMI {args.fmi_version}.0, {args.backend}; binaries: "
           f"{', '.join(fmu_platforms(path))})")
     return 0

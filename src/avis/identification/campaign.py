@@ -68,8 +68,8 @@ class Campaign:
     extra: Mapping[str, Any] = field(default_factory=dict)
 
     def test(self, test_id: str) -> FrfTest:
-        for t in self.tests:
-            if t.id == test_id:
-                return t
+        found = next((t for t in self.tests if t.id == test_id), None)
+        if found is not None:
+            return found
         raise KeyError(f"no test {test_id!r} in campaign {self.name!r} "
                        f"(tests: {', '.join(t.id for t in self.tests)})")

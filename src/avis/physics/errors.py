@@ -36,7 +36,7 @@ __all__ = [
     "UnitError", "ModelDescriptionError", "BuildError",
     # co-simulation
     "SystemCheckError", "DisturbanceError", "MeasureError", "CosimulationError",
-    "DivergenceError", "FmuStatusError", "FmuCrashError", "FmuTimeoutError",
+    "DivergenceError", "FmuCallError", "FmuStatusError", "FmuCrashError", "FmuTimeoutError",
     "RunInterrupted",
 ]
 
@@ -206,7 +206,16 @@ class DivergenceError(CosimulationError):
         self.value = value
 
 
-class FmuStatusError(CosimulationError):
+class FmuCallError(CosimulationError):
+    """An FMI call failed; ``function`` is the FMI function (``fmi2DoStep``, ...). The
+    subclasses say how: a status, a crash of the worker process, a timeout."""
+
+    def __init__(self, message, result, time, component, function: str):
+        super().__init__(message, result, time, component)
+        self.function = function
+
+
+class FmuStatusError(FmuCallError):
     """An FMU returned fmi2Discard, fmi2Error or fmi2Fatal (or raised through FMPy).
     ``log`` holds the FMU's own log lines of the run, when it logged any."""
 
@@ -214,30 +223,26 @@ class FmuStatusError(CosimulationError):
                  log: Sequence[str] = ()):
         if log:
             message = message + "\n  FMU log:\n" + "\n".join(f"    {line}" for line in log)
-        super().__init__(message, result, time, component)
-        self.function = function
+        super().__init__(message, result, time, component, function)
         self.status = status
         self.log = list(log)
 
 
-class FmuCrashError(CosimulationError):
+class FmuCrashError(FmuCallError):
     """An FMU run in a worker process killed it (a signal) or made it exit; ``signal``
     or ``exit_status`` says how, ``function`` which FMI call was under way."""
 
     def __init__(self, message, result, time, component, function: str,
                  signal: int | None = None, exit_status: int | None = None):
-        super().__init__(message, result, time, component)
-        self.function = function
-        self.signal = signal
-        self.exit_status = exit_status
+        super().__init__(message, result, time, component, function)
+        self.signal, self.exit_status = signal, exit_status
 
 
-class FmuTimeoutError(CosimulationError):
+class FmuTimeoutError(FmuCallError):
     """An FMI call did not return within its timeout (the worker was stopped)."""
 
     def __init__(self, message, result, time, component, function: str, timeout: float):
-        super().__init__(message, result, time, component)
-        self.function = function
+        super().__init__(message, result, time, component, function)
         self.timeout = timeout
 
 

@@ -22,7 +22,7 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable, Iterator, Mapping
 
 __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write", "write_json",
            "json_safe", "atomic_folder", "default_file_mode"]
@@ -65,21 +65,26 @@ def atomic_write_text(path: str | Path, text: str, encoding: str = "utf-8") -> P
     return atomic_write(path, lambda p: p.write_text(text, encoding=encoding))
 
 
-def json_safe(obj: Any) -> Any:
-    """``obj`` with numpy scalars and arrays turned into Python values and non-finite
-    floats into None, so that ``json.dumps(..., allow_nan=False)`` accepts it."""
-    if isinstance(obj, dict):
-        return {str(k): json_safe(v) for k, v in obj.items()}
+def json_safe(obj: Any, *, keep_nan: bool = False, strict: bool = False) -> Any:
+    """``obj`` with mappings, tuples, numpy scalars and arrays and paths turned into plain
+    JSON types, so that ``json.dumps(..., allow_nan=False)`` accepts it: non-finite floats
+    become None (kept with ``keep_nan``, for ``allow_nan=True``). Any other value is
+    returned as it is, or with ``strict`` refused (TypeError)."""
+    if isinstance(obj, Mapping):
+        return {str(k): json_safe(v, keep_nan=keep_nan, strict=strict) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [json_safe(v) for v in obj]
+        return [json_safe(v, keep_nan=keep_nan, strict=strict) for v in obj]
     if hasattr(obj, "tolist") and not isinstance(obj, (str, bytes)):  # numpy arrays, scalars
-        return json_safe(obj.tolist())
+        return json_safe(obj.tolist(), keep_nan=keep_nan, strict=strict)
     if isinstance(obj, bool) or obj is None or isinstance(obj, (int, str)):
         return obj
     if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
+        return obj if keep_nan or math.isfinite(obj) else None
     if isinstance(obj, Path):
         return str(obj)
+    if strict:
+        raise TypeError(f"metadata value {obj!r} of type {type(obj).__name__} is not "
+                        "JSON-serialisable")
     return obj
 
 

@@ -21,7 +21,7 @@ import tomllib
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -348,6 +348,16 @@ class _Collector:
             return f"<{fld}>"
         return value
 
+    def named_entries(self, entries, kind: str) -> Iterator[tuple[str, str, Mapping[str, Any]]]:
+        """``(name, field, entry)`` of each ``[[kind]]`` table, ``field`` being
+        ``kind[i] (name)``; an entry that is not a table is reported and skipped."""
+        for i, entry in enumerate(entries):
+            if not isinstance(entry, Mapping):
+                self.add(f"{kind}[{i}]", "must be a table")
+                continue
+            nm = self.name(entry, f"{kind}[{i}]")
+            yield nm, f"{kind}[{i}] ({nm})", entry
+
     def vector(self, data: Mapping[str, Any], key: str, fld: str, lengths: Mapping[str, float],
                unit: bool = False) -> tuple:
         """A 3-vector: coordinates (numbers or length expressions) or a unit direction."""
@@ -438,13 +448,7 @@ def table_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TableDes
     if not isinstance(raw, list) or not raw:
         col.add("actuator", "missing: at least one [[actuator]] is needed")
         raw = []
-    for i, a in enumerate(raw):
-        fld = f"actuator[{i}]"
-        if not isinstance(a, Mapping):
-            col.add(fld, "must be a table")
-            continue
-        nm = col.name(a, fld)
-        fld = f"actuator[{i}] ({nm})"
+    for nm, fld, a in col.named_entries(raw, "actuator"):
         pos = col.vector(a, "position", fld, lengths)
         direction = col.vector(a, "direction", fld, lengths, unit=True)
         e = col.number(a, "e", f"{fld}.e")
@@ -452,13 +456,7 @@ def table_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TableDes
     by_name = {a.name: a for a in actuators}
 
     sensors: list[Accelerometer] = []
-    for i, s in enumerate(data.get("accelerometer", []) or []):
-        fld = f"accelerometer[{i}]"
-        if not isinstance(s, Mapping):
-            col.add(fld, "must be a table")
-            continue
-        nm = col.name(s, fld)
-        fld = f"accelerometer[{i}] ({nm})"
+    for nm, fld, s in col.named_entries(data.get("accelerometer", []) or [], "accelerometer"):
         at = s.get("at_actuator")
         if at is not None:
             if at not in by_name:
@@ -473,13 +471,8 @@ def table_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TableDes
             sensors.append(Accelerometer(nm, pos, direction))
 
     points: list[MeasurementPoint] = []
-    for i, p in enumerate(data.get("point", []) or []):
-        fld = f"point[{i}]"
-        if not isinstance(p, Mapping):
-            col.add(fld, "must be a table")
-            continue
-        nm = col.name(p, fld)
-        points.append(MeasurementPoint(nm, col.vector(p, "position", f"point[{i}] ({nm})", lengths)))
+    for nm, fld, p in col.named_entries(data.get("point", []) or [], "point"):
+        points.append(MeasurementPoint(nm, col.vector(p, "position", fld, lengths)))
 
     seen: dict[str, str] = {}
     for kind, items in (("actuator", actuators), ("accelerometer", sensors), ("point", points),

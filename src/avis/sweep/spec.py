@@ -42,6 +42,8 @@ import numpy as np
 
 from avis.errors import ProblemsError
 
+from . import fields
+
 __all__ = ["FORMAT", "KINDS", "METRICS", "SweepSpecError", "SweepSpec", "CosimSetup",
            "FloorSpec", "OutputSpec", "GridAxis", "RandomVariable", "CovarianceSource",
            "RandomSpec", "load_spec", "spec_from_dict", "parse_override"]
@@ -387,16 +389,10 @@ def _choice(section: Mapping, key: str, where: str, choices: Sequence[str], defa
     return value
 
 
-def _unknown(section: Mapping, known: Sequence[str], where: str, problems: list) -> None:
-    for key in section:
-        if key not in known:
-            problems.append((f"{where}.{key}", f"unknown field (known: {', '.join(known)})"))
-
-
 def _cosim(section: Mapping, base_dir: Path, problems: list) -> CosimSetup:
     known = ("table", "controller", "design", "duration_s", "step_s", "ordering", "settle_s",
              "segment_s", "floor", "plant_fmu", "controller_fmu")
-    _unknown(section, known, "cosim", problems)
+    fields.unknown(section, known, "cosim", problems)
     table_source = section.get("table", "reference")
     table_text = ""
     if not isinstance(table_source, str):
@@ -432,7 +428,7 @@ def _cosim(section: Mapping, base_dir: Path, problems: list) -> CosimSetup:
         problems.append(("cosim.duration_s", f"{duration:g} s less settle_s {settle:g} s leaves "
                          f"less than one Welch segment (segment_s = {segment:g} s)"))
     floor_section = _section(section, "floor", problems)
-    _unknown(floor_section, ("curve", "axis", "seed", "level"), "cosim.floor", problems)
+    fields.unknown(floor_section, ("curve", "axis", "seed", "level"), "cosim.floor", problems)
     curve = str(floor_section.get("curve", "VC-C")).upper()
     if curve not in VC_CURVE_NAMES:
         problems.append(("cosim.floor.curve", f"{curve!r} is not one of {', '.join(VC_CURVE_NAMES)}"))
@@ -459,21 +455,10 @@ def _cosim(section: Mapping, base_dir: Path, problems: list) -> CosimSetup:
                       fmus["plant_fmu"], fmus["controller_fmu"])
 
 
-def _band(section: Mapping, key: str, default: tuple[float, float], problems: list
-          ) -> tuple[float, float]:
-    value = section.get(key, list(default))
-    if (not isinstance(value, list) or len(value) != 2
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
-            or not 0 < value[0] < value[1]):
-        problems.append((f"outputs.{key}", f"{value!r} must be [f_lo, f_hi] in Hz, 0 < f_lo < f_hi"))
-        return default
-    return float(value[0]), float(value[1])
-
-
 def _outputs(section: Mapping, setup, kind: str, problems: list) -> OutputSpec:
     known = ("metrics", "point", "peak_band_hz", "rms_band_hz", "vc_bands_hz", "vc_target",
              "artefacts") if kind == "cosim" else ("metrics",)
-    _unknown(section, known, "outputs", problems)
+    fields.unknown(section, known, "outputs", problems)
     d = OutputSpec()
     allowed = KIND_METRICS[kind]
     default = list(d.metrics) if kind == "cosim" else list(allowed)
@@ -499,9 +484,9 @@ def _outputs(section: Mapping, setup, kind: str, problems: list) -> OutputSpec:
     if not isinstance(artefacts, bool):
         problems.append(("outputs.artefacts", "must be true or false"))
         artefacts = False
-    peak = _band(section, "peak_band_hz", d.peak_band_hz, problems)
-    rms = _band(section, "rms_band_hz", d.rms_band_hz, problems)
-    vc = _band(section, "vc_bands_hz", d.vc_bands_hz, problems)
+    peak = fields.band(section, "peak_band_hz", "outputs", d.peak_band_hz, problems)
+    rms = fields.band(section, "rms_band_hz", "outputs", d.rms_band_hz, problems)
+    vc = fields.band(section, "vc_bands_hz", "outputs", d.vc_bands_hz, problems)
     nyquist = 0.5 / setup.step_s if setup.step_s > 0 else math.inf
     for key, band in (("peak_band_hz", peak), ("rms_band_hz", rms), ("vc_bands_hz", vc)):
         if band[1] >= nyquist:
@@ -673,18 +658,10 @@ class _VariableChecker:
 
 
 def _grid(entries: Any, checker: _VariableChecker, problems: list) -> list[GridAxis]:
-    if isinstance(entries, dict):
-        entries = [entries]
-    if not isinstance(entries, list):
-        problems.append(("grid", "must be an array of tables ([[grid]])"))
-        return []
     axes = []
-    for i, entry in enumerate(entries):
-        where = f"grid[{i}]"
-        if not isinstance(entry, dict):
-            problems.append((where, "must be a table with variable and values"))
-            continue
-        _unknown(entry, ("variable", "values", "linspace", "logspace"), where, problems)
+    for where, entry in fields.table_entries(entries, "grid", problems,
+                                             "a table with variable and values"):
+        fields.unknown(entry, ("variable", "values", "linspace", "logspace"), where, problems)
         name = entry.get("variable")
         if not checker.check(name, f"{where}.variable"):
             continue
@@ -720,17 +697,10 @@ def _grid(entries: Any, checker: _VariableChecker, problems: list) -> list[GridA
 
 
 def _cases(entries: Any, checker: _VariableChecker, problems: list) -> list[dict]:
-    if isinstance(entries, dict):
-        entries = [entries]
-    if not isinstance(entries, list):
-        problems.append(("case", "must be an array of tables ([[case]])"))
-        return []
     cases = []
-    for i, entry in enumerate(entries):
-        where = f"case[{i}]"
-        if not isinstance(entry, dict) or not entry:
-            problems.append((where, "must be a non-empty table of variable = value"))
-            continue
+    for where, entry in fields.table_entries(entries, "case", problems,
+                                             "a non-empty table of variable = value",
+                                             empty_ok=False):
         # TOML reads "table.m" = 1 as a quoted key; table.m = 1 (bare dotted key) nests
         flat = _flatten(entry)
         good = True
@@ -758,7 +728,7 @@ def _random(section: Any, checker: _VariableChecker, base_dir: Path, table, setu
     if not isinstance(section, dict):
         problems.append(("random", "must be a table"))
         return None
-    _unknown(section, ("draws", "seed", "variable", "covariance"), "random", problems)
+    fields.unknown(section, ("draws", "seed", "variable", "covariance"), "random", problems)
     draws = section.get("draws")
     if isinstance(draws, bool) or not isinstance(draws, int) or draws < 1:
         problems.append(("random.draws", f"{draws!r} must be a positive integer"))
@@ -777,7 +747,7 @@ def _random(section: Any, checker: _VariableChecker, base_dir: Path, table, setu
         if not isinstance(entry, dict):
             problems.append((where, "must be a table"))
             continue
-        _unknown(entry, ("variable",) + DISTRIBUTIONS, where, problems)
+        fields.unknown(entry, ("variable",) + DISTRIBUTIONS, where, problems)
         name = entry.get("variable")
         if not checker.check(name, f"{where}.variable"):
             continue
@@ -830,7 +800,7 @@ def _covariance(section: Any, base_dir: Path, table, problems: list) -> Covarian
     if not isinstance(section, dict):
         problems.append((where, "must be a table with result = \"path/to/result.json\""))
         return None
-    _unknown(section, ("result", "parameters", "space"), where, problems)
+    fields.unknown(section, ("result", "parameters", "space"), where, problems)
     space = _choice(section, "space", where, SPACES, "log", problems)
     if "result" not in section:
         problems.append((f"{where}.result", "missing: the result.json `avis identify --out` wrote"))

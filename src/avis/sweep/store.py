@@ -18,6 +18,8 @@ import os
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
+from avis.physics.files import json_safe
+
 __all__ = ["Journal", "write_results", "read_results", "FIRST_COLUMNS", "LAST_COLUMNS",
            "OUTPUT_COLUMNS"]
 
@@ -62,7 +64,7 @@ class Journal:
 
     def append(self, row: Mapping[str, Any]) -> None:
         """Write one run's row and flush it to disk before returning."""
-        text = json.dumps(_plain(row), allow_nan=True, sort_keys=True)
+        text = json.dumps(json_safe(row, keep_nan=True), allow_nan=True, sort_keys=True)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with open(self.path, "a", encoding="utf-8") as stream:
             # a torn line left by a kill must not swallow this one
@@ -77,18 +79,6 @@ def _ends_with_newline(path: Path) -> bool:
     with open(path, "rb") as stream:
         stream.seek(-1, os.SEEK_END)
         return stream.read(1) == b"\n"
-
-
-def _plain(value: Any) -> Any:
-    import numpy as np
-
-    if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
 
 
 def columns_for(variables: Sequence[str], metrics: Sequence[str],
@@ -118,7 +108,7 @@ def write_results(path: str | Path, rows: Sequence[Mapping[str, Any]], columns: 
     table = pa.table(arrays) if rows else pa.table({c: pa.array([], pa.null()) for c in columns})
     if description is not None:
         table = table.replace_schema_metadata(
-            {"avis.sweep": json.dumps(_plain(description), default=str)})
+            {"avis.sweep": json.dumps(json_safe(description, keep_nan=True), default=str)})
     tmp = path.with_name(path.name + ".part")
     pq.write_table(table, tmp)
     os.replace(tmp, path)

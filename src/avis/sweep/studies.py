@@ -27,6 +27,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from . import fields
+
 __all__ = ["IdentifySetup", "DiagnoseSetup", "parse_identify", "parse_diagnose",
            "campaign_files", "identify_run", "diagnose_run", "IDENTIFY_METRICS",
            "DIAGNOSE_METRICS", "NOISE_VARIABLES"]
@@ -134,38 +136,29 @@ def _positive(section: Mapping, key: str, where: str, default: float, problems: 
     return float(value)
 
 
-def _band(section: Mapping, key: str, where: str, default, problems: list):
-    value = section.get(key, None if default is None else list(default))
-    if value is None:
-        return None
-    if (not isinstance(value, list) or len(value) != 2
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
-            or not 0 < value[0] < value[1]):
-        problems.append((f"{where}.{key}", f"{value!r} must be [f_lo, f_hi] in Hz"))
-        return default
-    return float(value[0]), float(value[1])
-
-
-def _unknown(section: Mapping, known, where: str, problems: list) -> None:
-    for key in section:
-        if key not in known:
-            problems.append((f"{where}.{key}", f"unknown field (known: {', '.join(known)})"))
-
-
-def parse_identify(section: Mapping, base_dir: Path, problems: list) -> IdentifySetup:
-    from avis.identification.table1 import IDENTIFIED_PARAMETERS
-
-    where = "identify"
-    _unknown(section, ("campaign", "table", "noise", "method", "starts", "seed", "band_hz",
-                       "parameters"), where, problems)
+def _study_inputs(section: Mapping, where: str, known, noise_known, base_dir: Path,
+                  problems: list) -> tuple[str, str, str, Mapping]:
+    """What an identify or a diagnose section measures: the campaign, the table (source
+    and text) and the ``noise`` table (fields not yet checked but for unknown keys)."""
+    fields.unknown(section, known, where, problems)
     campaign = _campaign(section, where, base_dir, problems)
     source, text = _read_table(section, where, base_dir, problems, campaign == "analytic")
     noise_section = section.get("noise", {})
     if not isinstance(noise_section, dict):
         problems.append((f"{where}.noise", "must be a table"))
         noise_section = {}
-    _unknown(noise_section, ("seed", "averages", "low", "f_low_hz", "floor"), f"{where}.noise",
-             problems)
+    fields.unknown(noise_section, noise_known, f"{where}.noise", problems)
+    return campaign, source, text, noise_section
+
+
+def parse_identify(section: Mapping, base_dir: Path, problems: list) -> IdentifySetup:
+    from avis.identification.table1 import IDENTIFIED_PARAMETERS
+
+    where = "identify"
+    campaign, source, text, noise_section = _study_inputs(
+        section, where, ("campaign", "table", "noise", "method", "starts", "seed", "band_hz",
+                         "parameters"), ("seed", "averages", "low", "f_low_hz", "floor"),
+        base_dir, problems)
     noise = {"seed": _int(noise_section, "seed", f"{where}.noise", 0, 0, problems),
              "averages": _int(noise_section, "averages", f"{where}.noise", 50, 1, problems),
              "low": _positive(noise_section, "low", f"{where}.noise", 0.3, problems),
@@ -183,7 +176,7 @@ def parse_identify(section: Mapping, base_dir: Path, problems: list) -> Identify
     return IdentifySetup(campaign, source or "campaign", text, noise, method,
                          _int(section, "starts", where, 4, 1, problems),
                          _int(section, "seed", where, 0, 0, problems),
-                         _band(section, "band_hz", where, (2.5, 20.0), problems),
+                         fields.band(section, "band_hz", where, (2.5, 20.0), problems),
                          tuple(parameters))
 
 
@@ -191,16 +184,10 @@ def parse_diagnose(section: Mapping, base_dir: Path, problems: list) -> Diagnose
     from avis.physics.effects import EffectError, parse_effects
 
     where = "diagnose"
-    _unknown(section, ("campaign", "table", "noise", "hidden", "effects", "pairs", "criterion",
-                       "band_hz"), where, problems)
-    campaign = _campaign(section, where, base_dir, problems)
-    source, text = _read_table(section, where, base_dir, problems, campaign == "analytic")
-    noise_section = section.get("noise", {})
-    if not isinstance(noise_section, dict):
-        problems.append((f"{where}.noise", "must be a table"))
-        noise_section = {}
-    _unknown(noise_section, ("seed", "averages", "relative_error", "points"), f"{where}.noise",
-             problems)
+    campaign, source, text, noise_section = _study_inputs(
+        section, where, ("campaign", "table", "noise", "hidden", "effects", "pairs", "criterion",
+                         "band_hz"), ("seed", "averages", "relative_error", "points"),
+        base_dir, problems)
     noise = {"seed": _int(noise_section, "seed", f"{where}.noise", 0, 0, problems),
              "averages": _int(noise_section, "averages", f"{where}.noise", 5, 1, problems),
              "relative_error": _positive(noise_section, "relative_error", f"{where}.noise",
@@ -233,7 +220,7 @@ def parse_diagnose(section: Mapping, base_dir: Path, problems: list) -> Diagnose
         criterion = "bic"
     return DiagnoseSetup(campaign, source or "campaign", text, noise, tuple(hidden),
                          None if effects is None else tuple(effects), pairs, criterion,
-                         _band(section, "band_hz", where, None, problems))
+                         fields.band(section, "band_hz", where, None, problems))
 
 
 def campaign_files(path: str | Path) -> dict[str, bytes]:
