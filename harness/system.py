@@ -198,174 +198,204 @@ def unit_of(variable) -> str | None:
 
 
 def _check(system: System, extra_variables: tuple[str, ...]) -> CheckedSystem:
-    from fmpy import read_model_description
+    check = _SystemCheck()
+    check.read_components(system.components)
+    check.connections(system.connections)
+    check.external_inputs(system.external_inputs)
+    check.parameters(system.components)
+    for full in system.keep_start:
+        check.lookup(full, "keep_start")
+    check.recorded(extra_variables)
+    check.unconnected_inputs(system.components, system.keep_start)
+    if check.problems:
+        raise SystemCheckError(check.problems)
+    return CheckedSystem(system, check.descriptions, check.variables)
 
-    problems: list[Problem] = []
-    descriptions: dict[str, Any] = {}
-    variables: dict[str, dict[str, Any]] = {}
-    fmu_of: dict[str, Path] = {}
 
-    for component in system.components:
-        name = component.name
-        if "." in name or not name:
-            problems.append(Problem(f"component name {name!r} must be non-empty without dots",
-                                    name, fmu=component.fmu))
-        if name in fmu_of:
-            problems.append(Problem(f"component {name!r} is defined twice", name, fmu=component.fmu))
-            continue
-        fmu_of[name] = component.fmu
-        if not component.fmu.is_file():
-            problems.append(Problem(f"component {name!r}: FMU file not found", name, fmu=component.fmu))
-            continue
-        file_problems = fmu_file_problems(component.fmu)
-        if file_problems:
-            problems.append(Problem(f"component {name!r}: {file_problems[0]}", name, fmu=component.fmu))
-            continue
-        try:
-            md = read_model_description(str(component.fmu), validate=False)
-        except Exception as error:  # noqa: BLE001 - any unreadable FMU is one problem
-            problems.append(Problem(f"component {name!r}: cannot read modelDescription.xml: {error}",
-                                    name, fmu=component.fmu))
-            continue
-        if not str(md.fmiVersion).split(".")[0] in ("2", "3"):
-            problems.append(Problem(f"component {name!r}: FMI version {md.fmiVersion} is neither "
-                                    "2.0 nor 3.0", name, fmu=component.fmu))
-            continue
-        if md.coSimulation is None:
-            problems.append(Problem(f"component {name!r}: FMU has no CoSimulation interface",
-                                    name, fmu=component.fmu))
-            continue
-        file_problems = fmu_file_problems(component.fmu, md)
-        if file_problems:
-            problems.append(Problem(f"component {name!r}: {file_problems[0]}; it cannot run here",
-                                    name, fmu=component.fmu))
-            continue
-        descriptions[name] = md
-        variables[name] = {v.name: v for v in md.modelVariables}
+class _SystemCheck:
+    """The phases of :meth:`System.check`; each adds to ``problems`` and goes on, so that
+    one error lists them all."""
 
-    def lookup(full: str, role: str):
+    def __init__(self) -> None:
+        self.problems: list[Problem] = []
+        self.descriptions: dict[str, Any] = {}
+        self.variables: dict[str, dict[str, Any]] = {}  # component -> name -> ModelVariable
+        self.fmu_of: dict[str, Path] = {}
+        self.driven: dict[str, str] = {}  # input full name -> what drives it
+        self.explicitly_set: set[str] = set()  # inputs given a start value as a parameter
+
+    def read_components(self, components: Sequence[Component]) -> None:
+        """Read each component's modelDescription.xml (FMPy) and check it can run here."""
+        from fmpy import read_model_description
+
+        for component in components:
+            name = component.name
+            if "." in name or not name:
+                self.problems.append(Problem(f"component name {name!r} must be non-empty without dots",
+                                             name, fmu=component.fmu))
+            if name in self.fmu_of:
+                self.problems.append(Problem(f"component {name!r} is defined twice", name, fmu=component.fmu))
+                continue
+            self.fmu_of[name] = component.fmu
+            if not component.fmu.is_file():
+                self.problems.append(Problem(f"component {name!r}: FMU file not found", name,
+                                             fmu=component.fmu))
+                continue
+            file_problems = fmu_file_problems(component.fmu)
+            if file_problems:
+                self.problems.append(Problem(f"component {name!r}: {file_problems[0]}", name,
+                                             fmu=component.fmu))
+                continue
+            try:
+                md = read_model_description(str(component.fmu), validate=False)
+            except Exception as error:  # noqa: BLE001 - any unreadable FMU is one problem
+                self.problems.append(Problem(f"component {name!r}: cannot read modelDescription.xml: {error}",
+                                             name, fmu=component.fmu))
+                continue
+            if not str(md.fmiVersion).split(".")[0] in ("2", "3"):
+                self.problems.append(Problem(f"component {name!r}: FMI version {md.fmiVersion} is neither "
+                                             "2.0 nor 3.0", name, fmu=component.fmu))
+                continue
+            if md.coSimulation is None:
+                self.problems.append(Problem(f"component {name!r}: FMU has no CoSimulation interface",
+                                             name, fmu=component.fmu))
+                continue
+            file_problems = fmu_file_problems(component.fmu, md)
+            if file_problems:
+                self.problems.append(Problem(f"component {name!r}: {file_problems[0]}; it cannot run here",
+                                             name, fmu=component.fmu))
+                continue
+            self.descriptions[name] = md
+            self.variables[name] = {v.name: v for v in md.modelVariables}
+
+    def lookup(self, full: str, role: str):
         """(component, variable name, ModelVariable or None); records a problem if unknown."""
         try:
             component, variable = split_name(full)
         except ValueError as error:
-            problems.append(Problem(f"{role}: {error}"))
+            self.problems.append(Problem(f"{role}: {error}"))
             return None, None, None
-        if component not in fmu_of:
-            problems.append(Problem(f"{role}: unknown component {component!r} in {full!r}",
-                                    component, variable))
+        if component not in self.fmu_of:
+            self.problems.append(Problem(f"{role}: unknown component {component!r} in {full!r}",
+                                         component, variable))
             return component, variable, None
-        if component not in variables:  # FMU unreadable: already reported
+        if component not in self.variables:  # FMU unreadable: already reported
             return component, variable, None
-        mv = variables[component].get(variable)
+        mv = self.variables[component].get(variable)
         if mv is None:
-            problems.append(Problem(f"{role}: component {component!r} has no variable {variable!r}",
-                                    component, variable, fmu_of[component]))
+            self.problems.append(Problem(f"{role}: component {component!r} has no variable {variable!r}",
+                                         component, variable, self.fmu_of[component]))
         return component, variable, mv
 
-    def problem(message, component, variable, mv):
-        problems.append(Problem(message, component, variable, fmu_of.get(component),
-                                getattr(mv, "sourceline", None)))
+    def problem(self, message, component, variable, mv):
+        self.problems.append(Problem(message, component, variable, self.fmu_of.get(component),
+                                     getattr(mv, "sourceline", None)))
 
-    driven: dict[str, str] = {}  # input full name -> what drives it
+    def connections(self, connections: Sequence[Connection]) -> None:
+        """Each connection: output to input, same type and unit, no input driven twice."""
+        for connection in connections:
+            role = f"connection {connection.start} -> {connection.end}"
+            sc, sv, smv = self.lookup(connection.start, role)
+            ec, ev, emv = self.lookup(connection.end, role)
+            if smv is not None and smv.causality != "output":
+                self.problem(f"{role}: start {connection.start} has causality {smv.causality!r}, "
+                             "must be 'output'", sc, sv, smv)
+            if emv is not None and emv.causality != "input":
+                self.problem(f"{role}: end {connection.end} has causality {emv.causality!r}, "
+                             "must be 'input'", ec, ev, emv)
+            if smv is not None and emv is not None:
+                if _SAME_TYPE.get(smv.type, smv.type) != _SAME_TYPE.get(emv.type, emv.type):
+                    self.problem(f"{role}: type mismatch, {connection.start} is {smv.type} but "
+                                 f"{connection.end} is {emv.type}", ec, ev, emv)
+                elif not (is_exchangeable(smv) and is_exchangeable(emv)):
+                    self.problem(f"{role}: {smv.type} connections are not supported (scalar numeric and "
+                                 "Boolean variables only)", ec, ev, emv)
+                su, eu = unit_of(smv), unit_of(emv)
+                if su and eu and su != eu:
+                    self.problem(f"{role}: unit mismatch, {connection.start} is in {su!r} but "
+                                 f"{connection.end} is in {eu!r}", ec, ev, emv)
+            if ec is not None and ev is not None:
+                end = f"{ec}.{ev}"
+                if end in self.driven:
+                    self.problem(f"input {end} is driven twice: by {self.driven[end]} and by "
+                                 f"{connection.start}",
+                                 ec, ev, emv)
+                else:
+                    self.driven[end] = connection.start
 
-    for connection in system.connections:
-        role = f"connection {connection.start} -> {connection.end}"
-        sc, sv, smv = lookup(connection.start, role)
-        ec, ev, emv = lookup(connection.end, role)
-        if smv is not None and smv.causality != "output":
-            problem(f"{role}: start {connection.start} has causality {smv.causality!r}, "
-                    "must be 'output'", sc, sv, smv)
-        if emv is not None and emv.causality != "input":
-            problem(f"{role}: end {connection.end} has causality {emv.causality!r}, "
-                    "must be 'input'", ec, ev, emv)
-        if smv is not None and emv is not None:
-            if _SAME_TYPE.get(smv.type, smv.type) != _SAME_TYPE.get(emv.type, emv.type):
-                problem(f"{role}: type mismatch, {connection.start} is {smv.type} but "
-                        f"{connection.end} is {emv.type}", ec, ev, emv)
-            elif not (is_exchangeable(smv) and is_exchangeable(emv)):
-                problem(f"{role}: {smv.type} connections are not supported (scalar numeric and "
-                        "Boolean variables only)", ec, ev, emv)
-            su, eu = unit_of(smv), unit_of(emv)
-            if su and eu and su != eu:
-                problem(f"{role}: unit mismatch, {connection.start} is in {su!r} but "
-                        f"{connection.end} is in {eu!r}", ec, ev, emv)
-        if ec is not None and ev is not None:
-            end = f"{ec}.{ev}"
-            if end in driven:
-                problem(f"input {end} is driven twice: by {driven[end]} and by {connection.start}",
-                        ec, ev, emv)
-            else:
-                driven[end] = connection.start
+    def external_inputs(self, external_inputs: Sequence[ExternalInput]) -> None:
+        """Each external input: a signal of the right shape, targets that are free inputs."""
+        for external in external_inputs:
+            role = f"external input {', '.join(external.targets)}"
+            if not external.targets:
+                self.problems.append(Problem(f"{role}: no targets"))
+            if external.signal is None:
+                self.problems.append(Problem(f"{role}: no signal supplied (declared but not given one; "
+                                             "use System.with_signals)"))
+            elif not callable(external.signal):
+                array = np.asarray(external.signal, dtype=float)
+                if array.ndim not in (1, 2) or (array.ndim == 2 and array.shape[1] != len(external.targets)) \
+                        or (array.ndim == 1 and len(external.targets) != 1):
+                    self.problems.append(Problem(
+                        f"{role}: signal array has shape {array.shape}, expected (n_points,) for "
+                        f"one target or (n_points, {len(external.targets)})"))
+            for target in external.targets:
+                c, v, mv = self.lookup(target, role)
+                if mv is None:
+                    continue
+                if mv.causality != "input":
+                    self.problem(f"{role}: {target} has causality {mv.causality!r}, must be 'input'",
+                                 c, v, mv)
+                elif not is_exchangeable(mv):
+                    self.problem(f"{role}: {target} is {mv.type}; external inputs must be scalar numeric "
+                                 "or Boolean variables", c, v, mv)
+                if target in self.driven:
+                    self.problem(f"input {target} is driven twice: by {self.driven[target]} and by an "
+                                 "external input",
+                                 c, v, mv)
+                else:
+                    self.driven[target] = "external input"
 
-    for external in system.external_inputs:
-        role = f"external input {', '.join(external.targets)}"
-        if not external.targets:
-            problems.append(Problem(f"{role}: no targets"))
-        if external.signal is None:
-            problems.append(Problem(f"{role}: no signal supplied (declared but not given one; "
-                                    "use System.with_signals)"))
-        elif not callable(external.signal):
-            array = np.asarray(external.signal, dtype=float)
-            if array.ndim not in (1, 2) or (array.ndim == 2 and array.shape[1] != len(external.targets)) \
-                    or (array.ndim == 1 and len(external.targets) != 1):
-                problems.append(Problem(f"{role}: signal array has shape {array.shape}, expected "
-                                        f"(n_points,) for one target or (n_points, {len(external.targets)})"))
-        for target in external.targets:
-            c, v, mv = lookup(target, role)
-            if mv is None:
+    def parameters(self, components: Sequence[Component]) -> None:
+        """Each parameter value: a settable variable, a value of its type."""
+        for component in components:
+            if component.name not in self.variables:
                 continue
-            if mv.causality != "input":
-                problem(f"{role}: {target} has causality {mv.causality!r}, must be 'input'", c, v, mv)
-            elif not is_exchangeable(mv):
-                problem(f"{role}: {target} is {mv.type}; external inputs must be scalar numeric "
-                        "or Boolean variables", c, v, mv)
-            if target in driven:
-                problem(f"input {target} is driven twice: by {driven[target]} and by an external input",
-                        c, v, mv)
-            else:
-                driven[target] = "external input"
+            for pname, value in component.parameters.items():
+                full = f"{component.name}.{pname}"
+                c, v, mv = self.lookup(full, f"parameter {full}")
+                if mv is None:
+                    continue
+                if mv.causality not in _SETTABLE_CAUSALITIES or mv.variability == "constant":
+                    self.problem(f"parameter {full}: causality {mv.causality!r}, variability "
+                                 f"{mv.variability!r} cannot be given a start value", c, v, mv)
+                    continue
+                if not _value_fits(mv.type, value):
+                    self.problem(f"parameter {full}: value {value!r} does not fit type {mv.type}", c, v, mv)
+                if mv.causality == "input":
+                    self.explicitly_set.add(full)
+                    if full in self.driven:
+                        self.problem(f"parameter {full}: input is also driven by {self.driven[full]}",
+                                     c, v, mv)
 
-    explicitly_set: set[str] = set()
-    for component in system.components:
-        if component.name not in variables:
-            continue
-        for pname, value in component.parameters.items():
-            full = f"{component.name}.{pname}"
-            c, v, mv = lookup(full, f"parameter {full}")
-            if mv is None:
-                continue
-            if mv.causality not in _SETTABLE_CAUSALITIES or mv.variability == "constant":
-                problem(f"parameter {full}: causality {mv.causality!r}, variability "
-                        f"{mv.variability!r} cannot be given a start value", c, v, mv)
-                continue
-            if not _value_fits(mv.type, value):
-                problem(f"parameter {full}: value {value!r} does not fit type {mv.type}", c, v, mv)
-            if mv.causality == "input":
-                explicitly_set.add(full)
-                if full in driven:
-                    problem(f"parameter {full}: input is also driven by {driven[full]}", c, v, mv)
+    def recorded(self, extra_variables: Iterable[str]) -> None:
+        """Each variable to record: present, and scalar numeric or Boolean."""
+        for full in extra_variables:
+            c, v, mv = self.lookup(full, "recorded variable")
+            if mv is not None and not is_exchangeable(mv):
+                self.problem(f"recorded variable {full} is {mv.type}"
+                             + (" with dimensions" if getattr(mv, "dimensions", None) else "")
+                             + "; only scalar numeric and Boolean variables can be recorded", c, v, mv)
 
-    for full in system.keep_start:
-        lookup(full, "keep_start")
-
-    for full in extra_variables:
-        c, v, mv = lookup(full, "recorded variable")
-        if mv is not None and not is_exchangeable(mv):
-            problem(f"recorded variable {full} is {mv.type}"
-                    + (" with dimensions" if getattr(mv, "dimensions", None) else "")
-                    + "; only scalar numeric and Boolean variables can be recorded", c, v, mv)
-
-    allowed = driven.keys() | explicitly_set | set(system.keep_start)
-    for component in system.components:
-        for mv in variables.get(component.name, {}).values():
-            full = f"{component.name}.{mv.name}"
-            if mv.causality == "input" and full not in allowed:
-                problem(f"input {full} is not connected, not driven by an external input and not "
-                        f"allowed to keep its start value (keep_start)", component.name, mv.name, mv)
-
-    if problems:
-        raise SystemCheckError(problems)
-    return CheckedSystem(system, descriptions, variables)
+    def unconnected_inputs(self, components: Sequence[Component], keep_start) -> None:
+        """Every input is connected, driven, given a value or allowed to keep its start."""
+        allowed = self.driven.keys() | self.explicitly_set | set(keep_start)
+        for component in components:
+            for mv in self.variables.get(component.name, {}).values():
+                full = f"{component.name}.{mv.name}"
+                if mv.causality == "input" and full not in allowed:
+                    self.problem(f"input {full} is not connected, not driven by an external input and not "
+                                 f"allowed to keep its start value (keep_start)", component.name, mv.name, mv)
 
 
 def _value_fits(fmi_type: str, value: Any) -> bool:

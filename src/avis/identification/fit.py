@@ -614,37 +614,87 @@ def identify(campaign: Campaign, *, method: str = "joint",
     >>> print(result.report())                           # doctest: +SKIP
     """
     t0 = time.perf_counter()
-    if method not in ("joint", "paper"):
-        raise IdentificationError(f"unknown method {method!r} (use 'joint' or 'paper')")
-    if covariance not in ("auto", "absolute", "scaled"):
-        raise IdentificationError(f"unknown covariance {covariance!r} (use auto, absolute or scaled)")
-    if len(set(parameters)) != len(tuple(parameters)):
-        raise IdentificationError("parameters must be distinct")
+    _check_options(method, covariance, parameters)
     names, tie_map = fit_set(campaign.table, parameters, free=free, fix=fix, ties=ties)
     if not names:
         raise IdentificationError("no parameter left to fit")
     base = _start_values(campaign, names, start)
     box = _bounds(base, bounds)
     factory = _tied(model_factory or table_model_factory(campaign.table), tie_map)
-    ref = np.array([base[n] for n in names])
     lo = np.array([box[n][0] for n in names])
     hi = np.array([box[n][1] for n in names])
     notes: list[str] = []
 
-    tests = list(campaign.tests)
-    groups = None
-    if method == "paper":
-        groups, unused = _paper_groups(tests, names)
-        if unused:
-            notes.append(f"tests {', '.join(unused)} repeat no Table 1 test: the paper's method ignores them")
-            used = sorted({i for _, idx, _ in groups for i in idx})
-            remap = {old: new for new, old in enumerate(used)}
-            tests = [tests[i] for i in used]
-            groups = [(g, [remap[i] for i in idx], params) for g, idx, params in groups]
+    tests, groups = _tests_of_method(list(campaign.tests), names, method, notes)
     weighted = residual_function(tests, factory, names, band=band, weighting="measurement",
                                  weights=weights)
     unweighted = residual_function(tests, factory, names, band=band, weighting="none", weights=weights)
+    records, cost, p, best_ok = _best_start(
+        method, weighted, unweighted, tests, factory, names, groups, base, starts, box, seed,
+        band, weights, sweeps, sweep_tolerance, accelerate, notes)
+    p_on_bound = [n for n, v, a, b in zip(names, p, lo, hi) if v <= a * (1 + 1e-6) or v >= b * (1 - 1e-6)]
+    if p_on_bound:
+        notes.append(f"at a bound: {', '.join(p_on_bound)} (widen `bounds` or suspect the data)")
 
+    u = _uncertainty(method, covariance, weighted, unweighted, groups, names, p)
+    warns = _identifiability(names, p, u.se, u.corr, u.Jw, criteria)
+    reduced = u.chi2 / u.dof
+    if u.kind == "absolute" and reduced > 1.5:
+        notes.append(f"reduced chi^2 = {reduced:.3g} > 1.5: the model does not explain the data "
+                     "within their measurement uncertainty, so the absolute standard errors are "
+                     "optimistic (covariance='scaled' inflates them by chi^2/dof)")
+
+    fits = _test_fits(weighted, p)
+    values = {n: float(v) for n, v in zip(names, p)}
+    all_values = {**values, **{k: values[v] for k, v in tie_map.items()}}
+    fixed = {k: float(v) for k, v in campaign.table.parameters().items() if k not in all_values}
+    table = replace(campaign.table.with_parameters(all_values),
+                    name=f"{campaign.table.name}-identified",
+                    description=f"{campaign.table.description} -- parameters identified from "
+                                f"campaign {campaign.name!r} ({method} method, avis identify)")
+    return IdentificationResult(
+        method=method, campaign_name=campaign.name, band_hz=(float(band[0]), float(band[1])),
+        parameter_names=names, values=values, start=base,
+        standard_errors={n: float(v) for n, v in zip(names, u.se)}, covariance=u.cov,
+        correlation=u.corr, covariance_kind=u.kind, reduced_chi2=reduced, cost=cost, chi2=u.chi2,
+        eq4_error=float(sum(f.eq4_error for f in fits)), n_points=u.n_residuals // 2,
+        tests=tuple(fits), warnings=tuple(warns), notes=tuple(dict.fromkeys(notes)),
+        starts=tuple(records), singular_values=u.singular_values,
+        elapsed_s=time.perf_counter() - t0, table=table, model=factory(values), ties=tie_map,
+        fixed=fixed, at_bounds=tuple(p_on_bound), converged=bool(best_ok))
+
+
+# ------------------------------------------------------------------------------ phases
+def _check_options(method: str, covariance: str, parameters: Sequence[str]) -> None:
+    if method not in ("joint", "paper"):
+        raise IdentificationError(f"unknown method {method!r} (use 'joint' or 'paper')")
+    if covariance not in ("auto", "absolute", "scaled"):
+        raise IdentificationError(f"unknown covariance {covariance!r} (use auto, absolute or scaled)")
+    if len(set(parameters)) != len(tuple(parameters)):
+        raise IdentificationError("parameters must be distinct")
+
+
+def _tests_of_method(tests: list, names: Sequence[str], method: str, notes: list[str]):
+    """The tests the method fits and, for the paper's method, its groups ``(group, test
+    indices, parameters)``: tests that repeat no Table 1 test are dropped (with a note)."""
+    if method != "paper":
+        return tests, None
+    groups, unused = _paper_groups(tests, names)
+    if unused:
+        notes.append(f"tests {', '.join(unused)} repeat no Table 1 test: the paper's method ignores them")
+        used = sorted({i for _, idx, _ in groups for i in idx})
+        remap = {old: new for new, old in enumerate(used)}
+        tests = [tests[i] for i in used]
+        groups = [(g, [remap[i] for i in idx], params) for g, idx, params in groups]
+    return tests, groups
+
+
+def _best_start(method, weighted, unweighted, tests, factory, names, groups, base, starts, box,
+                seed, band, weights, sweeps, sweep_tolerance, accelerate, notes: list[str]):
+    """Fit from every start; the records of all and the lowest cost's ``(cost, p, ok)``."""
+    ref = np.array([base[n] for n in names])
+    lo = np.array([box[n][0] for n in names])
+    hi = np.array([box[n][1] for n in names])
     records: list[StartRecord] = []
     best: tuple[float, np.ndarray] | None = None
     best_ok = True
@@ -662,11 +712,25 @@ def identify(campaign: Campaign, *, method: str = "joint",
         if best is None or cost < best[0]:
             best, best_ok = (cost, p), ok
     assert best is not None
-    cost, p = best
-    p_on_bound = [n for n, v, a, b in zip(names, p, lo, hi) if v <= a * (1 + 1e-6) or v >= b * (1 - 1e-6)]
-    if p_on_bound:
-        notes.append(f"at a bound: {', '.join(p_on_bound)} (widen `bounds` or suspect the data)")
+    return records, best[0], best[1], best_ok
 
+
+@dataclass(frozen=True)
+class _Uncertainty:
+    kind: str                   # "absolute" or "scaled"
+    n_residuals: int
+    dof: int
+    chi2: float
+    Jw: np.ndarray              # weighted Jacobian in ln p
+    singular_values: np.ndarray
+    cov: np.ndarray
+    se: np.ndarray
+    corr: np.ndarray
+
+
+def _uncertainty(method, covariance, weighted, unweighted, groups, names, p) -> _Uncertainty:
+    """Covariance, standard errors and correlation of the fitted ``p`` (module docstring):
+    group by group for the paper's method; infinite along directions no test informs."""
     rw = weighted(p)
     N, P = len(rw), len(names)
     dof = max(N - P, 1)
@@ -676,7 +740,6 @@ def identify(campaign: Campaign, *, method: str = "joint",
     if method == "joint":
         groups_rc = [(np.arange(N), np.arange(P))]
         J, var = Jw, np.ones(N)
-        resid = rw
     else:
         index = {n: k for k, n in enumerate(names)}
         groups_rc = [(unweighted.rows_of(idx), np.array([index[q] for q in params]))
@@ -685,9 +748,8 @@ def identify(campaign: Campaign, *, method: str = "joint",
         # noise of the unweighted residuals: the measurement sigma in their scaling
         var = np.concatenate([np.tile((sw / su) ** 2, 2) for sw, su in
                               zip(weighted.sigma, unweighted.sigma)])
-        resid = rw
     if kind == "scaled":
-        var = var * float(resid @ resid) / dof
+        var = var * float(rw @ rw) / dof
     cov_ln = _groupwise_covariance(J, var, groups_rc)
     sv, exact_nulls = _null_directions(Jw, 1e-8)
     for _, share in exact_nulls:  # no information along it: the variance is unbounded
@@ -698,40 +760,19 @@ def identify(campaign: Campaign, *, method: str = "joint",
         cov_ln[k, :] = cov_ln[:, k] = np.nan
         cov_ln[k, k] = np.inf
     se_ln = np.sqrt(np.clip(np.diag(cov_ln), 0.0, None))
-    cov = cov_ln * np.outer(p, p)
-    se = p * se_ln
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov_ln / np.outer(se_ln, se_ln)
     corr = np.where(np.isfinite(corr), corr, 0.0)
     np.fill_diagonal(corr, 1.0)
-    warns = _identifiability(names, p, se, corr, Jw, criteria)
-    reduced = chi2 / dof
-    if kind == "absolute" and reduced > 1.5:
-        notes.append(f"reduced chi^2 = {reduced:.3g} > 1.5: the model does not explain the data "
-                     "within their measurement uncertainty, so the absolute standard errors are "
-                     "optimistic (covariance='scaled' inflates them by chi^2/dof)")
+    return _Uncertainty(kind, N, dof, chi2, Jw, sv, cov_ln * np.outer(p, p), p * se_ln, corr)
 
-    responses = weighted.model_responses(p)
+
+def _test_fits(weighted, p) -> list[TestFit]:
+    """How well the fitted model matches each test."""
     fits = []
-    for t, s, h, sl in zip(weighted.tests, weighted.sigma, responses, weighted.slices):
+    for t, s, h in zip(weighted.tests, weighted.sigma, weighted.model_responses(p)):
         d = h - t.H
         fits.append(TestFit(t.id, len(d), float(np.mean(np.abs(d / s) ** 2) / 2),
                             float(np.linalg.norm(d) / np.linalg.norm(t.H)),
                             float(np.sum(np.abs(d) ** 2))))
-    values = {n: float(v) for n, v in zip(names, p)}
-    all_values = {**values, **{k: values[v] for k, v in tie_map.items()}}
-    fixed = {k: float(v) for k, v in campaign.table.parameters().items() if k not in all_values}
-    table = replace(campaign.table.with_parameters(all_values),
-                    name=f"{campaign.table.name}-identified",
-                    description=f"{campaign.table.description} -- parameters identified from "
-                                f"campaign {campaign.name!r} ({method} method, avis identify)")
-    return IdentificationResult(
-        method=method, campaign_name=campaign.name, band_hz=(float(band[0]), float(band[1])),
-        parameter_names=names, values=values, start=base,
-        standard_errors={n: float(v) for n, v in zip(names, se)}, covariance=cov,
-        correlation=corr, covariance_kind=kind, reduced_chi2=reduced, cost=cost, chi2=chi2,
-        eq4_error=float(sum(f.eq4_error for f in fits)), n_points=N // 2, tests=tuple(fits),
-        warnings=tuple(warns), notes=tuple(dict.fromkeys(notes)), starts=tuple(records),
-        singular_values=sv, elapsed_s=time.perf_counter() - t0, table=table,
-        model=factory(values), ties=tie_map, fixed=fixed, at_bounds=tuple(p_on_bound),
-        converged=bool(best_ok))
+    return fits
