@@ -30,7 +30,17 @@ import tempfile
 from pathlib import Path
 from typing import Sequence
 
+from avis import physics
+from avis.errors import InputError
+from avis.fmu_src import isolation_table
+from avis.physics import TableError
+from avis.physics.effects import EffectError
 from avis.physics.files import atomic_write
+from avis.physics.plant_interface import PlantInterface, plant_variables
+
+from .model_description import finalize_model_description
+from .native import build_native_fmu, plant_spec
+from .pythonfmu_build import build_with_pythonfmu
 
 __all__ = ["build_plant_fmu", "source_hash", "stage_slave_module", "stage_plant_sources", "PLANT_MODEL_NAME",
            "BACKENDS", "default_plant_path", "main"]
@@ -69,8 +79,6 @@ def stage_slave_module(staging: Path, template: Path, prefix: str,
 def stage_plant_sources(staging: Path, table_text: str) -> tuple[Path, list[Path]]:
     """Write the slave module, the embedded physics package and the table into
     ``staging``; return the slave script and the other project files."""
-    from avis import physics
-    from avis.fmu_src import isolation_table
 
     physics_dir = Path(physics.__file__).parent
     package = f"avis_physics_{source_hash(physics_dir)}"
@@ -106,7 +114,6 @@ def build_plant_fmu(table_path: str | Path | None = None,
     ``pythonfmu`` (FMI 2 only). Either FMU passes fmpy's validator. Returns the path of
     the written .fmu; :func:`avis.build_scripts.native.fmu_platforms` lists its binaries.
     """
-    from avis.errors import InputError
 
     if backend not in BACKENDS:
         raise InputError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
@@ -122,19 +129,12 @@ def build_plant_fmu(table_path: str | Path | None = None,
 
 
 def _load(table_path):
-    from avis import physics
-
     if table_path is None:
         return physics.reference_table()
     return physics.load_table(table_path)
 
 
 def _build_native(table_path, dest: Path, fmi_version: int, cross: bool | None) -> Path:
-    from avis import physics
-    from avis.physics.plant_interface import PlantInterface
-
-    from .native import build_native_fmu, plant_spec
-
     table = _load(table_path)
     PlantInterface(table).model()  # every [[effect]] and model problem, before building
     if dest.suffix != ".fmu":
@@ -149,19 +149,12 @@ def _build_native(table_path, dest: Path, fmi_version: int, cross: bool | None) 
 
 
 def _build_pythonfmu(table_path, dest: Path) -> Path:
-    from avis import physics
-    from avis.physics.plant_interface import plant_variables
-
-    from .model_description import finalize_model_description
-    from .pythonfmu_build import build_with_pythonfmu
-
     if table_path is None:
         table = physics.reference_table()
         table_text = physics.table_to_toml(table)
     else:
         table = physics.load_table(table_path)
         table_text = Path(table_path).read_text(encoding="utf-8")
-    from avis.physics.plant_interface import PlantInterface
     PlantInterface(table).model()  # every [[effect]] and model problem, before building
     dest = Path(dest)
     if dest.suffix != ".fmu":
@@ -197,8 +190,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--backend", choices=BACKENDS, default="native")
     parser.add_argument("--fmi-version", type=int, choices=(2, 3), default=2)
     args = parser.parse_args(argv)
-    from avis.physics import TableError
-    from avis.physics.effects import EffectError
 
     try:
         path = build_plant_fmu(args.table, args.out, backend=args.backend,

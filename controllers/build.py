@@ -52,12 +52,20 @@ from typing import Any, Callable
 
 import numpy as np
 
-from . import laws
-from .systems import load_matrices, tf_matrices
-from .contract import CONTROLLER_INPUTS, CONTROLLER_OUTPUTS
 from avis.build_scripts.build_plant import stage_slave_module
-from avis.physics.files import atomic_write
+from avis.build_scripts.model_description import finalize_model_description, read_model_description_xml
+from avis.build_scripts.native import NativeModelSpec, NativeVariable, build_native_fmu
+from avis.build_scripts.pythonfmu_build import build_with_pythonfmu
 from avis.errors import ControllerBuildError, ControllerDimensionError, ControllerFileError
+from avis.physics import COORDINATE_UNITS
+from avis.physics.descriptor import Descriptor
+from avis.physics.files import atomic_write
+
+from . import controller_slave, laws
+from .contract import CONTROLLER_INPUTS, CONTROLLER_OUTPUTS
+from .controller_slave import CONTROLLER_RESOURCE
+from .design import MimoDesign, PassiveDesign, SisoDesign
+from .systems import load_matrices, tf_matrices
 
 __all__ = ["ControllerBuildError", "ControllerFileError", "ControllerDimensionError",
            "ControllerSpec", "controller_spec", "system_matrices", "load_matrices",
@@ -131,8 +139,6 @@ def _check_contract(inputs: list[str], outputs: list[str], what: str) -> None:
 
 
 def _state_units(n: int) -> list[str]:
-    from avis.physics import COORDINATE_UNITS
-
     if n != 2 * len(COORDINATE_UNITS):
         raise ControllerBuildError(f"MIMO design model has {n} states; the avis table "
                                    f"model has {2 * len(COORDINATE_UNITS)}")
@@ -154,8 +160,6 @@ def _gain_design_spec(design, kind: str, name: str | None, what: str, descriptio
 
 
 def _from_design(design, name: str | None) -> ControllerSpec:
-    from .design import MimoDesign, PassiveDesign, SisoDesign
-
     if isinstance(design, PassiveDesign):
         inputs, outputs = list(design.inputs), list(design.outputs)
         _check_contract(inputs, outputs, "passive design")
@@ -262,7 +266,6 @@ def controller_spec(design_or_system, name: str | None = None) -> ControllerSpec
 def stage_controller_sources(staging: Path, spec: ControllerSpec) -> tuple[Path, list[Path]]:
     """Write the slave script (class renamed, laws module rewritten), the embedded laws
     module and controller.npz into ``staging``; return the script and project files."""
-    from . import controller_slave
 
     laws_source = Path(laws.__file__).read_bytes()
     laws_module = f"avis_controller_laws_{hashlib.sha256(laws_source).hexdigest()[:8]}"
@@ -288,8 +291,6 @@ def default_controller_path(model_name: str, fmi_version: int = 2) -> Path:
 def native_spec(spec: ControllerSpec):
     """The NativeModelSpec of a controller: its law's descriptor form, its parameters
     (``wc`` positive, every other gain finite) and the contract's variables."""
-    from avis.build_scripts.native import NativeModelSpec, NativeVariable
-    from avis.physics.descriptor import Descriptor
 
     names = [p[0] for p in spec.parameters]
     defaults = dict(zip(names, map(float, spec.parameter_values)))
@@ -356,18 +357,12 @@ def build_controller_fmu(design_or_system, dest: str | Path | None = None, *,
         raise ValueError(f"dest must be a .fmu file path, got {str(dest)!r}")
     dest.parent.mkdir(parents=True, exist_ok=True)
     if backend == "native":
-        from avis.build_scripts.native import build_native_fmu
-        from .controller_slave import CONTROLLER_RESOURCE
-
         with tempfile.TemporaryDirectory(prefix="avis_controller_") as tmp:
             law = Path(tmp) / CONTROLLER_RESOURCE
             spec.to_npz(law)
             return build_native_fmu(native_spec(spec), dest, fmi_version=fmi_version,
                                     cross=cross,
                                     resources={CONTROLLER_RESOURCE: law.read_bytes()}).path
-
-    from avis.build_scripts.model_description import finalize_model_description
-    from avis.build_scripts.pythonfmu_build import build_with_pythonfmu
 
     with tempfile.TemporaryDirectory(prefix="avis_controller_") as tmp:
         staging = Path(tmp) / "staging"
@@ -392,9 +387,6 @@ def build_python_controller_fmu(script: str | Path, dest: str | Path | None = No
     without direct feedthrough (``dependencies=""``) and InitialUnknowns, and must then
     pass fmpy's validator. The FMU needs Python in the host (pythonfmu). ``dest``
     defaults to dist/<class name>.fmu."""
-    from avis.build_scripts.model_description import (finalize_model_description,
-                                                      read_model_description_xml)
-    from avis.build_scripts.pythonfmu_build import build_with_pythonfmu
 
     script = Path(script)
     if not script.is_file():

@@ -32,7 +32,26 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 
-from avis.harness.fmu_process import DEFAULT_TIMEOUT
+from avis.harness.fmu_instance import (
+    STEP_TERMINATED,
+    FmiCallError,
+    extract_fmu,
+    fmu_file_problems,
+    is_avis_built,
+    open_instance,
+)
+from avis.harness.fmu_process import (
+    DEFAULT_TIMEOUT,
+    FmuCallTimedOut,
+    FmuProcessDied,
+    IsolatedFmu,
+    describe_exit,
+)
+from avis.physics import TableModel, reference_table
+
+from . import laws
+from .controller_slave import read_controller_data
+from .sampled_loop import closed_loop_discrete
 
 __all__ = ["CONTROLLER_INPUTS", "CONTROLLER_OUTPUTS", "INPUT_UNIT", "OUTPUT_UNIT",
            "CHECK_STEP", "CHECK_STEPS", "CHECK_INPUT", "DEFAULT_TIMEOUT", "Problem", "Severity",
@@ -148,8 +167,6 @@ def check_controller_fmu(path: str | Path, *, table=None, run: bool = True,
         problems.append(Problem("error", f"no binary binaries/<platform>/{identifier}.* in the "
                                          "archive; the FMU cannot run"))
     else:
-        from avis.harness.fmu_instance import fmu_file_problems
-
         problems += [Problem("error" if run else "warning", f"{p}; it cannot run here")
                      for p in fmu_file_problems(path, md)]
     if run and error_count(problems) == 0:
@@ -226,11 +243,6 @@ def _check_options(cs: ET.Element) -> list[Problem]:
 
 
 def _check_run(path: Path, md, inputs, outputs, isolate: str, timeout: float) -> list[Problem]:
-    from avis.harness.fmu_instance import (STEP_TERMINATED, FmiCallError, extract_fmu,
-                                           is_avis_built, open_instance)
-    from avis.harness.fmu_process import (FmuCallTimedOut, FmuProcessDied, IsolatedFmu,
-                                          describe_exit)
-
     problems: list[Problem] = []
     by_name = {v.name: v for v in md.modelVariables}
     in_vars, out_vars = [by_name[n] for n in inputs], [by_name[n] for n in outputs]
@@ -315,10 +327,6 @@ def _nonfinite(y: np.ndarray, outputs, when: str) -> list[Problem]:
 
 def _check_stability(path: Path, names: set[str], table) -> list[Problem]:
     """Sampled closed loop with the plant model, if the FMU exposes its law."""
-    from avis.physics import TableModel, reference_table
-
-    from . import laws
-    from .controller_slave import read_controller_data
 
     member = next((m for m in ("resources/controller.npz", "resources/lti.npz") if m in names),
                   None)
@@ -340,7 +348,6 @@ def _check_stability(path: Path, names: set[str], table) -> list[Problem]:
         except Exception as exc:  # noqa: BLE001 - an unreadable law is only a warning
             return [Problem("warning", f"{member} does not give an LTI law ({exc}); "
                                        "closed-loop stability not checked")]
-    from .sampled_loop import closed_loop_discrete
 
     model = TableModel(reference_table() if table is None else table)
 

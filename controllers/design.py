@@ -44,19 +44,19 @@ Example
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Literal, Protocol, Sequence
-
 import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, Protocol, Sequence
 
 import control as ct
 import numpy as np
 
-from avis.physics import COORDINATES, TableModel
 from avis.errors import DesignError
+from avis.physics import COORDINATES, TableModel
 
-from .systems import (ControllerLaw, LoopPlant, base_input_names, controller_law, load_matrices,
-                      loop_plant)
+from .sampled_loop import closed_loop_discrete
+from .systems import ControllerLaw, LoopPlant, base_input_names, controller_law, load_matrices, loop_plant
 
 __all__ = [
     "ControllerDesign", "PassiveDesign", "SisoDesign", "MimoDesign",
@@ -728,7 +728,6 @@ def stability_report(model, design, h: float | None = None,
     stable = bool(np.all(poles.real < 0))
     d_poles = d_stable = None
     if h is not None:
-        from .sampled_loop import closed_loop_discrete
         F = closed_loop_discrete(plant, law, h, ordering=ordering).A
         d_poles = np.linalg.eigvals(F)
         d_stable = bool(np.max(np.abs(d_poles)) < 1.0) if d_poles.size else True
@@ -748,7 +747,6 @@ def loop_check(model, controller, h: float = 1e-3, ordering: str = "jacobi") -> 
     ``controller``: a design, a python-control system, or the path of an ``.npz`` /
     ``.mat`` file with A, B, C, D (what ``--kind lti --matrices`` reads; named signals
     are matched by name, unnamed ones taken in the contract's order)."""
-    from pathlib import Path
 
     if isinstance(controller, (str, Path)):
 

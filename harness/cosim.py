@@ -36,20 +36,32 @@ import shutil
 import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
-from avis.physics.files import write_json
 
 from avis.errors import DisturbanceError, InputError
+from avis.physics.files import write_json
+from avis.plots import Curve, bode_figure, save_figure
+from avis.spectra import h1_estimate
 
-from .disturbances import (BaseMotion, VC_CURVES, VC_FIRST_BAND_HZ, VC_LAST_BAND_HZ,
-                           band_limited_random, excited_band, floor_motion, read_psd_csv,
-                           recorded_floor_motion, third_octave_bands, third_octave_rms_velocity)
-from .floor_source import (floor_source_motion, floor_source_system, floor_sources,
-                           without_floor_source)
+from .disturbances import (
+    VC_CURVES,
+    VC_FIRST_BAND_HZ,
+    VC_LAST_BAND_HZ,
+    BaseMotion,
+    band_limited_random,
+    excited_band,
+    floor_motion,
+    read_psd_csv,
+    recorded_floor_motion,
+    third_octave_bands,
+    third_octave_rms_velocity,
+)
+from .floor_source import floor_source_motion, floor_source_system, floor_sources, without_floor_source
 from .master import Master
 from .results import RunResult
+from .ssp import read_ssp
 from .system import System
 from .transmissibility import BASE_COORDINATES, closed_loop_system, drive_base
 
@@ -200,7 +212,6 @@ def load_system(ssp: str | Path | None = None, *, plant: str | Path | None = Non
     An SSP is extracted into ``workdir`` (default a new temporary folder, which the
     caller removes). With ``plant`` (and ``controller``) the system is
     :func:`closed_loop_system` (its base driven by :func:`drive_base` in the run)."""
-    from .ssp import read_ssp
 
     if (ssp is None) == (plant is None):
         raise InputError("give either an SSP file or --plant (with an optional --controller)")
@@ -316,31 +327,12 @@ def cosimulate(system: System, motion: BaseMotion | None, options: CosimOptions 
     an SSP archive with the floor inside it (:func:`floor_source_system`), which libcosim
     runs disturbed from the archive alone; the run is then of that system (the same
     signals as with the floor as an external input, bit for bit)."""
-    from avis.spectra import h1_estimate
 
     stop = options.stop_time or getattr(experiment, "stop_time", None) or DEFAULT_STOP_TIME
     start = getattr(experiment, "start_time", 0.0) or 0.0
     duration = stop - start
     step = options.step or getattr(experiment, "step", None) or DEFAULT_STEP
-    inside = floor_sources(system)
-    keep_inside = motion is None and bool(inside)
-    if keep_inside:
-        motion = floor_source_motion(system.component(inside[0]).fmu)
-        if abs(float(motion.time[0]) - start) > 1e-9 * step:
-            raise InputError(f"the floor inside the system ({inside[0]}) starts at t = "
-                             f"{float(motion.time[0])!r} s, the run at {start!r} s")
-    else:
-        for name in inside:  # replaced by the floor given
-            system = without_floor_source(system, name)
-    if motion is None:
-        motion = still_floor(duration, step)
-    if abs(motion.step - step) > 1e-9 * step:
-        raise InputError(f"the floor motion has step {motion.step:g} s, the run {step:g} s")
-    if motion.time[-1] - motion.time[0] < duration * (1 - 1e-9):
-        raise InputError(f"the floor motion lasts {motion.time[-1] - motion.time[0]:g} s, the "
-                         f"run {duration:g} s")
-    motion = BaseMotion(motion.time - motion.time[0] + start, motion.position, motion.rate,
-                        motion.metadata)
+    system, motion, inside, keep_inside = _floor_of_run(system, motion, start, duration, step)
     variables = _inputs_and_outputs(system)
     plant = find_plant(system, variables)
     axes = _moved_axes(motion)
@@ -381,21 +373,8 @@ def cosimulate(system: System, motion: BaseMotion | None, options: CosimOptions 
                                 ssp_path=ssp_path)
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
-    keep = result.time >= start + settle
-    fs = 1.0 / step
-    band = excited_band(motion)
-    summaries: dict[str, AxisSummary] = {}
-    for a in axes:
-        i = BASE_COORDINATES.index(a)
-        z1 = motion.position[: len(result.time), i][keep]
-        z2 = result[responses[a]][keep]
-        est = h1_estimate(z1, z2, fs, segment_s=options.segment_s)
-        if band is not None:
-            est = est.band(*band)
-        floor_spectrum = (motion.third_octave(a) if motion.periodic else
-                          _welch_spectrum(motion.position[:, i][keep], fs))
-        summaries[a] = AxisSummary(a, responses[a], est.frequency_hz, est.H, est.coherence, band,
-                                   floor_spectrum, _welch_spectrum(z2, fs))
+    summaries = _axis_summaries(motion, result, responses, result.time >= start + settle,
+                                1.0 / step, options.segment_s)
     summary = {
         "system": system.name, "components": {c.name: str(c.fmu) for c in system.components},
         "plant_component": plant,
@@ -412,6 +391,53 @@ def cosimulate(system: System, motion: BaseMotion | None, options: CosimOptions 
                                     "after settling: an estimate"},
     }
     return CosimRun(result, motion, summaries, summary, driven)
+
+
+def _floor_of_run(system: System, motion: BaseMotion | None, start: float, duration: float,
+                  step: float):
+    """``(system, motion, floor sources, keep_inside)``: the floor of the run on its time
+    grid from ``start``, either the system's own floor source (``motion`` None: kept
+    inside) or ``motion`` (a floor source inside is then removed), or a still floor."""
+    inside = floor_sources(system)
+    keep_inside = motion is None and bool(inside)
+    if keep_inside:
+        motion = floor_source_motion(system.component(inside[0]).fmu)
+        if abs(float(motion.time[0]) - start) > 1e-9 * step:
+            raise InputError(f"the floor inside the system ({inside[0]}) starts at t = "
+                             f"{float(motion.time[0])!r} s, the run at {start!r} s")
+    else:
+        for name in inside:  # replaced by the floor given
+            system = without_floor_source(system, name)
+    if motion is None:
+        motion = still_floor(duration, step)
+    if abs(motion.step - step) > 1e-9 * step:
+        raise InputError(f"the floor motion has step {motion.step:g} s, the run {step:g} s")
+    if motion.time[-1] - motion.time[0] < duration * (1 - 1e-9):
+        raise InputError(f"the floor motion lasts {motion.time[-1] - motion.time[0]:g} s, the "
+                         f"run {duration:g} s")
+    motion = BaseMotion(motion.time - motion.time[0] + start, motion.position, motion.rate,
+                        motion.metadata)
+    return system, motion, inside, keep_inside
+
+
+def _axis_summaries(motion: BaseMotion, result, responses: Mapping[str, str], keep: np.ndarray,
+                    fs: float, segment_s: float) -> dict[str, AxisSummary]:
+    """Per moved axis, after settling (``keep``): the transmissibility H1 (in the floor's
+    excited band), the floor's and the table top's spectra."""
+    band = excited_band(motion)
+    summaries: dict[str, AxisSummary] = {}
+    for a, response in responses.items():
+        i = BASE_COORDINATES.index(a)
+        z1 = motion.position[: len(result.time), i][keep]
+        z2 = result[response][keep]
+        est = h1_estimate(z1, z2, fs, segment_s=segment_s)
+        if band is not None:
+            est = est.band(*band)
+        floor_spectrum = (motion.third_octave(a) if motion.periodic else
+                          _welch_spectrum(motion.position[:, i][keep], fs))
+        summaries[a] = AxisSummary(a, response, est.frequency_hz, est.H, est.coherence, band,
+                                   floor_spectrum, _welch_spectrum(z2, fs))
+    return summaries
 
 
 def _welch_spectrum(displacement: np.ndarray, fs: float):
@@ -463,8 +489,6 @@ def write_run(run: CosimRun, out: str | Path, *, command: Sequence[str] | None =
 
 
 def _transmissibility_figure(run: CosimRun, path: Path) -> Path:
-    from avis.plots import Curve, bode_figure
-
     curves = [Curve(a.frequency_hz, a.transmissibility, f"{a.response} / base_{axis} (H1)")
               for axis, a in run.axes.items() if a.frequency_hz.size]
     band = next(iter(run.axes.values())).band_hz
@@ -479,8 +503,6 @@ def _vc_figure(run: CosimRun, path: Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from avis.plots import save_figure
 
     fig, ax = plt.subplots(figsize=(8, 5))
     for axis, a in run.axes.items():

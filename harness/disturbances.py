@@ -506,6 +506,41 @@ def recorded_floor_motion(path: str | Path, step: float, *,
     _positive("highpass_hz", highpass_hz)
     _finite("scale", scale)
     quantity = _quantity(quantity, "quantity")
+    time_recorded, values, columns, time_column = _read_record(path, columns, time_column)
+    values = values * scale
+    dt, span, t_uniform, uniform = _uniform_record(time_recorded, values)
+    # The taper lasts 1/highpass_hz; the zero-phase high-pass then needs about as long
+    # again to forget the record's ends (measured: error < 0.1 % of a 5 Hz sine
+    # beyond 2.5/highpass_hz with the 0.5 Hz default).
+    settling = 2.5 / highpass_hz
+    if t_uniform.size * dt < 4.0 * settling * (1 - 1e-9):
+        raise DisturbanceError(
+            f"{path}: the record lasts {t_uniform.size * dt:.6g} s; with highpass_hz = "
+            f"{highpass_hz} Hz at least 10/highpass_hz = {4.0 * settling:.6g} s are needed "
+            "(or raise highpass_hz)")
+    lowpass_hz = 0.4 / step if step > dt * (1 + 1e-9) else None
+    displacement, velocity = _integrated_record(uniform, dt, quantity, highpass_hz, lowpass_hz)
+    # 4. onto the requested grid
+    grid = _grid(span if duration is None else min(duration, span), step, 0.0)
+    hermite = interpolate.CubicHermiteSpline(t_uniform, displacement, velocity, axis=0)
+    position = np.zeros((grid.size, 6))
+    rate = np.zeros((grid.size, 6))
+    indices = [COORDINATES.index(axis) for axis in columns]
+    position[:, indices] = hermite(grid)
+    rate[:, indices] = hermite(grid, 1)
+    metadata = {"kind": "recorded_floor_motion",
+                "parameters": {"file": str(path), "quantity": quantity,
+                               "columns": dict(columns), "time_column": time_column,
+                               "scale": scale, "highpass_hz": highpass_hz,
+                               "lowpass_hz": lowpass_hz, "record_step_s": dt,
+                               "step_s": step, "t0_s": t0, "settling_s": settling},
+                "seed": None}
+    return BaseMotion(grid + t0, position, rate, metadata)
+
+
+def _read_record(path: Path, columns: Mapping[str, str] | None, time_column: str | None):
+    """``(time, values, columns, time_column)`` of a floor record (CSV): strictly
+    increasing times and one value column per axis; the columns found when not given."""
     lines = _read_lines(path)
     body, header = _csv_header(path, lines)
     if time_column is None:
@@ -538,60 +573,43 @@ def recorded_floor_motion(path: str | Path, step: float, *,
             f"increasing; t = {float(time_recorded[k])!r} does not exceed "
             f"t = {float(time_recorded[k - 1])!r} on line {line_numbers[k - 1]}"
             + (f" (and {decreasing.size - 1} more places)" if decreasing.size > 1 else ""))
-    values = table[:, 1:] * scale
+    return time_recorded, table[:, 1:], columns, time_column
 
-    # 1. uniform grid at the record's own rate
+
+def _uniform_record(time_recorded: np.ndarray, values: np.ndarray):
+    """Step 1: ``(dt, span, t, values)`` on a uniform grid from 0 at the record's own
+    (median) sample interval, linearly interpolated when the stamps are not uniform."""
     dt = float(np.median(np.diff(time_recorded)))
     span = time_recorded[-1] - time_recorded[0]
     if np.allclose(np.diff(time_recorded), dt, rtol=1e-6, atol=0.0):
-        t_uniform, uniform = time_recorded - time_recorded[0], values
-    else:
-        t_uniform = np.arange(int(math.floor(span / dt + 1e-9)) + 1) * dt
-        uniform = np.column_stack([np.interp(t_uniform, time_recorded - time_recorded[0], v)
-                                   for v in values.T])
-    # 2. detrend, taper, pad
-    n = t_uniform.size
-    # The taper lasts 1/highpass_hz; the zero-phase high-pass then needs about as long
-    # again to forget the record's ends (measured: error < 0.1 % of a 5 Hz sine
-    # beyond 2.5/highpass_hz with the 0.5 Hz default).
-    settling = 2.5 / highpass_hz
-    if n * dt < 4.0 * settling * (1 - 1e-9):
-        raise DisturbanceError(
-            f"{path}: the record lasts {n * dt:.6g} s; with highpass_hz = {highpass_hz} Hz at "
-            f"least 10/highpass_hz = {4.0 * settling:.6g} s are needed (or raise highpass_hz)")
+        return dt, span, time_recorded - time_recorded[0], values
+    t_uniform = np.arange(int(math.floor(span / dt + 1e-9)) + 1) * dt
+    uniform = np.column_stack([np.interp(t_uniform, time_recorded - time_recorded[0], v)
+                               for v in values.T])
+    return dt, span, t_uniform, uniform
+
+
+def _integrated_record(uniform: np.ndarray, dt: float, quantity: str, highpass_hz: float,
+                       lowpass_hz: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """Steps 2 and 3: displacement and its rate from one spectrum of the detrended,
+    tapered and zero-padded record, high-passed (and low-passed) with zero phase."""
+    n = uniform.shape[0]
     taper = signal.windows.tukey(n, alpha=2.0 / (highpass_hz * n * dt))
     prepared = signal.detrend(uniform, axis=0, type="linear") * taper[:, None]
     n_fft = scipy_fft.next_fast_len(2 * n, real=True)
-    # 3. integrate and filter in the frequency domain
     frequency = np.fft.rfftfreq(n_fft, dt)
     spectrum = np.fft.rfft(prepared, n=n_fft, axis=0)
     omega = 2.0 * np.pi * frequency
     with np.errstate(divide="ignore", invalid="ignore"):
         response = 1.0 / np.sqrt(1.0 + (highpass_hz / frequency) ** 8)
         integrator = np.where(frequency > 0, (1j * omega) ** (-_DERIVATIVE_ORDER[quantity]), 0.0)
-    lowpass_hz = 0.4 / step if step > dt * (1 + 1e-9) else None
     if lowpass_hz is not None:
         response = response / np.sqrt(1.0 + (frequency / lowpass_hz) ** 8)
     response[0] = 0.0
     displacement_spectrum = spectrum * (response * integrator)[:, None]
     displacement = np.fft.irfft(displacement_spectrum, n=n_fft, axis=0)[:n]
     velocity = np.fft.irfft(displacement_spectrum * (1j * omega)[:, None], n=n_fft, axis=0)[:n]
-    # 4. onto the requested grid
-    grid = _grid(span if duration is None else min(duration, span), step, 0.0)
-    hermite = interpolate.CubicHermiteSpline(t_uniform, displacement, velocity, axis=0)
-    position = np.zeros((grid.size, 6))
-    rate = np.zeros((grid.size, 6))
-    indices = [COORDINATES.index(axis) for axis in columns]
-    position[:, indices] = hermite(grid)
-    rate[:, indices] = hermite(grid, 1)
-    metadata = {"kind": "recorded_floor_motion",
-                "parameters": {"file": str(path), "quantity": quantity,
-                               "columns": dict(columns), "time_column": time_column,
-                               "scale": scale, "highpass_hz": highpass_hz,
-                               "lowpass_hz": lowpass_hz, "record_step_s": dt,
-                               "step_s": step, "t0_s": t0, "settling_s": settling},
-                "seed": None}
-    return BaseMotion(grid + t0, position, rate, metadata)
+    return displacement, velocity
 
 
 def excited_band(motion: BaseMotion) -> tuple[float, float] | None:

@@ -40,15 +40,36 @@ import re
 import tempfile
 import zipfile
 from collections import deque
-from ctypes import (POINTER, addressof, byref, c_bool, c_double, c_float, c_int, c_int8, c_int16,
-                    c_int32, c_int64, c_uint, c_uint8, c_uint16, c_uint32, c_uint64, c_void_p, cast,
-                    pointer)
+from ctypes import (
+    POINTER,
+    addressof,
+    byref,
+    c_bool,
+    c_double,
+    c_float,
+    c_int,
+    c_int8,
+    c_int16,
+    c_int32,
+    c_int64,
+    c_uint,
+    c_uint8,
+    c_uint16,
+    c_uint32,
+    c_uint64,
+    c_void_p,
+    cast,
+    pointer,
+)
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 from urllib.parse import quote
 
 import numpy as np
+
+from avis.build_scripts.model_description import GENERATION_TOOL
+from avis.errors import InputError
 
 # No avis import at module level: the worker process (avis.harness.fmu_process) loads this
 # module without the avis package, whose import (scipy through avis.physics) would double
@@ -159,7 +180,6 @@ def is_avis_built(model_description) -> bool:
     """True if the modelDescription's ``generationTool`` is the one avis writes
     (``"avis <version> (...)"``). A claim, not a proof: anyone can write that string, so an
     FMU from an untrusted source should be run with ``isolate="all"``."""
-    from avis.build_scripts.model_description import GENERATION_TOOL
 
     tool = getattr(model_description, "generationTool", None) or ""
     return tool == GENERATION_TOOL or tool.startswith(GENERATION_TOOL + " ")
@@ -209,8 +229,6 @@ def extract_fmu(fmu: Path, directory: Path, index: int) -> Path:
     ``directory`` itself is not such a path, into a new temporary folder under the system
     temporary directory (or ``/tmp``) instead. Returns the folder (the caller removes it)."""
     from fmpy import extract
-
-    from avis.errors import InputError
 
     stem = re.sub(r"[^A-Za-z0-9_]+", "_", Path(fmu).stem).strip("_")[:40] or "fmu"
     directory = Path(directory)
@@ -495,8 +513,12 @@ class Fmi2Instance(FmuInstance):
 
     def instantiate(self, logging_on: bool = True) -> None:
         from fmpy import calloc, free
-        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+        from fmpy.fmi2 import (
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
         from fmpy.logging import addLoggerProxy
 
         def logger(_env, _instance, status, _category, message):

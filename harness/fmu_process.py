@@ -24,6 +24,7 @@ FMUs step in parallel.
 
 from __future__ import annotations
 
+import ctypes
 import faulthandler
 import mmap
 import os
@@ -519,8 +520,6 @@ def _die_with_the_master() -> None:
     if not sys.platform.startswith("linux"):
         return
     try:
-        import ctypes
-
         ctypes.CDLL(None, use_errno=True).prctl(1, int(signals.SIGKILL))  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass

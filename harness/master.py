@@ -40,8 +40,8 @@ import math
 import os
 import shutil
 import signal
-import threading
 import tempfile
+import threading
 import time as _time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -50,16 +50,31 @@ from typing import Any, Literal
 
 import numpy as np
 
-from . import fast_loop
-from .fmu_instance import (STEP_TERMINATED, FmiCallError, extract_fmu, is_avis_built,
-                           is_exchangeable, open_instance, status_label)
-from .fmu_process import (DEFAULT_TIMEOUT, FmuCallTimedOut, FmuProcessDied, IsolatedFmu,
-                          describe_exit)
-from .results import RunResult, sha256_of_file
-from .system import CheckedSystem, System, split_name, unit_of
-from avis.errors import (CosimulationError, DivergenceError, FmuCrashError, FmuStatusError,
-                         FmuTimeoutError, RunInterrupted)
+from avis import __version__ as avis_version
+from avis.errors import (
+    CosimulationError,
+    DivergenceError,
+    FmuCrashError,
+    FmuStatusError,
+    FmuTimeoutError,
+    RunInterrupted,
+)
 from avis.progress import Progress
+
+from . import fast_loop
+from .fmu_instance import (
+    STEP_TERMINATED,
+    FmiCallError,
+    extract_fmu,
+    is_avis_built,
+    is_exchangeable,
+    open_instance,
+    status_label,
+)
+from .fmu_process import DEFAULT_TIMEOUT, FmuCallTimedOut, FmuProcessDied, IsolatedFmu, describe_exit
+from .results import RunResult, sha256_of_file
+from .ssp import write_ssp
+from .system import CheckedSystem, System, split_name, unit_of
 
 __all__ = [
     "CosimulationError",
@@ -227,7 +242,6 @@ class Master:
                             for v in checked.model_descriptions[c.name].modelVariables
                             if v.causality == "output" and is_exchangeable(v)]
         if ssp_path is not None:
-            from .ssp import write_ssp
             write_ssp(self.system, ssp_path, start_time=start_time, stop_time=stop_time, step=step)
 
         n_steps, last_step, end_time = _grid(start_time, stop_time, step)
@@ -311,10 +325,6 @@ class Master:
                   seeds, divergence, record_names, plan) -> dict[str, Any]:
         import fmpy
 
-        try:
-            from avis import __version__ as avis_version
-        except Exception:  # noqa: BLE001 - metadata must not stop a run
-            avis_version = None
         components = {}
         for c in self.system.components:
             md = checked.model_descriptions[c.name]

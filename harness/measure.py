@@ -32,152 +32,36 @@ each test's ``seeds``), so a campaign can be measured again bit for bit.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import sys
 import time as _time
+import tomllib
 import zipfile
-from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
-from avis.errors import MeasureError
 
+from avis.errors import MeasureError
+from avis.identification.campaign import Campaign, FrfTest
+from avis.identification.campaign_io import TimeSeries
+from avis.identification.table1 import TABLE1_TESTS
+from avis.physics import COORDINATES, reference_table, table_from_dict
+from avis.physics.effects import table_effects
+from avis.spectra import h1_estimate, zero_order_hold_response
+
+from .disturbances import band_limited_random
 from .fmu_instance import fmu_file_problems
+from .master import Master
+from .measure_options import GroundNoise, MeasureOptions
 from .results import sha256_of_file
+from .system import Component, ExternalInput, System
 
 __all__ = ["GroundNoise", "MeasureOptions", "MeasureError", "measure_campaign",
            "coherence_summary"]
 
 _AXES = ("x", "y", "z")
-_COORDINATES = ("x", "y", "z", "phi_x", "phi_y", "phi_z")
-
-
-@dataclass(frozen=True)
-class GroundNoise:
-    """Random base (lower plate) motion uncorrelated with the drive.
-
-    Each axis in ``axes`` (independent signals) moves with a one-sided displacement PSD
-    S(f) = S0 (f / f_lo)^-slope on [f_lo, f_hi] Hz and zero elsewhere, scaled so that
-    its displacement rms is ``rms_m`` (m). The default, 50 um rms flat in 0.5-3 Hz on
-    x, y and z, puts the coherence of every Table 1 test below 0.8 near 3 Hz at the
-    default 1 V rms drive (docs/campaign-format.md) and leaves 5-20 Hz clean.
-    """
-
-    rms_m: float = 50e-6
-    f_lo: float = 0.5
-    f_hi: float = 3.0
-    slope: float = 0.0
-    axes: tuple[str, ...] = ("x", "y", "z")
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "axes", tuple(self.axes))
-        problems = []
-        if not (math.isfinite(self.rms_m) and self.rms_m >= 0):
-            problems.append(f"ground_noise.rms_m = {self.rms_m!r} must be >= 0 (m)")
-        if not (0 < self.f_lo < self.f_hi and math.isfinite(self.f_hi)):
-            problems.append(f"ground_noise band ({self.f_lo!r}, {self.f_hi!r}) Hz must have "
-                            "0 < f_lo < f_hi")
-        if not math.isfinite(self.slope):
-            problems.append(f"ground_noise.slope = {self.slope!r} must be finite")
-        bad = [a for a in self.axes if a not in _COORDINATES]
-        if bad or not self.axes:
-            problems.append(f"ground_noise.axes {self.axes!r} must name base coordinates "
-                            f"({', '.join(_COORDINATES)})")
-        if problems:
-            raise MeasureError(problems)
-
-    def psd_level(self) -> float:
-        """S0 in m^2/Hz (rad^2/Hz for rotations) that gives ``rms_m``."""
-        if self.slope == 1.0:
-            integral = self.f_lo * math.log(self.f_hi / self.f_lo)
-        else:
-            p = 1.0 - self.slope
-            integral = self.f_lo ** self.slope * (self.f_hi ** p - self.f_lo ** p) / p
-        return self.rms_m ** 2 / integral
-
-
-@dataclass(frozen=True)
-class MeasureOptions:
-    """How the tests are measured (SI units; validated on construction).
-
-    duration_s       length of the record used for the estimate (s), after ``settle_s``
-    settle_s         start transient dropped before the estimate (s)
-    step_s           communication step (s); the voltage is held over each step
-    drive_rms_v      rms of the drive signal u (V): the test's level
-    band             (f_lo, f_hi) of the flat-spectrum drive (Hz); the FRF is kept there
-    sensor_noise     rms of white acceleration noise added to the accelerometer (m/s^2)
-    ground_noise     a :class:`GroundNoise`, or None for a still base
-    segment_s        Welch segment (s): frequency resolution 1/segment_s Hz
-    overlap          Welch overlap (fraction)
-    conditioner_highpass_hz  None: ideal double integration; else the corner (Hz) of the
-                     conditioner's 2nd-order high-pass
-    seed             master seed; per-test seeds derive from it and are recorded
-    keep_timeseries  also return the recorded time series (for ``--timeseries``)
-    """
-
-    duration_s: float = 64.0
-    settle_s: float = 2.0
-    step_s: float = 1e-3
-    drive_rms_v: float = 1.0
-    band: tuple[float, float] = (0.5, 100.0)
-    sensor_noise: float = 0.0
-    ground_noise: GroundNoise | None = None
-    segment_s: float = 8.0
-    overlap: float = 0.5
-    conditioner_highpass_hz: float | None = None
-    seed: int = 20240
-    keep_timeseries: bool = False
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "band", tuple(float(v) for v in self.band))
-        p = []
-
-        def positive(name):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                p.append(f"{name} = {v!r} must be a positive finite number")
-                return False
-            return True
-
-        for name in ("duration_s", "step_s", "drive_rms_v", "segment_s"):
-            positive(name)
-        if not (math.isfinite(self.settle_s) and self.settle_s >= 0):
-            p.append(f"settle_s = {self.settle_s!r} must be >= 0")
-        f_lo, f_hi = self.band if len(self.band) == 2 else (math.nan, math.nan)
-        if not (0 < f_lo < f_hi):
-            p.append(f"band = {self.band!r} must be (f_lo, f_hi) with 0 < f_lo < f_hi (Hz)")
-        elif positive("step_s") and f_hi >= 0.5 / self.step_s:
-            p.append(f"band upper edge {f_hi} Hz must be below the Nyquist frequency "
-                     f"{0.5 / self.step_s:g} Hz of step_s = {self.step_s} s")
-        if not (math.isfinite(self.sensor_noise) and self.sensor_noise >= 0):
-            p.append(f"sensor_noise = {self.sensor_noise!r} must be >= 0 (m/s^2 rms)")
-        if not (0 <= self.overlap < 1):
-            p.append(f"overlap = {self.overlap!r} must be in [0, 1)")
-        if self.segment_s > self.duration_s:
-            p.append(f"segment_s = {self.segment_s} s is longer than duration_s = {self.duration_s} s")
-        hp = self.conditioner_highpass_hz
-        if hp is not None and not (math.isfinite(hp) and 0 < hp < 0.5 / self.step_s):
-            p.append(f"conditioner_highpass_hz = {hp!r} must be positive and below Nyquist")
-        if self.ground_noise is not None and not isinstance(self.ground_noise, GroundNoise):
-            p.append("ground_noise must be a GroundNoise or None")
-        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
-            p.append(f"seed = {self.seed!r} must be a non-negative integer")
-        if p:
-            raise MeasureError(p)
-
-    def record(self) -> dict:
-        """The options as plain data (for the campaign's ``[measurement]`` section)."""
-        d = asdict(self)
-        d["band"] = list(self.band)
-        if self.ground_noise is None:
-            d.pop("ground_noise")
-        else:
-            d["ground_noise"]["axes"] = list(self.ground_noise.axes)
-        if self.conditioner_highpass_hz is None:
-            d.pop("conditioner_highpass_hz")
-        d.pop("keep_timeseries")
-        return d
 
 
 def _test_seeds(seed: int, index: int) -> dict[str, int]:
@@ -189,10 +73,6 @@ def _test_seeds(seed: int, index: int) -> dict[str, int]:
 def _fmu_table(plant_fmu: Path):
     """(table description embedded in the plant FMU (resources/table.toml), SHA-256 of
     that file's text or None when the FMU carries none: then the reference table)."""
-    import hashlib
-    import tomllib
-
-    from avis.physics import reference_table, table_from_dict
 
     with zipfile.ZipFile(plant_fmu) as z:
         if "resources/table.toml" not in z.namelist():
@@ -266,26 +146,49 @@ def measure_campaign(plant_fmu: str | Path, tests: Sequence | None = None,
     recorded in ``extra["measurement"]`` (``plant_table``, ``plant_table_sha256``,
     ``plant_table_effects``) so the campaign still says what was measured.
     """
-    from fmpy import read_model_description
-    from scipy import signal
-
-    from avis.identification.campaign import Campaign, FrfTest
-    from avis.identification.campaign_io import TimeSeries
-    from avis.identification.table1 import TABLE1_TESTS
-    from avis.spectra import h1_estimate, zero_order_hold_response
-
-    from .disturbances import band_limited_random
-    from .master import Master
-    from .system import Component, ExternalInput, System
-
     plant_fmu = Path(plant_fmu)
     tests = TABLE1_TESTS if tests is None else tuple(tests)
     options = MeasureOptions() if options is None else options
     say = progress if progress is not None else (lambda s: print(s, file=sys.stderr, flush=True))
+    md = _plant_description(plant_fmu)
+    table, table_sha256 = _fmu_table(plant_fmu)
+    model_table = reference_table() if model_table is None else model_table
+    variables = {v.name: v for v in md.modelVariables}
+    plans = _plan_tests(tests, table, model_table, variables)
+
+    campaign_tests = []
+    kept = {}
+    for index, (test, output, sign) in enumerate(plans):
+        started = _time.perf_counter()
+        frf_test, series, driven = _measure_test(plant_fmu, variables, test, output, sign,
+                                                 index, options)
+        campaign_tests.append(frf_test)
+        if series is not None:
+            kept[test.id] = series
+        quality = coherence_summary(frf_test.frequency_hz, frf_test.coherence)
+        say(f"test {test.id} ({index + 1}/{len(plans)}): drive "
+            f"{' '.join(f'{a}={w:+g}' for a, w in driven)}, response {output}, "
+            f"{frf_test.averages} averages, coherence in 2.5-20 Hz above 0.9 in "
+            f"{100 * quality['fraction_above']:.0f} % of the band (median "
+            f"{quality['median']:.3f}), {_time.perf_counter() - started:.1f} s")
+    measurement = {"plant_fmu": plant_fmu.name, "plant_fmu_sha256": sha256_of_file(plant_fmu),
+                   "model": md.modelName, "plant_table": table.name,
+                   "plant_table_sha256": table_sha256 or "reference table (none embedded)",
+                   "plant_table_effects": _table_effect_ids(table),
+                   "model_table": model_table.name, **options.record()}
+    text = description or (f"Actuator-drive tests measured by co-simulation of {plant_fmu.name}: "
+                           "band-limited random voltage, external accelerometer converted to "
+                           "displacement, H1 by Welch averaging")
+    return Campaign(name, text, model_table, tuple(campaign_tests), None,
+                    {"measurement": measurement}), kept
+
+
+def _plant_description(plant_fmu: Path):
+    """The plant FMU's model description (FMPy), once the FMU is known to run here."""
+    from fmpy import read_model_description
+
     if not plant_fmu.is_file():
         raise MeasureError([f"plant FMU {plant_fmu} does not exist"])
-    from avis.physics import reference_table
-
     unusable = fmu_file_problems(plant_fmu)
     if unusable:
         raise MeasureError([f"plant FMU {p}" for p in unusable])
@@ -298,9 +201,12 @@ def measure_campaign(plant_fmu: str | Path, tests: Sequence | None = None,
         [f"{plant_fmu}: no CoSimulation interface"]
     if unusable:
         raise MeasureError([f"plant FMU {p}" for p in unusable])
-    table, table_sha256 = _fmu_table(plant_fmu)
-    model_table = reference_table() if model_table is None else model_table
-    variables = {v.name: v for v in md.modelVariables}
+    return md
+
+
+def _plan_tests(tests: Sequence, table, model_table, variables: Mapping) -> list[tuple]:
+    """``(test, plant output, sign)`` of every test; one MeasureError for every test that
+    cannot be measured on this plant."""
     outputs = {n for n, v in variables.items() if v.causality == "output"}
     problems: list[str] = []
     plans = []
@@ -321,92 +227,96 @@ def measure_campaign(plant_fmu: str | Path, tests: Sequence | None = None,
     problems += _name_problems(table, model_table)
     if problems:
         raise MeasureError(problems)
+    return plans
 
+
+def _drive_inputs(test, options: MeasureOptions, seeds: Mapping[str, int], total: float):
+    """The drive voltage u, the driven ``(actuator, weight)`` and the columns of every
+    external input (actuator voltages, and the ground motion when there is any)."""
+    h = options.step_s
+    f_lo, f_hi = options.band
+    ground = options.ground_noise
+    unit = band_limited_random(lambda f: np.ones_like(f), total, h, quantity="displacement",
+                               axes=("x",), f_lo=f_lo, f_hi=f_hi, seed=seeds["drive"])
+    u = unit.position[:, 0] * (options.drive_rms_v / float(np.std(unit.position[:, 0])))
+    driven = [(a, float(w)) for a, w in test.drive.items() if float(w) != 0.0]
+    columns = {f"plant.v_{a}": w * u for a, w in driven}
+    if ground is not None and ground.rms_m > 0:
+        s0 = ground.psd_level()
+        motion = band_limited_random(lambda f: s0 * (f / ground.f_lo) ** -ground.slope, total, h,
+                                     quantity="displacement", axes=ground.axes, f_lo=ground.f_lo,
+                                     f_hi=ground.f_hi, seed=seeds["ground"])
+        for c in ground.axes:
+            i = COORDINATES.index(c)
+            columns[f"plant.base_{c}"] = motion.position[:, i]
+            columns[f"plant.base_{c}_dot"] = motion.rate[:, i]
+    return u, driven, columns
+
+
+def _sensed(x: np.ndarray, options: MeasureOptions, seed: int, total: float) -> np.ndarray:
+    """The plant's displacement as the conditioner outputs it: with the accelerometer's
+    noise and the conditioner's high-pass when the options ask for them."""
+    from scipy import signal
+
+    h = options.step_s
+    fs = 1.0 / h
+    f_lo, f_hi = options.band
+    if options.sensor_noise > 0:
+        # White accelerometer noise (one-sided PSD 2 sigma^2 / fs), integrated twice
+        # like the signal; only its part near the band matters to the estimate.
+        noise = band_limited_random(lambda f: np.full_like(f, 2.0 * options.sensor_noise ** 2 / fs),
+                                    total, h, quantity="acceleration", axes=("x",),
+                                    f_lo=0.5 * f_lo, f_hi=min(2.0 * f_hi, 0.45 * fs), seed=seed)
+        x = x + noise.position[: x.size, 0]
+    if options.conditioner_highpass_hz is not None:
+        hp = signal.butter(2, options.conditioner_highpass_hz, btype="highpass", fs=fs, output="sos")
+        x = signal.sosfilt(hp, x)
+    return x
+
+
+def _measure_test(plant_fmu: Path, variables: Mapping, test, output: str, sign: float,
+                  index: int, options: MeasureOptions):
+    """Drive, co-simulate and estimate one test: its FrfTest, its time series (None unless
+    ``options.keep_timeseries``) and the driven ``(actuator, weight)``."""
     h = options.step_s
     total = options.settle_s + options.duration_s
     n_steps = int(round(total / h))
     fs = 1.0 / h
     f_lo, f_hi = options.band
-    ground = options.ground_noise
-    if options.conditioner_highpass_hz is not None:
-        hp = signal.butter(2, options.conditioner_highpass_hz, btype="highpass", fs=fs, output="sos")
-    campaign_tests = []
-    kept = {}
-    for index, (test, output, sign) in enumerate(plans):
-        started = _time.perf_counter()
-        seeds = _test_seeds(options.seed, index)
-        unit = band_limited_random(lambda f: np.ones_like(f), total, h, quantity="displacement",
-                                   axes=("x",), f_lo=f_lo, f_hi=f_hi, seed=seeds["drive"])
-        u = unit.position[:, 0] * (options.drive_rms_v / float(np.std(unit.position[:, 0])))
-        driven = [(a, float(w)) for a, w in test.drive.items() if float(w) != 0.0]
-        columns = {f"plant.v_{a}": w * u for a, w in driven}
-        if ground is not None and ground.rms_m > 0:
-            s0 = ground.psd_level()
-            motion = band_limited_random(lambda f: s0 * (f / ground.f_lo) ** -ground.slope, total, h,
-                                         quantity="displacement", axes=ground.axes, f_lo=ground.f_lo,
-                                         f_hi=ground.f_hi, seed=seeds["ground"])
-            for c in ground.axes:
-                i = _COORDINATES.index(c)
-                columns[f"plant.base_{c}"] = motion.position[:, i]
-                columns[f"plant.base_{c}_dot"] = motion.rate[:, i]
-        targets = tuple(columns)
-        inputs = [n for n, v in variables.items() if v.causality == "input"]
-        keep = tuple(f"plant.{n}" for n in inputs if f"plant.{n}" not in columns)
-        system = System([Component("plant", plant_fmu, {})], (),
-                        (ExternalInput(targets, np.column_stack([columns[t] for t in targets])),),
-                        keep, f"identification_test_{test.id}")
-        record = f"plant.{output}"
-        with Master(system) as master:
-            result = master.run(n_steps * h, h, record=[record], progress=False,
-                                seeds={"drive": seeds["drive"], "ground": seeds["ground"],
-                                       "sensor": seeds["sensor"]})
-        x = sign * result[record]
-        if options.sensor_noise > 0:
-            # White accelerometer noise (one-sided PSD 2 sigma^2 / fs), integrated twice
-            # like the signal; only its part near the band matters to the estimate.
-            noise = band_limited_random(lambda f: np.full_like(f, 2.0 * options.sensor_noise ** 2 / fs),
-                                        total, h, quantity="acceleration", axes=("x",),
-                                        f_lo=0.5 * f_lo, f_hi=min(2.0 * f_hi, 0.45 * fs),
-                                        seed=seeds["sensor"])
-            x = x + noise.position[: x.size, 0]
-        if options.conditioner_highpass_hz is not None:
-            x = signal.sosfilt(hp, x)
-        keep_rows = slice(int(round(options.settle_s / h)), x.size)
-        u_kept, x_kept = u[: x.size][keep_rows], x[keep_rows]
-        est = h1_estimate(u_kept, x_kept, fs, segment_s=options.segment_s, overlap=options.overlap)
-        est = est.band(f_lo, f_hi)
-        X = est.H / zero_order_hold_response(est.frequency_hz, h)
-        extra = {"seeds": seeds, "plant_output": output, "hold_corrected_s": h, "conditioner": (
-            "ideal double integration" if options.conditioner_highpass_hz is None else
-            f"2nd-order Butterworth high-pass at {options.conditioner_highpass_hz:g} Hz, "
-            "then double integration")}
-        campaign_tests.append(FrfTest(test.id, dict(test.drive), test.point, test.direction,
-                                      "displacement", est.frequency_hz, X, est.coherence,
-                                      est.averages, options.drive_rms_v, extra))
-        if options.keep_timeseries:
-            kept[test.id] = TimeSeries(result.time[keep_rows], {a: w * u_kept for a, w in driven},
-                                       x_kept, "displacement", options.segment_s, options.overlap,
-                                       (f_lo, f_hi), h)
-        quality = coherence_summary(est.frequency_hz, est.coherence)
-        say(f"test {test.id} ({index + 1}/{len(plans)}): drive "
-            f"{' '.join(f'{a}={w:+g}' for a, w in driven)}, response {output}, "
-            f"{est.averages} averages, coherence in 2.5-20 Hz above 0.9 in "
-            f"{100 * quality['fraction_above']:.0f} % of the band (median "
-            f"{quality['median']:.3f}), {_time.perf_counter() - started:.1f} s")
-    measurement = {"plant_fmu": plant_fmu.name, "plant_fmu_sha256": sha256_of_file(plant_fmu),
-                   "model": md.modelName, "plant_table": table.name,
-                   "plant_table_sha256": table_sha256 or "reference table (none embedded)",
-                   "plant_table_effects": _table_effect_ids(table),
-                   "model_table": model_table.name, **options.record()}
-    text = description or (f"Actuator-drive tests measured by co-simulation of {plant_fmu.name}: "
-                           "band-limited random voltage, external accelerometer converted to "
-                           "displacement, H1 by Welch averaging")
-    return Campaign(name, text, model_table, tuple(campaign_tests), None,
-                    {"measurement": measurement}), kept
+    seeds = _test_seeds(options.seed, index)
+    u, driven, columns = _drive_inputs(test, options, seeds, total)
+    targets = tuple(columns)
+    inputs = [n for n, v in variables.items() if v.causality == "input"]
+    keep = tuple(f"plant.{n}" for n in inputs if f"plant.{n}" not in columns)
+    system = System([Component("plant", plant_fmu, {})], (),
+                    (ExternalInput(targets, np.column_stack([columns[t] for t in targets])),),
+                    keep, f"identification_test_{test.id}")
+    record = f"plant.{output}"
+    with Master(system) as master:
+        result = master.run(n_steps * h, h, record=[record], progress=False,
+                            seeds={"drive": seeds["drive"], "ground": seeds["ground"],
+                                   "sensor": seeds["sensor"]})
+    x = _sensed(sign * result[record], options, seeds["sensor"], total)
+    keep_rows = slice(int(round(options.settle_s / h)), x.size)
+    u_kept, x_kept = u[: x.size][keep_rows], x[keep_rows]
+    est = h1_estimate(u_kept, x_kept, fs, segment_s=options.segment_s, overlap=options.overlap)
+    est = est.band(f_lo, f_hi)
+    X = est.H / zero_order_hold_response(est.frequency_hz, h)
+    extra = {"seeds": seeds, "plant_output": output, "hold_corrected_s": h, "conditioner": (
+        "ideal double integration" if options.conditioner_highpass_hz is None else
+        f"2nd-order Butterworth high-pass at {options.conditioner_highpass_hz:g} Hz, "
+        "then double integration")}
+    frf_test = FrfTest(test.id, dict(test.drive), test.point, test.direction, "displacement",
+                       est.frequency_hz, X, est.coherence, est.averages, options.drive_rms_v,
+                       extra)
+    series = None
+    if options.keep_timeseries:
+        series = TimeSeries(result.time[keep_rows], {a: w * u_kept for a, w in driven}, x_kept,
+                            "displacement", options.segment_s, options.overlap, (f_lo, f_hi), h)
+    return frf_test, series, driven
 
 
 def _table_effect_ids(table) -> list[str]:
     """The ids of a table's ``[[effect]]`` entries, in their order."""
-    from avis.physics.effects import table_effects
 
     return [effect.id for effect, _values in table_effects(table)]

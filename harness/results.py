@@ -24,11 +24,14 @@ import csv
 import hashlib
 import io
 import json
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from avis.errors import InputError
 from avis.physics.files import atomic_write, atomic_write_text, json_safe
 
 __all__ = ["RESULT_FORMAT_VERSION", "RunResult", "sha256_of_file", "matlab_names",
@@ -51,7 +54,6 @@ def matlab_names(names: list[str]) -> list[str]:
     """MATLAB variable names for signal names: letters, digits and underscores, starting
     with a letter, at most 63 characters, unique (a suffix ``_2`` .. where two clash),
     never ``time``, ``names``, ``variables``, ``units`` or ``metadata``."""
-    import re
 
     reserved = {"time", "names", "variables", "units", "metadata"}
     out: list[str] = []
@@ -185,7 +187,6 @@ def load_run(path: str | Path) -> RunResult:
     """A saved run: an ``.npz`` written by :meth:`RunResult.save`, or a folder holding
     ``result.npz`` (what ``avis cosim --out DIR`` writes). Raises
     :class:`avis.errors.InputError` naming the path."""
-    from avis.errors import InputError
 
     path = Path(path)
     if path.is_dir():

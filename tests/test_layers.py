@@ -171,3 +171,91 @@ def test_the_rule_catches_a_bad_edge():
     assert layer_of("avis.harness.master") > layer_of("avis.physics.table")
     assert _cycles({"a": {"b"}, "b": {"a"}}, ["a", "b"]) == [["a", "b"]]
     assert edges  # the edge above would be reported by test_no_import_points_up_the_layers
+
+
+# ----------------------------------------------------------------------------- local imports
+#: packages a function may import locally: each is heavy to import (seconds measured with
+#: ``python -X importtime``) or needed by one feature only, so a module that merely might
+#: use it does not pay for it on import.
+LAZY_IMPORTS = {
+    "matplotlib": "figures only; pyplot takes ~0.6 s to import",
+    "control": "python-control takes ~2 s to import; only designs and LTI files need it",
+    "fmpy": "the FMI importer: only code that reads or runs an FMU (physics stays FMI-free)",
+    "lxml": "SSP XML only (a dependency of fmpy, not of avis)",
+    "dask": "a sweep on a cluster only",
+    "distributed": "a sweep on a cluster only (~0.5 s to import)",
+    "pyarrow": "the sweep's Parquet results only",
+    "pyuff": "UFF campaign files only",
+    "pythonfmu": "building or running a pythonfmu FMU only",
+    "libcosimpy": "optional (test extra): the libcosim cross-check only",
+    "ziglang": "optional (cross extra): Windows and macOS binaries only",
+    "scipy.io": "MATLAB .mat files only",
+    "scipy.signal": "~1 s to import; filters and Welch estimates only",
+    "scipy.linalg": "~0.4 s to import; avis.physics (imported by `avis --help`) needs it "
+                    "only to discretise",
+    "scipy.special": "one special function of one effect",
+    "scipy.optimize": "~0.5 s to import; fits only",
+}
+#: modules whose function-local imports are all allowed: the commands import their
+#: implementation when they run, so that ``avis --help`` stays fast
+LAZY_MODULES = ("avis.cli",)
+
+
+def _is_lazy(full_name: str) -> bool:
+    return any(full_name == p or full_name.startswith(p + ".") for p in LAZY_IMPORTS)
+
+
+def local_imports(mods: dict[str, Path]) -> list[str]:
+    """``path:line module`` of every import inside a function that is neither of an
+    allow-listed package nor in a lazy module."""
+    bad = []
+    for name, path in sorted(mods.items()):
+        if any(name == m or name.startswith(m + ".") for m in LAZY_MODULES):
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        seen: set[int] = set()
+        for function in ast.walk(tree):
+            if not isinstance(function, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            for node in ast.walk(function):
+                if id(node) in seen or not isinstance(node, (ast.Import, ast.ImportFrom)):
+                    continue
+                seen.add(id(node))
+                if isinstance(node, ast.Import):
+                    targets = [alias.name for alias in node.names]
+                elif node.level:
+                    targets = ["." * node.level + (node.module or "")]
+                else:  # "from scipy import signal" imports scipy.signal
+                    targets = [f"{node.module}.{alias.name}" for alias in node.names]
+                    targets = [node.module if _is_lazy(node.module) else t for t in targets]
+                for target in targets:
+                    if not _is_lazy(target):
+                        bad.append(f"{path.relative_to(ROOT)}:{node.lineno} {target}")
+    return bad
+
+
+def test_imports_are_at_module_top(graph):
+    """A function imports only an allow-listed heavy or optional package (LAZY_IMPORTS, one
+    reason each) or lives in avis.cli; everything else is imported at the module's top,
+    where a reader sees what the module depends on."""
+    mods, _, _ = graph
+    bad = local_imports(mods)
+    assert not bad, ("function-local imports of avis modules or light packages (move them "
+                     "to the module's top, or add a heavy package to LAZY_IMPORTS with its "
+                     "reason):\n" + "\n".join(bad))
+
+
+def test_the_local_import_rule_catches_one(tmp_path):
+    """The checker itself: a local import of an avis module and of json are caught, one of
+    matplotlib and one in a command module are not."""
+    source = ("def f():\n    import json\n    from avis.physics import TableModel\n"
+              "    import matplotlib.pyplot as plt\n    from scipy import signal\n")
+    (tmp_path / "m.py").write_text(source, encoding="utf-8")
+    (tmp_path / "c.py").write_text(source, encoding="utf-8")
+    global ROOT
+    saved, ROOT = ROOT, tmp_path
+    try:
+        bad = local_imports({"avis.harness.m": tmp_path / "m.py", "avis.cli.c": tmp_path / "c.py"})
+    finally:
+        ROOT = saved
+    assert bad == ["m.py:2 json", "m.py:3 avis.physics.TableModel"]

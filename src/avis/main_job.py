@@ -28,8 +28,30 @@ from pathlib import Path
 
 import numpy as np
 
+from avis.build_scripts.build_plant import build_plant_fmu, default_plant_path
+from avis.build_scripts.native import fmu_platforms
+from avis.controllers.build import build_controller_fmu, default_controller_path
+from avis.controllers.design import mimo_design, passive_design, siso_design
+from avis.controllers.sampled_loop import sampled_transmissibility
+from avis.diagnosis.diagnose import diagnose
+from avis.diagnosis.refit import add_effects
+from avis.diagnosis.report import write_diagnosis_report
 from avis.errors import RunInterrupted
+from avis.harness.hidden_effect import HiddenEffectOptions, hidden_effect_campaign
+from avis.harness.measure import GroundNoise, MeasureOptions, measure_campaign
+from avis.harness.transmissibility import (
+    closed_loop_system,
+    cosimulate_transmissibility,
+    vertical_test_motion,
+)
+from avis.identification.campaign_io import save_campaign
+from avis.identification.figures import write_figures
+from avis.identification.fit import identify
+from avis.identification.table1 import IDENTIFIED_PARAMETERS, PAPER_VALUES
+from avis.paper_figures import compare_controllers
+from avis.physics import TableModel, reference_table, save_table
 from avis.physics.files import atomic_write_text, write_json
+from avis.plots import Curve, bode_figure
 
 __all__ = ["run_main_job"]
 
@@ -45,12 +67,6 @@ def _db(x: np.ndarray) -> np.ndarray:
 def _identification(plant_fmu: Path, out: Path, quick: bool) -> dict:
     """Measure the Table 1 campaign by co-simulation (ground and sensor noise, as on a
     real floor), fit the paper's unknowns from starts 30 % off, write Table 1 and Figs 4-7."""
-    from avis.harness.measure import GroundNoise, MeasureOptions, measure_campaign
-    from avis.identification.campaign_io import save_campaign
-    from avis.identification.figures import write_figures
-    from avis.identification.fit import identify
-    from avis.identification.table1 import IDENTIFIED_PARAMETERS, PAPER_VALUES
-    from avis.physics import save_table
 
     options = MeasureOptions(duration_s=32.0 if quick else 64.0, sensor_noise=1e-3,
                              ground_noise=GroundNoise(), seed=20261213)
@@ -79,12 +95,6 @@ def _identification(plant_fmu: Path, out: Path, quick: bool) -> dict:
 def _hidden_effect_demo(out: Path, effect: str = "reaction_mass", seed: int = 1) -> dict:
     """Measure a campaign on a plant FMU built with a hidden effect (magnitude drawn from
     its realistic range), then compare, diagnose, add the effect found, rebuild the FMU."""
-    from avis.build_scripts.build_plant import build_plant_fmu
-    from avis.diagnosis.report import write_diagnosis_report
-    from avis.diagnosis.diagnose import diagnose
-    from avis.harness.hidden_effect import HiddenEffectOptions, hidden_effect_campaign
-    from avis.diagnosis.refit import add_effects
-    from avis.identification.campaign_io import save_campaign
 
     out.mkdir(parents=True, exist_ok=True)
     campaign = hidden_effect_campaign(effect, seed, HiddenEffectOptions(), workdir=out / "truth")
@@ -119,10 +129,6 @@ def _build_native_fmus(dist: Path, model) -> dict:
     """The plant and the passive, SISO and MIMO controllers as native FMUs, FMI 2.0 and
     3.0, in ``dist``; pythonfmu FMUs left there by earlier runs are removed, so that dist/
     holds only FMUs that load in any FMI host."""
-    from avis.build_scripts.build_plant import build_plant_fmu, default_plant_path
-    from avis.build_scripts.native import fmu_platforms
-    from avis.controllers.build import build_controller_fmu, default_controller_path
-    from avis.controllers.design import mimo_design, passive_design, siso_design
 
     dist.mkdir(parents=True, exist_ok=True)
     built = []
@@ -187,13 +193,6 @@ def run_main_job(out: Path, quick: bool = False) -> int:
 
 def _main_job(out: Path, quick: bool, stage: dict) -> dict:
     """The job's five stages into ``out``; returns the summary."""
-    from avis.controllers.design import passive_design
-    from avis.controllers.sampled_loop import sampled_transmissibility
-    from avis.paper_figures import compare_controllers
-    from avis.harness.transmissibility import (closed_loop_system, cosimulate_transmissibility,
-                                               vertical_test_motion)
-    from avis.physics import TableModel, reference_table
-    from avis.plots import Curve, bode_figure
 
     started = time.perf_counter()
     summary: dict = {"outputs": {}}

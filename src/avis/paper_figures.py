@@ -23,7 +23,24 @@ from typing import Callable
 
 import numpy as np
 
+from avis.build_scripts.build_plant import build_plant_fmu
+from avis.controllers.build import build_controller_fmu
+from avis.controllers.design import (
+    closed_loop_transmissibility,
+    mimo_design,
+    passive_design,
+    siso_design,
+    stability_report,
+)
+from avis.controllers.sampled_loop import sampled_transmissibility
+from avis.harness.transmissibility import (
+    closed_loop_system,
+    cosimulate_transmissibility,
+    vertical_test_motion,
+)
+from avis.physics import TableModel, reference_table
 from avis.physics.files import atomic_write_text
+from avis.plots import Curve, bode_figure
 
 __all__ = ["DesignResult", "ControlComparison", "compare_controllers"]
 
@@ -91,15 +108,6 @@ def compare_controllers(out: Path, *, step: float = 5e-4, duration: float = 120.
                         plant_fmu: Path | None = None) -> ControlComparison:
     """Build the controller FMUs, report stability, co-simulate each design and write
     Figure 9 (passive vs SISO) and Figure 10 (passive, SISO, MIMO) to ``out``."""
-    from avis.build_scripts.build_plant import build_plant_fmu
-    from avis.controllers.build import build_controller_fmu
-    from avis.controllers.design import (closed_loop_transmissibility, mimo_design,
-                                         passive_design, siso_design, stability_report)
-    from avis.controllers.sampled_loop import sampled_transmissibility
-    from avis.harness.transmissibility import (closed_loop_system, cosimulate_transmissibility,
-                                               vertical_test_motion)
-    from avis.physics import TableModel, reference_table
-    from avis.plots import Curve, bode_figure
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

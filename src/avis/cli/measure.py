@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from avis.errors import MeasureError
-from avis.harness.measure import GroundNoise, MeasureOptions, measure_campaign
+from avis.harness.measure_options import GroundNoise, MeasureOptions
 
 NAME = "measure"
 HELP = "run the twelve Table 1 actuator-drive tests on a plant FMU, write a campaign"
@@ -55,7 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from avis.harness.measure import coherence_summary
+    from avis.harness.measure import coherence_summary, measure_campaign
     from avis.identification.campaign_io import save_campaign
     from avis.identification.table1 import TABLE1_TESTS
 

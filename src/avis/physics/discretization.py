@@ -20,7 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 __all__ = ["StepMatrices", "held_input_step", "ramp_hold_step"]
 
@@ -47,6 +46,8 @@ def held_input_step(A: np.ndarray, B: np.ndarray, rate_map: np.ndarray | None,
     is held over the step except those that ``rate_map`` ramps: d u / dt = rate_map u
     (``rate_map[p, r] = 1`` makes input p a ramp with the rate held in input r).
     One matrix exponential of the augmented system [[A, B], [0, rate_map]] h."""
+    from scipy.linalg import expm  # here: importing avis (``avis --help``) needs no scipy
+
     if not (np.isfinite(h) and h > 0.0):
         raise ValueError(f"step size must be positive and finite, got {h!r}")
     n, m = A.shape[0], B.shape[1]

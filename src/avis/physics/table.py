@@ -419,6 +419,37 @@ def table_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TableDes
             continue
         lengths[k] = col.number(sec, k, f"lengths.{k}", positive=False)
 
+    suspension = _suspension(col, data, lengths)
+
+    sec = col.table(data, "damping", "damping")
+    damping = tuple(col.number(sec, k, f"damping.{k}", positive=False, nonnegative=True)
+                    for k in DAMPING_NAMES)
+
+    actuators, sensors, points = _placed_parts(col, data, lengths)
+
+    seen: dict[str, str] = {}
+    springs = [MeasurementPoint(n, (0, 0, 0)) for n in suspension.spring_names]
+    for kind, items in (("actuator", actuators), ("accelerometer", sensors), ("point", points),
+                        ("suspension.springs", springs)):
+        for item in items:
+            if item.name in seen:
+                col.add(f"{kind} ({item.name})", f"duplicate name (also a {seen[item.name]})")
+            seen[item.name] = kind
+
+    known = {"format", "name", "description", "inertia", "lengths", "suspension", "damping",
+             "actuator", "accelerometer", "point"}
+    extra = {k: v for k, v in data.items() if k not in known}
+    if col.problems:
+        raise TableError(col.problems, source)
+    table = TableDescription(name, description, inertia, lengths, suspension, damping,  # type: ignore[arg-type]
+                             tuple(actuators), tuple(sensors), tuple(points), extra)
+    problems = _check_values(table)
+    if problems:
+        raise TableError(problems, source)
+    return table
+
+
+def _suspension(col: _Collector, data: Mapping[str, Any], lengths: Mapping[str, float]) -> Suspension:
     sec = col.table(data, "suspension", "suspension")
     ks = col.number(sec, "ks", "suspension.ks")
     kt = col.number(sec, "kt", "suspension.kt", positive=False, nonnegative=True)
@@ -437,12 +468,12 @@ def table_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TableDes
                 continue
             spring_names.append(col.name(s, fld))
             spring_positions.append(col.vector(s, "position", fld, lengths))
-    suspension = Suspension(ks, kt, kr, tuple(spring_names), tuple(spring_positions))
+    return Suspension(ks, kt, kr, tuple(spring_names), tuple(spring_positions))
 
-    sec = col.table(data, "damping", "damping")
-    damping = tuple(col.number(sec, k, f"damping.{k}", positive=False, nonnegative=True)
-                    for k in DAMPING_NAMES)
 
+def _placed_parts(col: _Collector, data: Mapping[str, Any], lengths: Mapping[str, float]):
+    """The ``[[actuator]]``, ``[[accelerometer]]`` and ``[[point]]`` entries (an
+    accelerometer ``at_actuator`` takes that actuator's position and direction)."""
     actuators: list[Actuator] = []
     raw = data.get("actuator")
     if not isinstance(raw, list) or not raw:
@@ -473,26 +504,7 @@ def table_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TableDes
     points: list[MeasurementPoint] = []
     for nm, fld, p in col.named_entries(data.get("point", []) or [], "point"):
         points.append(MeasurementPoint(nm, col.vector(p, "position", fld, lengths)))
-
-    seen: dict[str, str] = {}
-    for kind, items in (("actuator", actuators), ("accelerometer", sensors), ("point", points),
-                        ("suspension.springs", [MeasurementPoint(n, (0, 0, 0)) for n in spring_names])):
-        for item in items:
-            if item.name in seen:
-                col.add(f"{kind} ({item.name})", f"duplicate name (also a {seen[item.name]})")
-            seen[item.name] = kind
-
-    known = {"format", "name", "description", "inertia", "lengths", "suspension", "damping",
-             "actuator", "accelerometer", "point"}
-    extra = {k: v for k, v in data.items() if k not in known}
-    if col.problems:
-        raise TableError(col.problems, source)
-    table = TableDescription(name, description, inertia, lengths, suspension, damping,  # type: ignore[arg-type]
-                             tuple(actuators), tuple(sensors), tuple(points), extra)
-    problems = _check_values(table)
-    if problems:
-        raise TableError(problems, source)
-    return table
+    return actuators, sensors, points
 
 
 def _check_values(table: TableDescription) -> list[tuple[str, str]]:

@@ -8,6 +8,9 @@ import json
 import tomllib
 from typing import Mapping
 
+from avis.controllers.design import mimo_design, passive_design, siso_design
+from avis.physics import TableModel, table_from_dict
+
 __all__ = ["table_from_text", "nominal_design"]
 
 
@@ -15,16 +18,12 @@ __all__ = ["table_from_text", "nominal_design"]
 def table_from_text(table_text: str):
     """The table description of a TOML text (what a task carries instead of a file; cached
     per process: every run of a sweep shares it)."""
-    from avis.physics import table_from_dict
 
     return table_from_dict(tomllib.loads(table_text), source="sweep table")
 
 
 @functools.lru_cache(maxsize=64)
 def _design_cached(table_text: str, controller: str, options_json: str):
-    from avis.controllers.design import mimo_design, passive_design, siso_design
-    from avis.physics import TableModel
-
     model = TableModel(table_from_text(table_text))
     options = json.loads(options_json)
     if controller == "passive":

@@ -19,6 +19,11 @@ from typing import Any, Callable
 
 import numpy as np
 
+from avis import build_scripts, controllers, fmu_src, physics
+from avis.build_scripts.build_plant import build_plant_fmu, source_hash
+from avis.controllers.build import build_controller_fmu, controller_spec
+
+from .designs import nominal_design
 from .spec import CosimSetup
 
 __all__ = ["FmuSet", "prepare_fmus"]
@@ -44,8 +49,6 @@ class FmuSet:
 
 def _sources_hash() -> str:
     """Hash of the avis packages whose files end up in an FMU or shape how it is built."""
-    from avis import build_scripts, controllers, fmu_src, physics
-    from avis.build_scripts.build_plant import source_hash
 
     parts = [source_hash(Path(m.__file__).parent) for m in (physics, fmu_src, build_scripts,
                                                              controllers)]
@@ -59,8 +62,6 @@ def _plant_recipe(setup: CosimSetup) -> str:
 
 
 def _controller_recipe(setup: CosimSetup, design) -> str:
-    from avis.controllers.build import controller_spec
-
     spec = controller_spec(design)
     data = {k: [str(np.asarray(v).dtype), list(np.asarray(v).shape),
                 hashlib.sha256(np.ascontiguousarray(np.asarray(v)).tobytes()).hexdigest()]
@@ -93,10 +94,6 @@ def prepare_fmus(setup: CosimSetup, folder: str | Path,
                  say: Callable[[str], None] = lambda _m: None) -> FmuSet:
     """The plant and controller FMUs of ``setup``: the spec's own files when it names
     them, else those in ``folder`` when their recipe still holds, else built there."""
-    from avis.build_scripts.build_plant import build_plant_fmu
-    from avis.controllers.build import build_controller_fmu
-
-    from .designs import nominal_design
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

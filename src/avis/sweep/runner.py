@@ -17,12 +17,15 @@ Examples
 
 from __future__ import annotations
 
+import importlib
+import json
 import logging
 import math
 import os
 import sys
 import time
 from collections import deque
+from concurrent.futures import CancelledError
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, TextIO
@@ -30,8 +33,10 @@ from typing import Any, Callable, Mapping, TextIO
 from avis.errors import InputError, RunInterrupted
 
 from .fmus import prepare_fmus
+from .report import write_report
 from .spec import SweepSpec, SweepSpecError, load_spec
 from .store import Journal, columns_for, write_results
+from .studies import campaign_files, files_digest
 from .tasks import RunTask, run_key, run_task
 
 __all__ = ["SweepOutcome", "Progress", "SchedulerError", "run", "local_client", "plan_tasks",
@@ -131,11 +136,14 @@ def _connect(address: str):
         raise SchedulerError(f"--scheduler {address}: cannot connect ({exc})") from None
 
 
+#: what a run imports (a design, the co-simulation, FMPy): warm_up imports them on a worker
+_RUN_MODULES = ("avis.controllers.design", "avis.harness.transmissibility", "fmpy.fmi2")
+
+
 def warm_up() -> str:
     """Import what a run needs, once per worker, before the first run is timed."""
-    import avis.controllers.design  # noqa: F401
-    import avis.harness.transmissibility  # noqa: F401
-    import fmpy.fmi2  # noqa: F401
+    for module in _RUN_MODULES:
+        importlib.import_module(module)
 
     return str(os.getpid())
 
@@ -143,7 +151,6 @@ def warm_up() -> str:
 def plan_tasks(spec: SweepSpec, fmu_sha256: Mapping[str, str | None]) -> list[RunTask]:
     """The spec's runs as tasks, keyed by the hash of their inputs (a campaign folder's
     files are read here and travel with each run that uses it)."""
-    from .studies import campaign_files, files_digest
 
     setup = spec.setup.to_dict()
     if spec.kind == "cosim":
@@ -238,8 +245,6 @@ def run(spec: SweepSpec | str | Path, client=None, *, out: str | Path,
     results_path = write_results(out / "results.parquet", rows, columns, description)
     report_path = None
     if report and rows:
-        from .report import write_report
-
         report_path = write_report(out)
     n_ok = sum(r.get("status") == "ok" for r in rows)
     outcome = SweepOutcome(out, results_path, report_path, len(tasks), skipped,
@@ -256,7 +261,6 @@ def _execute(client, pending: list[RunTask], fmus, journal: Journal, out: Path,
              progress: bool | None, say: Callable[[str], None]) -> int | None:
     """Submit the pending runs and record each as it finishes; returns None when all
     finished, or the number finished when interrupted."""
-    from concurrent.futures import CancelledError
 
     from distributed import as_completed
 
@@ -381,8 +385,6 @@ def _close(client, cluster) -> None:
 
 
 def _write_json(path: Path, data: Mapping[str, Any]) -> None:
-    import json
-
     tmp = path.with_name(path.name + ".part")
     tmp.write_text(json.dumps(data, indent=2, default=str) + "\n", encoding="utf-8")
     os.replace(tmp, path)

@@ -41,8 +41,12 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from avis.errors import ProblemsError
+from avis.physics import TableError, reference_table, table_from_dict, table_to_toml
+from avis.physics.effects import EffectError, parse_effects
 
 from . import fields
+from .designs import nominal_design
+from .studies import NOISE_VARIABLES, parse_diagnose, parse_identify
 
 __all__ = ["FORMAT", "KINDS", "METRICS", "SweepSpecError", "SweepSpec", "CosimSetup",
            "FloorSpec", "OutputSpec", "GridAxis", "RandomVariable", "CovarianceSource",
@@ -322,12 +326,8 @@ def spec_from_dict(data: Mapping[str, Any], *, base_dir: str | Path = ".",
     if kind == "cosim":
         setup = _cosim(_section(data, "cosim", problems), base_dir, problems)
     elif kind == "identify":
-        from .studies import parse_identify
-
         setup = parse_identify(_section(data, "identify", problems), base_dir, problems)
     else:
-        from .studies import parse_diagnose
-
         setup = parse_diagnose(_section(data, "diagnose", problems), base_dir, problems)
     outputs = _outputs(_section(data, "outputs", problems), setup, kind, problems)
     table = _table(setup, problems)
@@ -399,8 +399,6 @@ def _cosim(section: Mapping, base_dir: Path, problems: list) -> CosimSetup:
         problems.append(("cosim.table", "must be 'reference' or a table file path"))
         table_source = "reference"
     if table_source == "reference":
-        from avis.physics import reference_table, table_to_toml
-
         table_text = table_to_toml(reference_table())
     else:
         table_path = base_dir / table_source
@@ -496,8 +494,6 @@ def _outputs(section: Mapping, setup, kind: str, problems: list) -> OutputSpec:
 
 
 def _table(setup: CosimSetup, problems: list):
-    from avis.physics import TableError, table_from_dict
-
     if not setup.table_text:
         return None
     where = f"{setup.kind if hasattr(setup, 'kind') else 'cosim'}.table"
@@ -524,8 +520,6 @@ class _VariableChecker:
 
     def controller_parameters(self) -> set[str]:
         if self._controller is None:
-            from .designs import nominal_design
-
             if self.table is None or self.setup.controller == "passive":
                 self._controller = set()
             else:
@@ -582,8 +576,6 @@ class _VariableChecker:
         return True
 
     def _check_study(self, name: Any, where: str) -> bool:
-        from .studies import NOISE_VARIABLES
-
         kind = self.kind
         spaces = "table.P, noise.seed|averages, campaign" + (
             ", hidden.EFFECT.P" if kind == "diagnose" else "")
@@ -611,8 +603,6 @@ class _VariableChecker:
                 self.problems.append((where, f"{name}: only an analytic campaign has noise"))
                 return False
         elif space == "hidden" and kind == "diagnose":
-            from avis.physics.effects import EffectError, parse_effects
-
             effect_id, _, param = key.partition(".")
             try:
                 entries = parse_effects([dict(h) for h in self.setup.hidden])

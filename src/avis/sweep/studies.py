@@ -21,13 +21,24 @@ from __future__ import annotations
 import hashlib
 import math
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
+from avis.diagnosis.diagnose import diagnose
+from avis.diagnosis.effect_fit import FrfModel
+from avis.identification.campaign import Campaign, FrfTest
+from avis.identification.campaign_io import load_campaign
+from avis.identification.fit import identify
+from avis.identification.synthetic import SyntheticNoise, analytic_campaign
+from avis.identification.table1 import IDENTIFIED_PARAMETERS, TABLE1_TESTS
+from avis.physics import Response, TableModel, reference_table, table_to_toml
+from avis.physics.effects import EffectError, parse_effects
+
 from . import fields
+from .designs import table_from_text
 
 __all__ = ["IdentifySetup", "DiagnoseSetup", "parse_identify", "parse_diagnose",
            "campaign_files", "identify_run", "diagnose_run", "IDENTIFY_METRICS",
@@ -88,8 +99,6 @@ class DiagnoseSetup:
 # ----------------------------------------------------------------------------- parsing
 def _read_table(section: Mapping, where: str, base_dir: Path, problems: list,
                 required: bool) -> tuple[str, str]:
-    from avis.physics import reference_table, table_to_toml
-
     source = section.get("table", "reference" if required else None)
     if source is None:
         return "", ""
@@ -152,8 +161,6 @@ def _study_inputs(section: Mapping, where: str, known, noise_known, base_dir: Pa
 
 
 def parse_identify(section: Mapping, base_dir: Path, problems: list) -> IdentifySetup:
-    from avis.identification.table1 import IDENTIFIED_PARAMETERS
-
     where = "identify"
     campaign, source, text, noise_section = _study_inputs(
         section, where, ("campaign", "table", "noise", "method", "starts", "seed", "band_hz",
@@ -181,8 +188,6 @@ def parse_identify(section: Mapping, base_dir: Path, problems: list) -> Identify
 
 
 def parse_diagnose(section: Mapping, base_dir: Path, problems: list) -> DiagnoseSetup:
-    from avis.physics.effects import EffectError, parse_effects
-
     where = "diagnose"
     campaign, source, text, noise_section = _study_inputs(
         section, where, ("campaign", "table", "noise", "hidden", "effects", "pairs", "criterion",
@@ -250,8 +255,6 @@ def files_digest(files: Mapping[str, bytes]) -> str:
 
 
 def _load_campaign_files(files: Mapping[str, bytes], tmp: Path):
-    from avis.identification.campaign_io import load_campaign
-
     for name, data in files.items():
         if name == "__campaign_file__":
             continue
@@ -264,8 +267,6 @@ def _load_campaign_files(files: Mapping[str, bytes], tmp: Path):
 
 # ----------------------------------------------------------------------------- runs
 def _run_table(setup: Mapping, values: Mapping[str, Any]):
-    from .designs import table_from_text
-
     changes = {k[6:]: float(v) for k, v in values.items() if k.startswith("table.")}
     base = table_from_text(setup["table_text"]) if setup["table_text"] else None
     if base is None:
@@ -277,8 +278,6 @@ def _run_table(setup: Mapping, values: Mapping[str, Any]):
 
 def identify_run(task, outputs: dict) -> None:
     """Identify the run's campaign; fill ``outputs`` (see the module docstring)."""
-    from avis.identification.fit import identify
-    from avis.identification.synthetic import SyntheticNoise, analytic_campaign
 
     setup, values = task.setup, task.assignment
     noise = {**setup["noise"], **{k[6:]: v for k, v in values.items() if k.startswith("noise.")}}
@@ -293,8 +292,6 @@ def identify_run(task, outputs: dict) -> None:
         with tempfile.TemporaryDirectory(prefix="avis_sweep_campaign_") as tmp:
             campaign = _load_campaign_files(task.data["campaign"], Path(tmp))
         if nominal is not None:
-            from dataclasses import replace
-
             campaign = replace(campaign, table=truth)
         truth = None  # unknown for a measured campaign
     result = identify(campaign, method=setup["method"], parameters=tuple(setup["parameters"]),
@@ -324,12 +321,6 @@ def identify_run(task, outputs: dict) -> None:
 
 
 def _analytic_diagnose_campaign(truth, hidden, noise: Mapping, name: str):
-    from avis.diagnosis.effect_fit import FrfModel
-    from avis.identification.campaign import Campaign, FrfTest
-    from avis.identification.table1 import TABLE1_TESTS
-    from avis.physics import Response
-    from avis.physics import TableModel
-
     band = (0.5, 100.0)
     freqs = np.geomspace(band[0], band[1], int(noise["points"]))
     model = FrfModel(TableModel(truth, [dict(h) for h in hidden]), band)
@@ -353,7 +344,6 @@ def _analytic_diagnose_campaign(truth, hidden, noise: Mapping, name: str):
 
 def diagnose_run(task, outputs: dict) -> None:
     """Diagnose the run's campaign; fill ``outputs`` (see the module docstring)."""
-    from avis.diagnosis.diagnose import diagnose
 
     setup, values = task.setup, task.assignment
     noise = {**setup["noise"], **{k[6:]: v for k, v in values.items() if k.startswith("noise.")}}

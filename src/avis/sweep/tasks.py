@@ -40,9 +40,14 @@ from typing import Any, Mapping
 import numpy as np
 from scipy import signal
 
+from avis.controllers.design import MimoDesign, SisoDesign, loop_margins, stability_report
 from avis.errors import AvisError, DivergenceError
+from avis.harness.disturbances import floor_motion, third_octave_rms_velocity
+from avis.harness.transmissibility import closed_loop_system, cosimulate_transmissibility
+from avis.physics import TableModel
 
 from .designs import nominal_design, table_from_text
+from .studies import diagnose_run, identify_run
 
 __all__ = ["TASK_VERSION", "RunTask", "run_task", "run_key", "nominal_design", "table_from_text",
            "apply_controller_parameters", "VC_ORDER", "fmu_file"]
@@ -118,7 +123,6 @@ def fmu_file(data: bytes, name: str) -> Path:
 def apply_controller_parameters(design, parameters: Mapping[str, float]):
     """A copy of ``design`` whose gains are the controller FMU ``parameters`` (so the
     analytic stability describes the loop the FMU runs)."""
-    from avis.controllers.design import MimoDesign, SisoDesign
 
     if isinstance(design, SisoDesign):
         return dataclasses.replace(
@@ -148,12 +152,8 @@ def run_task(task: RunTask, plant_fmu: bytes, controller_fmu: bytes | None = Non
             if task.kind == "cosim":
                 _cosim_run(task, plant_fmu, controller_fmu, outputs, artefacts)
             elif task.kind == "identify":
-                from .studies import identify_run
-
                 identify_run(task, outputs)
             elif task.kind == "diagnose":
-                from .studies import diagnose_run
-
                 diagnose_run(task, outputs)
             else:
                 raise ValueError(f"unknown run kind {task.kind!r}")
@@ -179,11 +179,6 @@ def run_task(task: RunTask, plant_fmu: bytes, controller_fmu: bytes | None = Non
 
 def _cosim_run(task: RunTask, plant_bytes: bytes, controller_bytes: bytes | None,
                outputs: dict, artefacts: dict) -> None:
-    from avis.controllers.design import loop_margins, stability_report
-    from avis.harness.disturbances import floor_motion
-    from avis.harness.transmissibility import closed_loop_system, cosimulate_transmissibility
-    from avis.physics import TableModel
-
     setup, wanted = task.setup, task.outputs
     metrics = tuple(wanted["metrics"])
     values = task.assignment
@@ -278,7 +273,6 @@ def vc_outputs(displacement: np.ndarray, fs: float, bands_hz, target: str) -> di
     """Third-octave rms velocity of the table top against the VC curves: the strictest
     curve met in every band (``"none"`` if not even VC-A), whether ``target`` is met and
     the least margin to it (dB, positive = below the curve)."""
-    from avis.harness.disturbances import third_octave_rms_velocity
 
     spectrum = third_octave_rms_velocity(displacement, fs, quantity="displacement",
                                          f_lo=bands_hz[0], f_hi=bands_hz[1])
