@@ -30,9 +30,19 @@ import tempfile
 from pathlib import Path
 from typing import Sequence
 
+from avis import physics
+from avis.errors import InputError
+from avis.fmu_src import isolation_table
+from avis.physics import TableError
+from avis.physics.effects import EffectError
 from avis.physics.files import atomic_write
+from avis.physics.plant_interface import PlantInterface, plant_variables
 
-__all__ = ["build_plant_fmu", "source_hash", "stage_plant_sources", "PLANT_MODEL_NAME",
+from .model_description import finalize_model_description
+from .native import build_native_fmu, plant_spec
+from .pythonfmu_build import build_with_pythonfmu
+
+__all__ = ["build_plant_fmu", "source_hash", "stage_slave_module", "stage_plant_sources", "PLANT_MODEL_NAME",
            "BACKENDS", "default_plant_path", "main"]
 
 PLANT_MODEL_NAME = "IsolationTable"
@@ -51,26 +61,34 @@ def source_hash(root: Path, extra: bytes = b"") -> str:
     return digest.hexdigest()[:8]
 
 
+def stage_slave_module(staging: Path, template: Path, prefix: str,
+                       rewrites: Sequence[tuple[re.Pattern, str, str]]) -> Path:
+    """Write the pythonfmu slave module ``template`` into ``staging`` as
+    ``<prefix>_<8 hex>.py`` (the hash of the written source), after replacing exactly one
+    line per ``(pattern, new line, what the line is)`` of ``rewrites``."""
+    source = template.read_text(encoding="utf-8")
+    for pattern, line, what in rewrites:
+        source, count = pattern.subn(line, source)
+        if count != 1:
+            raise RuntimeError(f"{template}: expected one line {what} to rewrite")
+    script = staging / f"{prefix}_{hashlib.sha256(source.encode()).hexdigest()[:8]}.py"
+    script.write_text(source, encoding="utf-8")
+    return script
+
+
 def stage_plant_sources(staging: Path, table_text: str) -> tuple[Path, list[Path]]:
     """Write the slave module, the embedded physics package and the table into
     ``staging``; return the slave script and the other project files."""
-    from avis import physics
-    from avis.fmu_src import isolation_table
 
     physics_dir = Path(physics.__file__).parent
     package = f"avis_physics_{source_hash(physics_dir)}"
     shutil.copytree(physics_dir, staging / package,
                     ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
 
-    source = Path(isolation_table.__file__).read_text(encoding="utf-8")
-    source, count = _PHYSICS_LINE.subn(
-        f'PHYSICS_PACKAGE = "{package}"  # embedded copy of avis.physics', source)
-    if count != 1:
-        raise RuntimeError("fmu_src/isolation_table.py: expected one line "
-                           'PHYSICS_PACKAGE = "avis.physics" to rewrite')
-    module = f"avis_isolation_table_{hashlib.sha256(source.encode()).hexdigest()[:8]}"
-    script = staging / f"{module}.py"
-    script.write_text(source, encoding="utf-8")
+    script = stage_slave_module(
+        staging, Path(isolation_table.__file__), "avis_isolation_table",
+        [(_PHYSICS_LINE, f'PHYSICS_PACKAGE = "{package}"  # embedded copy of avis.physics',
+          'PHYSICS_PACKAGE = "avis.physics"')])
 
     table_file = staging / isolation_table.TABLE_RESOURCE
     table_file.write_text(table_text, encoding="utf-8")
@@ -96,7 +114,6 @@ def build_plant_fmu(table_path: str | Path | None = None,
     ``pythonfmu`` (FMI 2 only). Either FMU passes fmpy's validator. Returns the path of
     the written .fmu; :func:`avis.build_scripts.native.fmu_platforms` lists its binaries.
     """
-    from avis.errors import InputError
 
     if backend not in BACKENDS:
         raise InputError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
@@ -112,19 +129,12 @@ def build_plant_fmu(table_path: str | Path | None = None,
 
 
 def _load(table_path):
-    from avis import physics
-
     if table_path is None:
         return physics.reference_table()
     return physics.load_table(table_path)
 
 
 def _build_native(table_path, dest: Path, fmi_version: int, cross: bool | None) -> Path:
-    from avis import physics
-    from avis.physics.plant_interface import PlantInterface
-
-    from .native import build_native_fmu, plant_spec
-
     table = _load(table_path)
     PlantInterface(table).model()  # every [[effect]] and model problem, before building
     if dest.suffix != ".fmu":
@@ -139,19 +149,12 @@ def _build_native(table_path, dest: Path, fmi_version: int, cross: bool | None) 
 
 
 def _build_pythonfmu(table_path, dest: Path) -> Path:
-    from avis import physics
-    from avis.physics.plant_interface import plant_variables
-
-    from .model_description import finalize_model_description
-    from .pythonfmu_build import build_with_pythonfmu
-
     if table_path is None:
         table = physics.reference_table()
         table_text = physics.table_to_toml(table)
     else:
         table = physics.load_table(table_path)
         table_text = Path(table_path).read_text(encoding="utf-8")
-    from avis.physics.plant_interface import PlantInterface
     PlantInterface(table).model()  # every [[effect]] and model problem, before building
     dest = Path(dest)
     if dest.suffix != ".fmu":
@@ -187,8 +190,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--backend", choices=BACKENDS, default="native")
     parser.add_argument("--fmi-version", type=int, choices=(2, 3), default=2)
     args = parser.parse_args(argv)
-    from avis.physics import TableError
-    from avis.physics.effects import EffectError
 
     try:
         path = build_plant_fmu(args.table, args.out, backend=args.backend,

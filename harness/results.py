@@ -24,13 +24,15 @@ import csv
 import hashlib
 import io
 import json
-from collections.abc import Mapping
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from avis.physics.files import atomic_write, atomic_write_text
+
+from avis.errors import InputError
+from avis.physics.files import atomic_write, atomic_write_text, json_safe
 
 __all__ = ["RESULT_FORMAT_VERSION", "RunResult", "sha256_of_file", "matlab_names",
            "load_run"]
@@ -52,7 +54,6 @@ def matlab_names(names: list[str]) -> list[str]:
     """MATLAB variable names for signal names: letters, digits and underscores, starting
     with a letter, at most 63 characters, unique (a suffix ``_2`` .. where two clash),
     never ``time``, ``names``, ``variables``, ``units`` or ``metadata``."""
-    import re
 
     reserved = {"time", "names", "variables", "units", "metadata"}
     out: list[str] = []
@@ -66,23 +67,6 @@ def matlab_names(names: list[str]) -> list[str]:
             candidate, k = f"{base}_{k}", k + 1
         out.append(candidate)
     return out
-
-
-def _jsonable(value: Any) -> Any:
-    """Plain JSON types for metadata (numpy scalars and arrays, paths, tuples)."""
-    if isinstance(value, Mapping):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, Path):
-        return str(value)
-    if value is None or isinstance(value, (bool, int, float, str)):
-        return value
-    raise TypeError(f"metadata value {value!r} of type {type(value).__name__} is not JSON-serialisable")
 
 
 @dataclass
@@ -103,7 +87,7 @@ class RunResult:
         for name, values in self.signals.items():
             if values.shape != self.time.shape:
                 raise ValueError(f"signal {name!r} has shape {values.shape}, time has {self.time.shape}")
-        self.metadata = _jsonable(dict(self.metadata))
+        self.metadata = json_safe(dict(self.metadata), keep_nan=True, strict=True)
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.signals[name]
@@ -203,7 +187,6 @@ def load_run(path: str | Path) -> RunResult:
     """A saved run: an ``.npz`` written by :meth:`RunResult.save`, or a folder holding
     ``result.npz`` (what ``avis cosim --out DIR`` writes). Raises
     :class:`avis.errors.InputError` naming the path."""
-    from avis.errors import InputError
 
     path = Path(path)
     if path.is_dir():

@@ -21,7 +21,7 @@ import tomllib
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -348,6 +348,16 @@ class _Collector:
             return f"<{fld}>"
         return value
 
+    def named_entries(self, entries, kind: str) -> Iterator[tuple[str, str, Mapping[str, Any]]]:
+        """``(name, field, entry)`` of each ``[[kind]]`` table, ``field`` being
+        ``kind[i] (name)``; an entry that is not a table is reported and skipped."""
+        for i, entry in enumerate(entries):
+            if not isinstance(entry, Mapping):
+                self.add(f"{kind}[{i}]", "must be a table")
+                continue
+            nm = self.name(entry, f"{kind}[{i}]")
+            yield nm, f"{kind}[{i}] ({nm})", entry
+
     def vector(self, data: Mapping[str, Any], key: str, fld: str, lengths: Mapping[str, float],
                unit: bool = False) -> tuple:
         """A 3-vector: coordinates (numbers or length expressions) or a unit direction."""
@@ -409,6 +419,37 @@ def table_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TableDes
             continue
         lengths[k] = col.number(sec, k, f"lengths.{k}", positive=False)
 
+    suspension = _suspension(col, data, lengths)
+
+    sec = col.table(data, "damping", "damping")
+    damping = tuple(col.number(sec, k, f"damping.{k}", positive=False, nonnegative=True)
+                    for k in DAMPING_NAMES)
+
+    actuators, sensors, points = _placed_parts(col, data, lengths)
+
+    seen: dict[str, str] = {}
+    springs = [MeasurementPoint(n, (0, 0, 0)) for n in suspension.spring_names]
+    for kind, items in (("actuator", actuators), ("accelerometer", sensors), ("point", points),
+                        ("suspension.springs", springs)):
+        for item in items:
+            if item.name in seen:
+                col.add(f"{kind} ({item.name})", f"duplicate name (also a {seen[item.name]})")
+            seen[item.name] = kind
+
+    known = {"format", "name", "description", "inertia", "lengths", "suspension", "damping",
+             "actuator", "accelerometer", "point"}
+    extra = {k: v for k, v in data.items() if k not in known}
+    if col.problems:
+        raise TableError(col.problems, source)
+    table = TableDescription(name, description, inertia, lengths, suspension, damping,  # type: ignore[arg-type]
+                             tuple(actuators), tuple(sensors), tuple(points), extra)
+    problems = _check_values(table)
+    if problems:
+        raise TableError(problems, source)
+    return table
+
+
+def _suspension(col: _Collector, data: Mapping[str, Any], lengths: Mapping[str, float]) -> Suspension:
     sec = col.table(data, "suspension", "suspension")
     ks = col.number(sec, "ks", "suspension.ks")
     kt = col.number(sec, "kt", "suspension.kt", positive=False, nonnegative=True)
@@ -427,24 +468,18 @@ def table_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TableDes
                 continue
             spring_names.append(col.name(s, fld))
             spring_positions.append(col.vector(s, "position", fld, lengths))
-    suspension = Suspension(ks, kt, kr, tuple(spring_names), tuple(spring_positions))
+    return Suspension(ks, kt, kr, tuple(spring_names), tuple(spring_positions))
 
-    sec = col.table(data, "damping", "damping")
-    damping = tuple(col.number(sec, k, f"damping.{k}", positive=False, nonnegative=True)
-                    for k in DAMPING_NAMES)
 
+def _placed_parts(col: _Collector, data: Mapping[str, Any], lengths: Mapping[str, float]):
+    """The ``[[actuator]]``, ``[[accelerometer]]`` and ``[[point]]`` entries (an
+    accelerometer ``at_actuator`` takes that actuator's position and direction)."""
     actuators: list[Actuator] = []
     raw = data.get("actuator")
     if not isinstance(raw, list) or not raw:
         col.add("actuator", "missing: at least one [[actuator]] is needed")
         raw = []
-    for i, a in enumerate(raw):
-        fld = f"actuator[{i}]"
-        if not isinstance(a, Mapping):
-            col.add(fld, "must be a table")
-            continue
-        nm = col.name(a, fld)
-        fld = f"actuator[{i}] ({nm})"
+    for nm, fld, a in col.named_entries(raw, "actuator"):
         pos = col.vector(a, "position", fld, lengths)
         direction = col.vector(a, "direction", fld, lengths, unit=True)
         e = col.number(a, "e", f"{fld}.e")
@@ -452,13 +487,7 @@ def table_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TableDes
     by_name = {a.name: a for a in actuators}
 
     sensors: list[Accelerometer] = []
-    for i, s in enumerate(data.get("accelerometer", []) or []):
-        fld = f"accelerometer[{i}]"
-        if not isinstance(s, Mapping):
-            col.add(fld, "must be a table")
-            continue
-        nm = col.name(s, fld)
-        fld = f"accelerometer[{i}] ({nm})"
+    for nm, fld, s in col.named_entries(data.get("accelerometer", []) or [], "accelerometer"):
         at = s.get("at_actuator")
         if at is not None:
             if at not in by_name:
@@ -473,33 +502,9 @@ def table_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> TableDes
             sensors.append(Accelerometer(nm, pos, direction))
 
     points: list[MeasurementPoint] = []
-    for i, p in enumerate(data.get("point", []) or []):
-        fld = f"point[{i}]"
-        if not isinstance(p, Mapping):
-            col.add(fld, "must be a table")
-            continue
-        nm = col.name(p, fld)
-        points.append(MeasurementPoint(nm, col.vector(p, "position", f"point[{i}] ({nm})", lengths)))
-
-    seen: dict[str, str] = {}
-    for kind, items in (("actuator", actuators), ("accelerometer", sensors), ("point", points),
-                        ("suspension.springs", [MeasurementPoint(n, (0, 0, 0)) for n in spring_names])):
-        for item in items:
-            if item.name in seen:
-                col.add(f"{kind} ({item.name})", f"duplicate name (also a {seen[item.name]})")
-            seen[item.name] = kind
-
-    known = {"format", "name", "description", "inertia", "lengths", "suspension", "damping",
-             "actuator", "accelerometer", "point"}
-    extra = {k: v for k, v in data.items() if k not in known}
-    if col.problems:
-        raise TableError(col.problems, source)
-    table = TableDescription(name, description, inertia, lengths, suspension, damping,  # type: ignore[arg-type]
-                             tuple(actuators), tuple(sensors), tuple(points), extra)
-    problems = _check_values(table)
-    if problems:
-        raise TableError(problems, source)
-    return table
+    for nm, fld, p in col.named_entries(data.get("point", []) or [], "point"):
+        points.append(MeasurementPoint(nm, col.vector(p, "position", fld, lengths)))
+    return actuators, sensors, points
 
 
 def _check_values(table: TableDescription) -> list[tuple[str, str]]:

@@ -41,6 +41,12 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from avis.errors import ProblemsError
+from avis.physics import TableError, reference_table, table_from_dict, table_to_toml
+from avis.physics.effects import EffectError, parse_effects
+
+from . import fields
+from .designs import nominal_design
+from .studies import NOISE_VARIABLES, parse_diagnose, parse_identify
 
 __all__ = ["FORMAT", "KINDS", "METRICS", "SweepSpecError", "SweepSpec", "CosimSetup",
            "FloorSpec", "OutputSpec", "GridAxis", "RandomVariable", "CovarianceSource",
@@ -320,12 +326,8 @@ def spec_from_dict(data: Mapping[str, Any], *, base_dir: str | Path = ".",
     if kind == "cosim":
         setup = _cosim(_section(data, "cosim", problems), base_dir, problems)
     elif kind == "identify":
-        from .studies import parse_identify
-
         setup = parse_identify(_section(data, "identify", problems), base_dir, problems)
     else:
-        from .studies import parse_diagnose
-
         setup = parse_diagnose(_section(data, "diagnose", problems), base_dir, problems)
     outputs = _outputs(_section(data, "outputs", problems), setup, kind, problems)
     table = _table(setup, problems)
@@ -387,24 +389,16 @@ def _choice(section: Mapping, key: str, where: str, choices: Sequence[str], defa
     return value
 
 
-def _unknown(section: Mapping, known: Sequence[str], where: str, problems: list) -> None:
-    for key in section:
-        if key not in known:
-            problems.append((f"{where}.{key}", f"unknown field (known: {', '.join(known)})"))
-
-
 def _cosim(section: Mapping, base_dir: Path, problems: list) -> CosimSetup:
     known = ("table", "controller", "design", "duration_s", "step_s", "ordering", "settle_s",
              "segment_s", "floor", "plant_fmu", "controller_fmu")
-    _unknown(section, known, "cosim", problems)
+    fields.unknown(section, known, "cosim", problems)
     table_source = section.get("table", "reference")
     table_text = ""
     if not isinstance(table_source, str):
         problems.append(("cosim.table", "must be 'reference' or a table file path"))
         table_source = "reference"
     if table_source == "reference":
-        from avis.physics import reference_table, table_to_toml
-
         table_text = table_to_toml(reference_table())
     else:
         table_path = base_dir / table_source
@@ -432,7 +426,7 @@ def _cosim(section: Mapping, base_dir: Path, problems: list) -> CosimSetup:
         problems.append(("cosim.duration_s", f"{duration:g} s less settle_s {settle:g} s leaves "
                          f"less than one Welch segment (segment_s = {segment:g} s)"))
     floor_section = _section(section, "floor", problems)
-    _unknown(floor_section, ("curve", "axis", "seed", "level"), "cosim.floor", problems)
+    fields.unknown(floor_section, ("curve", "axis", "seed", "level"), "cosim.floor", problems)
     curve = str(floor_section.get("curve", "VC-C")).upper()
     if curve not in VC_CURVE_NAMES:
         problems.append(("cosim.floor.curve", f"{curve!r} is not one of {', '.join(VC_CURVE_NAMES)}"))
@@ -459,21 +453,10 @@ def _cosim(section: Mapping, base_dir: Path, problems: list) -> CosimSetup:
                       fmus["plant_fmu"], fmus["controller_fmu"])
 
 
-def _band(section: Mapping, key: str, default: tuple[float, float], problems: list
-          ) -> tuple[float, float]:
-    value = section.get(key, list(default))
-    if (not isinstance(value, list) or len(value) != 2
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
-            or not 0 < value[0] < value[1]):
-        problems.append((f"outputs.{key}", f"{value!r} must be [f_lo, f_hi] in Hz, 0 < f_lo < f_hi"))
-        return default
-    return float(value[0]), float(value[1])
-
-
 def _outputs(section: Mapping, setup, kind: str, problems: list) -> OutputSpec:
     known = ("metrics", "point", "peak_band_hz", "rms_band_hz", "vc_bands_hz", "vc_target",
              "artefacts") if kind == "cosim" else ("metrics",)
-    _unknown(section, known, "outputs", problems)
+    fields.unknown(section, known, "outputs", problems)
     d = OutputSpec()
     allowed = KIND_METRICS[kind]
     default = list(d.metrics) if kind == "cosim" else list(allowed)
@@ -499,9 +482,9 @@ def _outputs(section: Mapping, setup, kind: str, problems: list) -> OutputSpec:
     if not isinstance(artefacts, bool):
         problems.append(("outputs.artefacts", "must be true or false"))
         artefacts = False
-    peak = _band(section, "peak_band_hz", d.peak_band_hz, problems)
-    rms = _band(section, "rms_band_hz", d.rms_band_hz, problems)
-    vc = _band(section, "vc_bands_hz", d.vc_bands_hz, problems)
+    peak = fields.band(section, "peak_band_hz", "outputs", d.peak_band_hz, problems)
+    rms = fields.band(section, "rms_band_hz", "outputs", d.rms_band_hz, problems)
+    vc = fields.band(section, "vc_bands_hz", "outputs", d.vc_bands_hz, problems)
     nyquist = 0.5 / setup.step_s if setup.step_s > 0 else math.inf
     for key, band in (("peak_band_hz", peak), ("rms_band_hz", rms), ("vc_bands_hz", vc)):
         if band[1] >= nyquist:
@@ -511,8 +494,6 @@ def _outputs(section: Mapping, setup, kind: str, problems: list) -> OutputSpec:
 
 
 def _table(setup: CosimSetup, problems: list):
-    from avis.physics import TableError, table_from_dict
-
     if not setup.table_text:
         return None
     where = f"{setup.kind if hasattr(setup, 'kind') else 'cosim'}.table"
@@ -539,8 +520,6 @@ class _VariableChecker:
 
     def controller_parameters(self) -> set[str]:
         if self._controller is None:
-            from .designs import nominal_design
-
             if self.table is None or self.setup.controller == "passive":
                 self._controller = set()
             else:
@@ -597,8 +576,6 @@ class _VariableChecker:
         return True
 
     def _check_study(self, name: Any, where: str) -> bool:
-        from .studies import NOISE_VARIABLES
-
         kind = self.kind
         spaces = "table.P, noise.seed|averages, campaign" + (
             ", hidden.EFFECT.P" if kind == "diagnose" else "")
@@ -626,8 +603,6 @@ class _VariableChecker:
                 self.problems.append((where, f"{name}: only an analytic campaign has noise"))
                 return False
         elif space == "hidden" and kind == "diagnose":
-            from avis.physics.effects import EffectError, parse_effects
-
             effect_id, _, param = key.partition(".")
             try:
                 entries = parse_effects([dict(h) for h in self.setup.hidden])
@@ -673,18 +648,10 @@ class _VariableChecker:
 
 
 def _grid(entries: Any, checker: _VariableChecker, problems: list) -> list[GridAxis]:
-    if isinstance(entries, dict):
-        entries = [entries]
-    if not isinstance(entries, list):
-        problems.append(("grid", "must be an array of tables ([[grid]])"))
-        return []
     axes = []
-    for i, entry in enumerate(entries):
-        where = f"grid[{i}]"
-        if not isinstance(entry, dict):
-            problems.append((where, "must be a table with variable and values"))
-            continue
-        _unknown(entry, ("variable", "values", "linspace", "logspace"), where, problems)
+    for where, entry in fields.table_entries(entries, "grid", problems,
+                                             "a table with variable and values"):
+        fields.unknown(entry, ("variable", "values", "linspace", "logspace"), where, problems)
         name = entry.get("variable")
         if not checker.check(name, f"{where}.variable"):
             continue
@@ -720,17 +687,10 @@ def _grid(entries: Any, checker: _VariableChecker, problems: list) -> list[GridA
 
 
 def _cases(entries: Any, checker: _VariableChecker, problems: list) -> list[dict]:
-    if isinstance(entries, dict):
-        entries = [entries]
-    if not isinstance(entries, list):
-        problems.append(("case", "must be an array of tables ([[case]])"))
-        return []
     cases = []
-    for i, entry in enumerate(entries):
-        where = f"case[{i}]"
-        if not isinstance(entry, dict) or not entry:
-            problems.append((where, "must be a non-empty table of variable = value"))
-            continue
+    for where, entry in fields.table_entries(entries, "case", problems,
+                                             "a non-empty table of variable = value",
+                                             empty_ok=False):
         # TOML reads "table.m" = 1 as a quoted key; table.m = 1 (bare dotted key) nests
         flat = _flatten(entry)
         good = True
@@ -758,7 +718,7 @@ def _random(section: Any, checker: _VariableChecker, base_dir: Path, table, setu
     if not isinstance(section, dict):
         problems.append(("random", "must be a table"))
         return None
-    _unknown(section, ("draws", "seed", "variable", "covariance"), "random", problems)
+    fields.unknown(section, ("draws", "seed", "variable", "covariance"), "random", problems)
     draws = section.get("draws")
     if isinstance(draws, bool) or not isinstance(draws, int) or draws < 1:
         problems.append(("random.draws", f"{draws!r} must be a positive integer"))
@@ -777,7 +737,7 @@ def _random(section: Any, checker: _VariableChecker, base_dir: Path, table, setu
         if not isinstance(entry, dict):
             problems.append((where, "must be a table"))
             continue
-        _unknown(entry, ("variable",) + DISTRIBUTIONS, where, problems)
+        fields.unknown(entry, ("variable",) + DISTRIBUTIONS, where, problems)
         name = entry.get("variable")
         if not checker.check(name, f"{where}.variable"):
             continue
@@ -830,7 +790,7 @@ def _covariance(section: Any, base_dir: Path, table, problems: list) -> Covarian
     if not isinstance(section, dict):
         problems.append((where, "must be a table with result = \"path/to/result.json\""))
         return None
-    _unknown(section, ("result", "parameters", "space"), where, problems)
+    fields.unknown(section, ("result", "parameters", "space"), where, problems)
     space = _choice(section, "space", where, SPACES, "log", problems)
     if "result" not in section:
         problems.append((f"{where}.result", "missing: the result.json `avis identify --out` wrote"))

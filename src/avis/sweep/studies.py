@@ -21,11 +21,24 @@ from __future__ import annotations
 import hashlib
 import math
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
+
+from avis.diagnosis.diagnose import diagnose
+from avis.diagnosis.effect_fit import FrfModel
+from avis.identification.campaign import Campaign, FrfTest
+from avis.identification.campaign_io import load_campaign
+from avis.identification.fit import identify
+from avis.identification.synthetic import SyntheticNoise, analytic_campaign
+from avis.identification.table1 import IDENTIFIED_PARAMETERS, TABLE1_TESTS
+from avis.physics import Response, TableModel, reference_table, table_to_toml
+from avis.physics.effects import EffectError, parse_effects
+
+from . import fields
+from .designs import table_from_text
 
 __all__ = ["IdentifySetup", "DiagnoseSetup", "parse_identify", "parse_diagnose",
            "campaign_files", "identify_run", "diagnose_run", "IDENTIFY_METRICS",
@@ -86,8 +99,6 @@ class DiagnoseSetup:
 # ----------------------------------------------------------------------------- parsing
 def _read_table(section: Mapping, where: str, base_dir: Path, problems: list,
                 required: bool) -> tuple[str, str]:
-    from avis.physics import reference_table, table_to_toml
-
     source = section.get("table", "reference" if required else None)
     if source is None:
         return "", ""
@@ -134,38 +145,27 @@ def _positive(section: Mapping, key: str, where: str, default: float, problems: 
     return float(value)
 
 
-def _band(section: Mapping, key: str, where: str, default, problems: list):
-    value = section.get(key, None if default is None else list(default))
-    if value is None:
-        return None
-    if (not isinstance(value, list) or len(value) != 2
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
-            or not 0 < value[0] < value[1]):
-        problems.append((f"{where}.{key}", f"{value!r} must be [f_lo, f_hi] in Hz"))
-        return default
-    return float(value[0]), float(value[1])
-
-
-def _unknown(section: Mapping, known, where: str, problems: list) -> None:
-    for key in section:
-        if key not in known:
-            problems.append((f"{where}.{key}", f"unknown field (known: {', '.join(known)})"))
-
-
-def parse_identify(section: Mapping, base_dir: Path, problems: list) -> IdentifySetup:
-    from avis.identification.table1 import IDENTIFIED_PARAMETERS
-
-    where = "identify"
-    _unknown(section, ("campaign", "table", "noise", "method", "starts", "seed", "band_hz",
-                       "parameters"), where, problems)
+def _study_inputs(section: Mapping, where: str, known, noise_known, base_dir: Path,
+                  problems: list) -> tuple[str, str, str, Mapping]:
+    """What an identify or a diagnose section measures: the campaign, the table (source
+    and text) and the ``noise`` table (fields not yet checked but for unknown keys)."""
+    fields.unknown(section, known, where, problems)
     campaign = _campaign(section, where, base_dir, problems)
     source, text = _read_table(section, where, base_dir, problems, campaign == "analytic")
     noise_section = section.get("noise", {})
     if not isinstance(noise_section, dict):
         problems.append((f"{where}.noise", "must be a table"))
         noise_section = {}
-    _unknown(noise_section, ("seed", "averages", "low", "f_low_hz", "floor"), f"{where}.noise",
-             problems)
+    fields.unknown(noise_section, noise_known, f"{where}.noise", problems)
+    return campaign, source, text, noise_section
+
+
+def parse_identify(section: Mapping, base_dir: Path, problems: list) -> IdentifySetup:
+    where = "identify"
+    campaign, source, text, noise_section = _study_inputs(
+        section, where, ("campaign", "table", "noise", "method", "starts", "seed", "band_hz",
+                         "parameters"), ("seed", "averages", "low", "f_low_hz", "floor"),
+        base_dir, problems)
     noise = {"seed": _int(noise_section, "seed", f"{where}.noise", 0, 0, problems),
              "averages": _int(noise_section, "averages", f"{where}.noise", 50, 1, problems),
              "low": _positive(noise_section, "low", f"{where}.noise", 0.3, problems),
@@ -183,24 +183,16 @@ def parse_identify(section: Mapping, base_dir: Path, problems: list) -> Identify
     return IdentifySetup(campaign, source or "campaign", text, noise, method,
                          _int(section, "starts", where, 4, 1, problems),
                          _int(section, "seed", where, 0, 0, problems),
-                         _band(section, "band_hz", where, (2.5, 20.0), problems),
+                         fields.band(section, "band_hz", where, (2.5, 20.0), problems),
                          tuple(parameters))
 
 
 def parse_diagnose(section: Mapping, base_dir: Path, problems: list) -> DiagnoseSetup:
-    from avis.physics.effects import EffectError, parse_effects
-
     where = "diagnose"
-    _unknown(section, ("campaign", "table", "noise", "hidden", "effects", "pairs", "criterion",
-                       "band_hz"), where, problems)
-    campaign = _campaign(section, where, base_dir, problems)
-    source, text = _read_table(section, where, base_dir, problems, campaign == "analytic")
-    noise_section = section.get("noise", {})
-    if not isinstance(noise_section, dict):
-        problems.append((f"{where}.noise", "must be a table"))
-        noise_section = {}
-    _unknown(noise_section, ("seed", "averages", "relative_error", "points"), f"{where}.noise",
-             problems)
+    campaign, source, text, noise_section = _study_inputs(
+        section, where, ("campaign", "table", "noise", "hidden", "effects", "pairs", "criterion",
+                         "band_hz"), ("seed", "averages", "relative_error", "points"),
+        base_dir, problems)
     noise = {"seed": _int(noise_section, "seed", f"{where}.noise", 0, 0, problems),
              "averages": _int(noise_section, "averages", f"{where}.noise", 5, 1, problems),
              "relative_error": _positive(noise_section, "relative_error", f"{where}.noise",
@@ -233,7 +225,7 @@ def parse_diagnose(section: Mapping, base_dir: Path, problems: list) -> Diagnose
         criterion = "bic"
     return DiagnoseSetup(campaign, source or "campaign", text, noise, tuple(hidden),
                          None if effects is None else tuple(effects), pairs, criterion,
-                         _band(section, "band_hz", where, None, problems))
+                         fields.band(section, "band_hz", where, None, problems))
 
 
 def campaign_files(path: str | Path) -> dict[str, bytes]:
@@ -263,8 +255,6 @@ def files_digest(files: Mapping[str, bytes]) -> str:
 
 
 def _load_campaign_files(files: Mapping[str, bytes], tmp: Path):
-    from avis.identification.campaign_io import load_campaign
-
     for name, data in files.items():
         if name == "__campaign_file__":
             continue
@@ -277,8 +267,6 @@ def _load_campaign_files(files: Mapping[str, bytes], tmp: Path):
 
 # ----------------------------------------------------------------------------- runs
 def _run_table(setup: Mapping, values: Mapping[str, Any]):
-    from .designs import table_from_text
-
     changes = {k[6:]: float(v) for k, v in values.items() if k.startswith("table.")}
     base = table_from_text(setup["table_text"]) if setup["table_text"] else None
     if base is None:
@@ -290,8 +278,6 @@ def _run_table(setup: Mapping, values: Mapping[str, Any]):
 
 def identify_run(task, outputs: dict) -> None:
     """Identify the run's campaign; fill ``outputs`` (see the module docstring)."""
-    from avis.identification.fit import identify
-    from avis.identification.synthetic import SyntheticNoise, analytic_campaign
 
     setup, values = task.setup, task.assignment
     noise = {**setup["noise"], **{k[6:]: v for k, v in values.items() if k.startswith("noise.")}}
@@ -306,8 +292,6 @@ def identify_run(task, outputs: dict) -> None:
         with tempfile.TemporaryDirectory(prefix="avis_sweep_campaign_") as tmp:
             campaign = _load_campaign_files(task.data["campaign"], Path(tmp))
         if nominal is not None:
-            from dataclasses import replace
-
             campaign = replace(campaign, table=truth)
         truth = None  # unknown for a measured campaign
     result = identify(campaign, method=setup["method"], parameters=tuple(setup["parameters"]),
@@ -337,12 +321,6 @@ def identify_run(task, outputs: dict) -> None:
 
 
 def _analytic_diagnose_campaign(truth, hidden, noise: Mapping, name: str):
-    from avis.diagnosis.effect_fit import FrfModel
-    from avis.identification.campaign import Campaign, FrfTest
-    from avis.identification.table1 import TABLE1_TESTS
-    from avis.physics import Response
-    from avis.physics import TableModel
-
     band = (0.5, 100.0)
     freqs = np.geomspace(band[0], band[1], int(noise["points"]))
     model = FrfModel(TableModel(truth, [dict(h) for h in hidden]), band)
@@ -366,7 +344,6 @@ def _analytic_diagnose_campaign(truth, hidden, noise: Mapping, name: str):
 
 def diagnose_run(task, outputs: dict) -> None:
     """Diagnose the run's campaign; fill ``outputs`` (see the module docstring)."""
-    from avis.diagnosis.diagnose import diagnose
 
     setup, values = task.setup, task.assignment
     noise = {**setup["noise"], **{k[6:]: v for k, v in values.items() if k.startswith("noise.")}}
