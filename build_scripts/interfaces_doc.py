@@ -17,6 +17,7 @@ import zipfile
 from pathlib import Path
 from typing import Sequence
 
+from .build_plant import build_plant_fmu
 from .model_description import read_model_description_xml
 
 __all__ = ["interfaces_markdown", "main"]
@@ -173,8 +174,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="avis_doc_") as tmp:
         fmu = args.fmu
         if fmu is None:
-            from .build_plant import build_plant_fmu
-
             fmu = build_plant_fmu(None, Path(tmp) / "IsolationTable.fmu", cross=False)
         text = interfaces_markdown(fmu)
     args.out.parent.mkdir(parents=True, exist_ok=True)

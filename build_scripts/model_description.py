@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Mapping, Sequence
 from xml.dom.minidom import parseString
 from xml.etree import ElementTree as ET
+from avis import __version__
 from avis.errors import ModelDescriptionError, UnitError
 
 __all__ = ["GENERATION_TOOL", "ModelDescriptionError", "UnitError", "parse_unit",
@@ -125,8 +126,6 @@ def finalize_model_description(
     root = read_model_description_xml(fmu_path)
     tool = root.get("generationTool") or "unknown"
     if not tool.startswith(GENERATION_TOOL + " "):
-        from avis import __version__
-
         root.set("generationTool", f"{GENERATION_TOOL} {__version__} ({tool})")
     variables = root.find("ModelVariables")
     if variables is None:

@@ -32,6 +32,7 @@ from typing import Callable, Sequence
 from xml.dom.minidom import parseString
 from xml.etree import ElementTree as ET
 
+from avis import __version__, fmu_src
 from avis.errors import ModelDescriptionError
 from avis.physics.files import atomic_write
 
@@ -72,8 +73,6 @@ class NativeBuild:
 
 def runtime_dir() -> Path:
     """fmu_src/native: the C runtime installed with the package."""
-    from avis import fmu_src
-
     return Path(fmu_src.__file__).parent / "native"
 
 
@@ -270,8 +269,6 @@ def build_native_fmu(spec: NativeModelSpec, dest: str | Path, *, fmi_version: in
     ``resources``: files to put under resources/ (name -> bytes), e.g. a controller's law
     for ``avis check-controller``; the binary never reads them.
     """
-    from avis import __version__
-
     if fmi_version not in (2, 3):
         raise ValueError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
     dest = Path(dest)

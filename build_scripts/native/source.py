@@ -37,6 +37,7 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 
+from avis import __version__
 from avis.errors import InputError
 from avis.physics.rigid_body import COORDINATE_UNITS, COORDINATES
 
@@ -206,8 +207,6 @@ def _variables() -> list[tuple[str, str, str]]:
 
 def _model_description(spec: FloorSourceSpec, version: int, token: str, sources: list[str],
                        description: str) -> bytes:
-    from avis import __version__
-
     root = ET.Element("fmiModelDescription", {
         "fmiVersion": "2.0" if version == 2 else "3.0", "modelName": spec.model_identifier,
         ("guid" if version == 2 else "instantiationToken"): token,
