@@ -24,18 +24,23 @@ RESPONSES = [Response("M1", "z"), Response("M3", "x", "velocity"),
              Response("acc5", None, "acceleration"), Response("M2", "y", "acceleration")]
 DRIVES = [{"A1": 1.0}, {"A5": 1.0, "A7": 1.0}, {"A1": 1, "A4": 1, "A2": -1, "A3": -1}]
 # Realistic "on" values per effect, used by several tests and for the FMUs.
+TWIST = {"phi_pp": 0.68, "phi_mp": -0.68, "phi_mm": 0.68, "phi_pm": -0.68, "phi_x0": 0.0,
+         "phi_0y": 0.0}  # the twist of the reference plate (1/sqrt(kg) at the nodes)
 ON_VALUES = {
     "sensor_highpass": {"f_hp": 2.0, "zeta_hp": 0.7},
     "actuator_lag": {"tau": 2e-3},
     "time_delay": {"tau": 2.5e-3},  # 2.5 steps of 1 ms: the FMU's split step is exact
-    "cm_offset": {"dx": 0.01, "dy": -0.02},
+    "cm_offset": {"dx": 0.01, "dy": -0.02, "dz": 0.006},
     "misalignment": {"target": "A5", "tilt_a": 0.05, "tilt_b": -0.03},
-    "plate_mode": {"f_p": 60.0, "zeta_p": 0.05},
-    "reaction_mass": {"m_a": 0.3, "k_a": 2000.0, "d_a": 5.0},
-    "mount_damping": {"c_s": 70.0, "c_t": 280.0, "c_r": 5.0},
-    "back_emf": {"resistance": 4.0},
-    "friction": {"F_c": 0.5},
-    "base_compliance": {"m_b": 40.0, "k_f": 1e6, "c_f": 500.0},
+    "plate_mode": {"f_p": 60.0, "zeta_p": 0.05, **TWIST, "phi_x0": 0.1},
+    "reaction_mass": {"m_a": 0.3, "k_a": 2000.0, "d_a": 5.0, "k_c": 800.0, "d_c": 2.0},
+    "mount_damping": {"c_x1": 60.0, "c_y1": 80.0, "c_z1": 70.0, "c_x2": 75.0, "c_y2": 65.0,
+                      "c_z2": 60.0, "c_x3": 70.0, "c_y3": 70.0, "c_z3": 80.0, "c_x4": 65.0,
+                      "c_y4": 75.0, "c_z4": 65.0},
+    "back_emf": {"kappa": 4.0},
+    "friction": {"F_c": 0.5, "actuators": "vertical"},
+    "base_compliance": {"m_b": 40.0, "inertia_scale": 1.2, "k_h": 6e5, "k_z": 1e6, "k_rx": 2e4,
+                        "k_ry": 3e4, "k_rz": 4e4, "beta_f": 5e-4},
 }
 
 
@@ -142,6 +147,12 @@ def test_sensor_highpass_is_the_analytic_factor(table, nominal):
     only_built_in = TableModel(table, [("sensor_highpass", {"f_hp": f_hp, "sensors": "built_in"})])
     np.testing.assert_array_equal(only_built_in.frequency_response(FREQS, {"A2": 1}, RESPONSES[0]),
                                   nominal.frequency_response(FREQS, {"A2": 1}, RESPONSES[0]))
+    # first order (one RC stage): s / (s + w), the damping ratio unused
+    first = TableModel(table, [("sensor_highpass", {"f_hp": f_hp, "order": "1", "zeta_hp": 1.3})])
+    for r in RESPONSES:
+        np.testing.assert_allclose(first.frequency_response(FREQS, {"A2": 1}, r),
+                                   nominal.frequency_response(FREQS, {"A2": 1}, r) * s / (s + w),
+                                   rtol=1e-12)
 
 
 def test_time_delay_and_actuator_lag_are_analytic_factors(table, nominal):
@@ -161,13 +172,13 @@ def test_time_delay_and_actuator_lag_are_analytic_factors(table, nominal):
 
 # --------------------------------------------------------------------------- geometry
 def test_cm_offset_equals_the_table_with_every_point_moved(table):
-    dx, dy = 0.012, -0.007
+    dx, dy, dz = 0.012, -0.007, 0.009
     data = table.to_dict()
     lengths = table.lengths
 
     def moved(pos):
         p = table.position(pos)
-        return [float(p[0] - dx), float(p[1] - dy), float(p[2])]
+        return [float(p[0] - dx), float(p[1] - dy), float(p[2] - dz)]
 
     for sp in data["suspension"]["springs"]:
         sp["position"] = moved(sp["position"])
@@ -176,7 +187,7 @@ def test_cm_offset_equals_the_table_with_every_point_moved(table):
             item["position"] = moved(item["position"])
     hand = TableModel(table_from_dict(data))
     assert lengths  # positions above were expressions of the lengths
-    model = TableModel(table, [("cm_offset", {"dx": dx, "dy": dy})])
+    model = TableModel(table, [("cm_offset", {"dx": dx, "dy": dy, "dz": dz})])
     for drive in DRIVES:
         for r in RESPONSES:
             h = hand.frequency_response(FREQS, drive, r)
@@ -203,39 +214,75 @@ def test_misalignment_tilts_an_actuator_or_a_sensor(table, nominal):
     np.testing.assert_allclose(
         sensor.frequency_response(FREQS, {"A5": 1}, Response("acc1", None, "acceleration")),
         nominal.frequency_response(FREQS, {"A5": 1}, tilted), rtol=1e-12)
+    # the external sensor's mount turned about z by tilt_c: an x reading at M1 reads along
+    # (cos t, sin t, 0); a z reading is unchanged
+    ext = TableModel(table, [("misalignment", {"target": "external", "tilt_c": theta})])
+    turned = Response("M1", (math.cos(theta), math.sin(theta), 0.0), "displacement")
+    np.testing.assert_allclose(ext.frequency_response(FREQS, {"A6": 1}, Response("M1", "x")),
+                               nominal.frequency_response(FREQS, {"A6": 1}, turned), rtol=1e-12)
+    np.testing.assert_allclose(ext.frequency_response(FREQS, {"A6": 1}, Response("M1", "z")),
+                               nominal.frequency_response(FREQS, {"A6": 1}, Response("M1", "z")),
+                               rtol=1e-12)
+    with pytest.raises(EffectError, match="tilt_c"):
+        TableModel(table, [("misalignment", {"target": "A5", "tilt_c": 0.01})])
 
 
 # --------------------------------------------------------------------------- damping
+def _uniform_mounts(c_z, c_x, c_y):
+    return {f"c_{axis}{i}": {"x": c_x, "y": c_y, "z": c_z}[axis]
+            for i in range(1, 5) for axis in "xyz"}
+
+
 def test_mount_damping_single_dof_in_a_symmetric_table():
     t = symmetric_table()
-    c_s, c_t, c_r = 50.0, 120.0, 3.0
-    model = TableModel(t, [("mount_damping", {"c_s": c_s, "c_t": c_t, "c_r": c_r})])
+    c_z, c_x = 50.0, 30.0
+    model = TableModel(t, [("mount_damping", _uniform_mounts(c_z, c_x, 40.0))])
     s = 2j * np.pi * FREQS
     m, ks, kt, e = 20.0, 10000.0, 30000.0, 5.0
     four = {"A1": 1, "A2": 1, "A3": 1, "A4": 1}
-    # z: all four vertical actuators, m z'' + 4 c_s z' + 4 ks z = 4 e v
+    # z: all four vertical actuators, m z'' + 4 c_z z' + 4 ks z = 4 e v
     np.testing.assert_allclose(model.frequency_response(FREQS, four, Response("G", "z")),
-                               4 * e / (m * s ** 2 + 4 * c_s * s + 4 * ks), rtol=1e-10)
-    # x through G: m x'' + c_t x' + kt x = e v (transverse totals)
+                               4 * e / (m * s ** 2 + 4 * c_z * s + 4 * ks), rtol=1e-10)
+    # x through G: m x'' + 4 c_x x' + kt x = e v
     np.testing.assert_allclose(model.frequency_response(FREQS, {"A5": 1}, Response("G", "x")),
-                               e / (m * s ** 2 + c_t * s + kt), rtol=1e-10)
-    # rocking about x: Ixx phi'' + 4 c_s b^2 phi' + 4 ks b^2 phi = 4 e b v; point at y = b
+                               e / (m * s ** 2 + 4 * c_x * s + kt), rtol=1e-10)
+    # rocking about x: Ixx phi'' + 4 c_z b^2 phi' + 4 ks b^2 phi = 4 e b v; point at y = b
     b, Ixx = 0.15, 0.3
     rock = {"A1": 1, "A2": 1, "A3": -1, "A4": -1}
     np.testing.assert_allclose(
         model.frequency_response(FREQS, rock, Response((0.0, b, 0.0), "z")),
-        b * 4 * e * b / (Ixx * s ** 2 + 4 * c_s * b * b * s + 4 * ks * b * b), rtol=1e-10)
+        b * 4 * e * b / (Ixx * s ** 2 + 4 * c_z * b * b * s + 4 * ks * b * b), rtol=1e-10)
 
 
-def test_back_emf_adds_e_squared_r_per_actuator():
+def test_mount_dashpots_couple_the_coordinates_through_their_positions(table):
+    """One dashpot along z at mount 1 and one along x at mount 3 (reference table):
+    u_z = z + phi_x y - phi_y x and u_x = x + phi_y z - phi_z y at the mount, so the
+    damping matrix is c n n^T with n = (0, 0, 1, y, -x, 0) and (1, 0, 0, 0, z, -y),
+    replacing the diagonal one."""
+    values = {k: 0.0 for k in _uniform_mounts(0, 0, 0)}
+    values.update(c_z1=90.0, c_x3=40.0)
+    model = TableModel(table, [("mount_damping", values)])
+    x1, y1, z1 = table.position(table.suspension.spring_positions[0])
+    x3, y3, z3 = table.position(table.suspension.spring_positions[2])
+    nz = np.array([0, 0, 1, y1, -x1, 0])
+    nx = np.array([1, 0, 0, 0, z3, -y3])
+    np.testing.assert_allclose(model.D, 90.0 * np.outer(nz, nz) + 40.0 * np.outer(nx, nx),
+                               rtol=1e-12, atol=1e-12)
+    three = symmetric_table().to_dict()
+    three["suspension"]["springs"] = three["suspension"]["springs"][:3]
+    with pytest.raises(EffectError, match="only 3 springs"):
+        TableModel(table_from_dict(three), [("mount_damping", {"c_z4": 1.0})])
+
+
+def test_back_emf_adds_a_dashpot_e_kappa_per_actuator():
     t = symmetric_table()
-    R = 3.0
-    model = TableModel(t, [("back_emf", {"resistance": R})])
+    kappa = 3.0
+    model = TableModel(t, [("back_emf", {"kappa": kappa})])
     s = 2j * np.pi * FREQS
     m, ks, d3, e = 20.0, 10000.0, 200.0, 5.0
     four = {"A1": 1, "A2": 1, "A3": 1, "A4": 1}
     np.testing.assert_allclose(model.frequency_response(FREQS, four, Response("G", "z")),
-                               4 * e / (m * s ** 2 + (d3 + 4 * e * e * R) * s + 4 * ks), rtol=1e-10)
+                               4 * e / (m * s ** 2 + (d3 + 4 * e * kappa) * s + 4 * ks), rtol=1e-10)
 
 
 def test_friction_describing_function_of_a_sliding_mass():
@@ -245,7 +292,10 @@ def test_friction_describing_function_of_a_sliding_mass():
     quadratic in the amplitude X."""
     t = symmetric_table()
     F_c, level = 0.8, 1.0
-    model = TableModel(t, [("friction", {"F_c": F_c})])
+    model = TableModel(t, [("friction", {"F_c": F_c, "actuators": "vertical"})])
+    # the same four corners as mounts that slide in 3-D: the same first harmonic
+    mounts = TableModel(t, [("friction", {"F_m": F_c})])
+    assert [c.directions.shape for c in mounts.system.friction] == [(3, 3)] * 4
     f = np.array([2.0, 5.0, 6.1, 8.0, 15.0])
     w = 2 * np.pi * f
     m, kt, d1, e = 20.0, 30000.0, 100.0, 5.0
@@ -255,6 +305,8 @@ def test_friction_describing_function_of_a_sliding_mass():
     cq = (16 * F_c / math.pi) ** 2 - F ** 2
     X = (-bq + np.sqrt(bq ** 2 - 4 * a * cq)) / (2 * a)
     h = model.frequency_response(f, {"A5": 1}, Response("G", "x"), level=level)
+    np.testing.assert_allclose(np.abs(h) * math.sqrt(2) * level, X, rtol=1e-6)
+    h = mounts.frequency_response(f, {"A5": 1}, Response("G", "x"), level=level)
     np.testing.assert_allclose(np.abs(h) * math.sqrt(2) * level, X, rtol=1e-6)
 
 
@@ -271,31 +323,97 @@ def test_friction_matters_less_at_higher_drive_level(table, nominal):
 
 
 # --------------------------------------------------------------------------- structure
-def test_plate_mode_adds_the_decoupled_twist_mode(table, nominal):
-    """With springs and vertical actuators at the corners, the twist u_z = kappa x y is
-    orthogonal to z, phi_x and phi_y in mass and stiffness, so the response is the
-    nominal one plus one modal term: e psi(A1) psi(M1) / (w_m^2 - w^2 + 2 j zeta_p w_p w),
-    w_m^2 = w_p^2 + 4 ks psi(corner)^2 = w_p^2 + 36 ks / m."""
-    f_p, zeta = 80.0, 0.03
-    model = TableModel(table, [("plate_mode", {"f_p": f_p, "zeta_p": zeta})])
-    L1, L2, L6, m, ks = 0.348, 0.300, 0.054, 19.3, 11300.0
-    kappa = 12 / (L1 * L2 * math.sqrt(m))
-    psi_a1 = kappa * (L1 / 2) * (L2 / 2)
-    psi_m1 = kappa * (L1 / 2) * (L2 / 2)
+def test_plate_mode_shape_takes_the_node_values_and_bends_in_plane(table):
+    """The quadratic through the six nodes, and Kirchhoff's in-plane motion -z grad w."""
+    from avis.physics.effects import plate_shape
+
+    a, b = 0.174, 0.150
+    values = {"phi_pp": 0.3, "phi_mp": -0.1, "phi_mm": 0.25, "phi_pm": 0.05, "phi_x0": -0.2,
+              "phi_0y": 0.4}
+    shape = plate_shape(table, values)
+    nodes = {"phi_pp": (a, b), "phi_mp": (-a, b), "phi_mm": (-a, -b), "phi_pm": (a, -b),
+             "phi_x0": (a, 0.0), "phi_0y": (0.0, b)}
+    for k, (x, y) in nodes.items():
+        assert shape(np.array([x, y, 0.0]))[2] == pytest.approx(values[k], abs=1e-12)
+    # a bending about x, w = c (eta^2 - 1/3): in-plane motion -z dw/dy = -z 2 c eta / b
+    c = 0.6
+    bend = {k: c * ((y / b) ** 2 - 1 / 3) for k, (x, y) in nodes.items()}
+    shape = plate_shape(table, bend)
+    r = np.array([0.05, 0.08, -0.054])
+    eta = r[1] / b
+    np.testing.assert_allclose(shape(r), [0.0, -r[2] * 2 * c * eta / b, c * (eta ** 2 - 1 / 3)],
+                               atol=1e-12)
+
+
+def test_plate_mode_against_a_hand_assembled_seven_coordinate_model():
+    """Symmetric table (springs and vertical actuators at the corners, in the plate's
+    mid-plane, so no in-plane motion at them): one mode of shape values psi_i at the
+    corners adds a coordinate q with unit mass, stiffness w_p^2 + ks sum psi_i^2,
+    damping 2 zeta w_p, coupling ks psi_i through each spring's z and force e psi_i
+    from each corner actuator. Built here by hand, compared with the effect."""
+    t = symmetric_table(horizontal_at_g=False)
+    a, b, ks, e = 0.2, 0.15, 10000.0, 5.0
+    psi = {"phi_pp": 0.4, "phi_mp": -0.3, "phi_mm": 0.5, "phi_pm": -0.2, "phi_x0": 0.1,
+           "phi_0y": -0.25}
+    f_p, zeta = 45.0, 0.03
+    model = TableModel(t, [("plate_mode", {"f_p": f_p, "zeta_p": zeta, **psi})])
+    nominal = TableModel(t)
+    corners = [(a, b), (-a, b), (-a, -b), (a, -b)]  # springs S1..S4 = actuators A1..A4
+    pc = [psi["phi_pp"], psi["phi_mp"], psi["phi_mm"], psi["phi_pm"]]
     wp = 2 * np.pi * f_p
-    wm2 = wp ** 2 + 36 * ks / m
+    M = np.zeros((7, 7))
+    M[:6, :6] = nominal.M
+    M[6, 6] = 1.0
+    K = np.zeros((7, 7))
+    K[:6, :6] = nominal.K
+    D = np.zeros((7, 7))
+    D[:6, :6] = nominal.D
+    D[6, 6] = 2 * zeta * wp
+    K[6, 6] = wp ** 2
+    E = np.zeros((7, 4))
+    E[:6] = nominal.E
+    for i, ((x, y), p) in enumerate(zip(corners, pc)):
+        nz = np.array([0, 0, 1, y, -x, 0.0])   # rigid z displacement of corner i
+        K[:6, 6] += ks * p * nz
+        K[6, :6] += ks * p * nz
+        K[6, 6] += ks * p * p
+        E[6, i] = e * p
     w = 2 * np.pi * FREQS
-    modal = 6.59 * psi_a1 * psi_m1 / (wm2 - w ** 2 + 2j * zeta * wp * w)
-    r = Response("M1", "z")
-    np.testing.assert_allclose(model.frequency_response(FREQS, {"A1": 1}, r),
-                               nominal.frequency_response(FREQS, {"A1": 1}, r) + modal,
+    Z = K[None] - w[:, None, None] ** 2 * M[None] + 1j * w[:, None, None] * D[None]
+    q = np.linalg.solve(Z, np.broadcast_to(E, (len(w), 7, 4)))
+    # the sensor G = (0, 0, 0): z plus the quadratic's centre value p0; with the corner
+    # means S = p0 + p4 + p5 and slopes p1, p2, the edge nodes give p0 + p1 + p4 and
+    # p0 + p2 + p5, so p0 = (phi_x0 - p1) + (phi_0y - p2) - S
+    p1 = (pc[0] - pc[1] - pc[2] + pc[3]) / 4
+    p2 = (pc[0] + pc[1] - pc[2] - pc[3]) / 4
+    p0 = (psi["phi_x0"] - p1) + (psi["phi_0y"] - p2) - sum(pc) / 4
+    for drive in ({"A1": 1}, {"A1": 1, "A2": -1, "A3": 1, "A4": -1}):
+        wv = np.array([drive.get(n, 0.0) for n in ("A1", "A2", "A3", "A4")])
+        want = (q[:, 2] + p0 * q[:, 6]) @ wv
+        np.testing.assert_allclose(model.frequency_response(FREQS, drive, Response("G", "z")),
+                                   want, rtol=1e-9)
+
+
+def test_reaction_mass_tied_to_the_lower_plate_two_dof_formula():
+    """Symmetric table, a reaction mass on each corner actuator, held by k_a, d_a to the
+    plate and k_c, d_c to the (fixed) lower plate; the four equal drives move plate (z)
+    and masses (y) in z only:
+      m z'' + d3 z' + 4 ks z + 4 k_a (z - y) + 4 d_a (z' - y') = 4 e v
+      m_a y'' + k_a (y - z) + d_a (y' - z') + k_c y + d_c y' = -e v."""
+    t = symmetric_table(horizontal_at_g=False)
+    m, ks, d3, e = 20.0, 10000.0, 200.0, 5.0
+    m_a, k_a, d_a, k_c, d_c = 0.3, 3000.0, 4.0, 1500.0, 2.0
+    model = TableModel(t, [("reaction_mass", {"m_a": m_a, "k_a": k_a, "d_a": d_a, "k_c": k_c,
+                                               "d_c": d_c})])
+    s = 2j * np.pi * FREQS
+    a11 = m * s ** 2 + d3 * s + 4 * ks + 4 * (k_a + d_a * s)
+    a12 = -4 * (k_a + d_a * s)
+    a21 = -(k_a + d_a * s)
+    a22 = m_a * s ** 2 + k_a + d_a * s + k_c + d_c * s
+    z = (4 * e * a22 - a12 * (-e)) / (a11 * a22 - a12 * a21)
+    four = {"A1": 1, "A2": 1, "A3": 1, "A4": 1}
+    np.testing.assert_allclose(model.frequency_response(FREQS, four, Response("G", "z")), z,
                                rtol=1e-9)
-    # M2 (y = 0) and M3 (x = 0) are on nodal lines
-    for p in ("M2", "M3"):
-        np.testing.assert_allclose(model.frequency_response(FREQS, {"A1": 1}, Response(p, "z")),
-                                   nominal.frequency_response(FREQS, {"A1": 1}, Response(p, "z")),
-                                   rtol=1e-9)
-    assert L6  # the measurement height does not enter the z shape
 
 
 def test_reaction_mass_free_and_rigid_limits(table, nominal):
@@ -324,30 +442,37 @@ def test_reaction_mass_free_and_rigid_limits(table, nominal):
     assert np.max(np.abs(h / h0)) < 1e-4
 
 
+def _floor(k_h, k_z, k_r, beta=0.0):
+    return {"k_h": k_h, "k_z": k_z, "k_rx": k_r, "k_ry": k_r, "k_rz": k_r, "beta_f": beta}
+
+
 def test_base_compliance_with_a_stiff_floor_is_nominal(table, nominal):
-    stiff = TableModel(table, [("base_compliance", {"m_b": 50.0, "k_f": 1e12, "c_f": 0.0})])
-    # The base follows the floor to m_b w^2 / k_f = 2e-5 at 100 Hz: rtol 1e-4.
+    stiff = TableModel(table, [("base_compliance", {"m_b": 50.0, **_floor(1e11, 1e11, 1e10)})])
+    # The frame follows the floor to m_b w^2 / k = 2e-4 at 100 Hz: rtol 5e-4.
     for r in RESPONSES:
         h0 = nominal.frequency_response(FREQS, {"A3": 1}, r)
         np.testing.assert_allclose(stiff.frequency_response(FREQS, {"A3": 1}, r), h0,
-                                   rtol=1e-4, atol=1e-6 * np.max(np.abs(h0)))
+                                   rtol=5e-4, atol=1e-6 * np.max(np.abs(h0)))
     np.testing.assert_allclose(stiff.transmissibility(FREQS), nominal.transmissibility(FREQS),
-                               rtol=1e-4)
+                               rtol=5e-4)
     soft = TableModel(table, [("base_compliance", ON_VALUES["base_compliance"])])
     h = soft.frequency_response(FREQS, {"A3": 1}, RESPONSES[0])
     assert np.max(np.abs(h / nominal.frequency_response(FREQS, {"A3": 1}, RESPONSES[0]) - 1)) > 0.01
 
 
-def test_base_compliance_floating_base_two_body_formula():
-    """The four corner actuators of the symmetric table push plate (m) and lower plate
-    (m_b) apart; on a floor much softer than the springs the momentum is conserved, so
-    the relative motion r obeys mu r'' + d3 r' + 4 ks r = 4 e v (mu = m m_b / (m + m_b))
-    and the plate moves z = r m_b / (m + m_b)."""
+def test_base_compliance_floating_base_two_body_formulas():
+    """The four corner actuators of the symmetric table push plate (m) and base frame
+    (m_b) apart; on a floor much softer than the springs momentum is conserved, so the
+    relative motion r obeys mu r'' + d3 r' + 4 ks r = 4 e v (mu = m m_b / (m + m_b)) and
+    the plate moves z = r m_b / (m + m_b). In rocking about x the same with the
+    inertias: the plate's Ixx and the frame's I_b = scale m_b b^2 / 3 (a uniform frame
+    of half-span b), d4 and 4 ks b^2, torque 4 e b."""
     t = symmetric_table(horizontal_at_g=False)
-    m, m_b, ks, d3, e = 20.0, 60.0, 10000.0, 200.0, 5.0
-    model = TableModel(t, [("base_compliance", {"m_b": m_b, "k_f": 1e3, "c_f": 0.0})])
-    # The floor mode (k_f = 1e3 N/m) lies near 0.6 Hz; at 10 Hz and above its stiffness
-    # changes the answer by k_f / (m_b w^2) < 0.5 %.
+    m, m_b, ks, d3, d4, e, b, Ixx, scale = 20.0, 60.0, 10000.0, 200.0, 5.0, 5.0, 0.15, 0.3, 1.4
+    model = TableModel(t, [("base_compliance", {"m_b": m_b, "inertia_scale": scale,
+                                                 **_floor(1e3, 1e3, 10.0)})])
+    # The floor modes lie near 0.6 Hz; at 10 Hz and above its stiffness changes the
+    # answer by k / (m_b w^2) < 0.5 %.
     f = np.array([10.0, 20.0, 50.0, 100.0])
     s = 2j * np.pi * f
     mu = m * m_b / (m + m_b)
@@ -355,6 +480,12 @@ def test_base_compliance_floating_base_two_body_formula():
     four = {"A1": 1, "A2": 1, "A3": 1, "A4": 1}
     np.testing.assert_allclose(model.frequency_response(f, four, Response("G", "z")), z_plate,
                                rtol=0.01)
+    Ib = scale * m_b * b * b / 3
+    mu_r = Ixx * Ib / (Ixx + Ib)
+    phi = 4 * e * b / (mu_r * s ** 2 + d4 * s + 4 * ks * b * b) * Ib / (Ixx + Ib)
+    rock = {"A1": 1, "A2": 1, "A3": -1, "A4": -1}
+    np.testing.assert_allclose(model.frequency_response(f, rock, Response((0.0, b, 0.0), "z")),
+                               b * phi, rtol=0.01)
 
 
 # --------------------------------------------------------------------------- combinations

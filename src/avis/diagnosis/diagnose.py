@@ -1,41 +1,51 @@
 """Find the physical effect a table model is missing, from a measured campaign.
 
-:func:`diagnose` refits the nominal parameters (the paper's 20 unknowns by default)
-together with each candidate effect of the catalog (:mod:`avis.physics.effects`), and
-pairs of effects where no single one explains the data, and ranks them by an
-information criterion that penalises the added parameters. With the measurement
-weighting the cost is a chi-square, so
+:func:`diagnose` refits the nominal parameters (the paper's unknowns by default, d2
+tied to d1 as the paper assumes; the fit set is the user's: ``free``, ``fix``,
+``ties``) together with each candidate: every effect of the catalog
+(:mod:`avis.physics.effects`), a few variants (a first-order sensor high-pass, a
+reaction mass at one actuator), the known-but-uncertain table parameters (the mass,
+the lengths L1..L5: :mod:`.parameters`) and pairs of effects where no single one
+explains the data. It ranks them by an information criterion that penalises the added
+parameters; with the measurement weighting the cost is a chi-square, so
 
     BIC = chi2 + k ln N,    AIC = chi2 + 2 k
 
-(N real residuals, k parameters the data see). The steps:
+(N real residuals, k parameters the data see). The steps (:mod:`.engine`):
 
-1. *nominal*: the 20 nominal parameters fitted alone (no effect);
+1. *nominal*: the nominal parameters fitted alone (no effect);
 2. *screen*: every candidate's effect parameters fitted against the misfit the nominal
-   parameters cannot remove (the residual projected off the nominal fit's Jacobian, a
-   linearised profile), from several starts where the likelihood is multimodal
-   (delays, resonance frequencies, signs of offsets and tilts);
-3. *refit*: the best few candidates fitted again with every nominal parameter free;
+   parameters cannot remove (the residual projected off the nominal fit's Jacobian),
+   from the most promising of several starts;
+3. *refit*: the best candidates fitted again with every nominal parameter free, and
+   further ones while none of the refitted may be claimed;
 4. *pairs*: when the best single candidate leaves the chi-square per residual above
    ``explained_chi2``, pairs of the best singles are screened and refitted the same way.
 
-Verdicts (:class:`Verdict`): ``"missing_effect"`` (one effect, or ``"missing_effects"``
-for a pair) when it lowers the criterion by at least ``significance`` *and* the
-chi-square by at least ``min_improvement`` (a relative fall: a statistically
-significant but negligible gain is not a finding); ``"no_missing_effect"`` when
-nothing does and the nominal model already explains the data; ``"unexplained"`` when
-even the best candidate leaves the misfit well above the noise. Near-equivalent
-alternatives are candidates within ``near_equivalent`` of the best score, or whose
-fitted responses differ from the best's by less than that chi-square. Low coherence is
-data quality (the weighting already discounts those points) and is reported as such.
-Amplitude-dependent effects (friction) are fitted with the random-drive equivalent
-linearisation at each test's level; only tests repeated at several levels can tell
-them from a linear damping.
+A candidate is **claimed** only when it is significant -- it lowers the criterion by
+at least ``significance`` *and* the chi-square by at least ``min_improvement`` -- and
+physical (:mod:`.claims`: refitted, no fitted parameter on a bound other than its off
+value, each claim group at least 3 standard errors from off, nothing implausible).
+The verdict (:class:`Verdict`) is
+
+* ``missing_effect`` / ``missing_effects`` (a pair; the report says how sure each
+  member is: how much the criterion rises without it), or ``parameter_off`` (a table
+  parameter the fit held is off: "the mass is 3 % high");
+* ``no_missing_effect`` when nothing is claimed and the nominal model explains the data;
+* ``unexplained`` when nothing is claimed and the misfit stays, or the claimed effect
+  removes only part of it; the text says what was tried and why nothing was claimed.
+
+Near-equivalent alternatives are candidates within ``near_equivalent`` of the claimed
+one's score, or whose fitted responses differ from it by less than that chi-square.
+Low coherence is data quality (the weighting already discounts those points) and is
+reported as such. Amplitude-dependent effects (friction) are fitted with the
+random-drive equivalent linearisation at each test's level; only tests repeated at
+several levels can tell them from a linear damping.
 
 Example
 -------
 >>> from avis.diagnosis import diagnose             # doctest: +SKIP
->>> result = diagnose(campaign)                     # doctest: +SKIP
+>>> result = diagnose(campaign, fix=["e1", "e2"])   # doctest: +SKIP
 >>> print(result.summary())                         # doctest: +SKIP
 """
 
@@ -44,22 +54,27 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from ..identification.campaign import Campaign
+from ..identification.fit import fit_set
 from ..identification.residuals import MeasurementWeights
 from ..identification.table1 import IDENTIFIED_PARAMETERS
 from ..physics import TableDescription
-from ..physics.effects import available_effects, resolve_effect
 from .blas_threads import single_threaded_blas
+from .claims import ClaimCheck, check_claim
 from .compare import Comparison, compare_campaign
-from .effect_fit import (Candidate, CampaignData, FitOutcome, ParameterSpace, fit_parameters)
+from .effect_fit import Candidate, CampaignData, FitOutcome
+from .engine import (RefitEngine, START_VALUES, candidate_starts, default_candidates,
+                     misfit_peaks)
+from .parameters import describe as describe_parameter, is_parameter_effect
 
 __all__ = ["DiagnoseOptions", "FittedParameter", "CandidateResult", "Verdict", "Diagnosis",
-           "diagnose", "default_candidates", "START_VALUES"]
+           "FitSet", "diagnose", "default_candidates", "candidate_starts", "START_VALUES",
+           "RefitEngine", "resolve_fit_set"]
 
 
 @dataclass(frozen=True)
@@ -75,13 +90,28 @@ class DiagnoseOptions:
     near_equivalent  score difference (and response-difference chi-square) within which
                      candidates are near-equivalent
     refit_top        candidates refitted with every nominal parameter after screening
+    refit_max        ... and at most this many while none of the refitted may be claimed
     pair_top         best singles combined into pairs
+    screen_starts    starts fitted per candidate (of the listed starts, the best by one
+                     evaluation each)
+    probe_nfev       evaluations of the brief fits from a lightly damped resonance's
+                     starts at the misfit's peaks (engine.PROBED)
+    polish_top       screened candidates (best by the misfit they remove beyond the
+                     nominal parameters, the projected chi-square) fitted a few more
+                     iterations with every parameter free before the ranking ...
+    polish_nfev      ... for this many evaluations
     max_nfev_*       iteration limits of the least-squares fits (scipy's max_nfev: the
                      finite-difference Jacobians are not counted)
-    most_of_misfit   a candidate that removes at least this share of the nominal fit's
-                     excess chi-square (above one per residual) is named even when the
-                     rest stays above the noise (an approximate model of the effect, e.g.
-                     friction's linearisation, or a second, smaller effect)
+    most_of_misfit   a claimed candidate that removes at least this share of the nominal
+                     fit's excess chi-square (above one per residual) is named even when
+                     the rest stays above the noise (an approximate model of the effect,
+                     e.g. friction's linearisation, or a second, smaller effect)
+    pair_gain        a pair is the finding only if it removes at least this share of the
+                     misfit its best member leaves above the noise
+    hot_sigma        frequencies where the nominal fit misses some test by more than this
+                     many standard deviations join the fit subset (a lightly damped
+                     resonance can fall between thinned points) ...
+    hot_share        ... at most this share of the thinned subset, the worst first
     """
 
     criterion: str = "bic"
@@ -90,51 +120,53 @@ class DiagnoseOptions:
     explained_chi2: float = 1.5
     near_equivalent: float = 10.0
     refit_top: int = 3
+    refit_max: int = 7
     pair_top: int = 4
+    screen_starts: int = 3
+    probe_nfev: int = 4
+    polish_top: int = 6
+    polish_nfev: int = 4
     max_nfev_nominal: int = 40
     max_nfev_screen: int = 15
     max_nfev_refit: int = 12
     coherence_floor: float = 0.8
     most_of_misfit: float = 0.9
+    pair_gain: float = 0.5
+    hot_sigma: float = 5.0
+    hot_share: float = 0.5
 
     def __post_init__(self) -> None:
         if self.criterion not in ("bic", "aic"):
             raise ValueError(f"criterion must be 'bic' or 'aic', got {self.criterion!r}")
 
 
-#: Starts of the screening fits where one start is not enough (SI values per start).
-START_VALUES: Mapping[str, tuple[Mapping[str, float], ...]] = {
-    "time_delay": tuple({"tau": t} for t in (2e-4, 6e-4, 1.5e-3, 3e-3, 6e-3)),
-    "actuator_lag": tuple({"tau": t} for t in (1e-4, 4e-4, 1.5e-3, 5e-3)),
-    "sensor_highpass": tuple({"f_hp": f, "zeta_hp": 0.707} for f in (0.3, 1.0, 3.0)),
-    "plate_mode": tuple({"f_p": f, "zeta_p": 0.02} for f in (30.0, 50.0, 80.0, 130.0, 250.0)),
-    "reaction_mass": tuple({"m_a": 0.3, "k_a": 0.3 * (2 * math.pi * f) ** 2, "d_a": 0.6 * f / 10}
-                           for f in (12.0, 25.0, 45.0, 80.0, 150.0)),
-    "base_compliance": tuple({"m_b": 40.0, "k_f": 40.0 * (2 * math.pi * f) ** 2, "c_f": 20.0 * f}
-                             for f in (20.0, 40.0, 70.0, 130.0)),
-    "cm_offset": tuple({"dx": sx * 5e-3, "dy": sy * 5e-3} for sx in (1, -1) for sy in (1, -1)),
-    "misalignment": tuple({"tilt_a": a, "tilt_b": b} for a, b in
-                          ((0.02, 0.0), (-0.02, 0.0), (0.0, 0.02), (0.0, -0.02))),
-    "friction": tuple({"F_c": f} for f in (0.15, 1.0)),
-    "back_emf": tuple({"resistance": r} for r in (0.5, 2.0, 8.0)),
-    "mount_damping": ({"c_s": 70.0, "c_t": 280.0, "c_r": 5.0},
-                      {"c_s": 20.0, "c_t": 80.0, "c_r": 2.0}),
-}
+@dataclass(frozen=True)
+class FitSet:
+    """The nominal parameters a diagnosis fits, the ties ``{tied: source}`` and the
+    parameters held at the table's values (``fixed``, SI)."""
+
+    fitted: tuple[str, ...]
+    ties: Mapping[str, str]
+    fixed: Mapping[str, float]
+
+    def text(self) -> str:
+        ties = ", ".join(f"{k} = {v}" for k, v in self.ties.items()) or "none"
+        fixed = ", ".join(f"{k} = {v:.4g}" for k, v in self.fixed.items()) or "none"
+        return (f"fitted: {', '.join(self.fitted)}; tied: {ties}; held at the table's values: "
+                f"{fixed}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"fitted": list(self.fitted), "ties": dict(self.ties),
+                "fixed": {k: float(v) for k, v in self.fixed.items()}}
 
 
-def default_candidates(table: TableDescription, effects: Sequence[Any] | None = None) -> list[Candidate]:
-    """The candidates of a diagnosis: every catalog effect (or ``effects``: ids, specs
-    ``path.py:Class`` or Effects); a misalignment once per actuator and once for the
-    external accelerometer (the option is not fitted, so each target is a candidate)."""
-    chosen = list(available_effects().values()) if effects is None else [resolve_effect(e) for e in effects]
-    out: list[Candidate] = []
-    for eff in chosen:
-        if eff.id == "misalignment":
-            for target in list(table.actuator_names) + ["external"]:
-                out.append(Candidate(((eff, {"target": target}),)))
-        else:
-            out.append(Candidate(((eff, {}),)))
-    return out
+def resolve_fit_set(table: TableDescription, parameters: Sequence[str] = IDENTIFIED_PARAMETERS,
+                    free: Sequence[str] = (), fix: Sequence[str] = (),
+                    ties: Mapping[str, str] | None = None) -> FitSet:
+    """The :class:`FitSet` of ``table`` (see :func:`avis.identification.fit.fit_set`)."""
+    names, tied = fit_set(table, parameters, free=free, fix=fix, ties=ties)
+    fixed = {k: v for k, v in table.parameters().items() if k not in names and k not in tied}
+    return FitSet(tuple(names), dict(tied), fixed)
 
 
 @dataclass(frozen=True)
@@ -156,7 +188,8 @@ class FittedParameter:
 @dataclass
 class CandidateResult:
     """A candidate after its fit: chi-square on every point, parameters the data see,
-    the criterion's score and its difference to the nominal fit."""
+    the criterion's score and its difference to the nominal fit, and whether it may be
+    claimed (``claim``)."""
 
     label: str
     effects: tuple[str, ...]
@@ -171,34 +204,46 @@ class CandidateResult:
     nominal_values: dict[str, float]
     per_test_chi2: list[float]
     outcome: FitOutcome | None = field(default=None, repr=False)
+    claim: ClaimCheck | None = None
 
     @property
     def model(self):
         return None if self.outcome is None else self.outcome.model
 
     @property
-    def effect_entries(self) -> list[tuple[str, dict[str, Any]]]:
-        """``[(effect_id, {param: value, option: value})]`` for TableModel/effects_to_table."""
+    def is_parameter(self) -> bool:
+        """True for a known-but-uncertain table parameter (not a physical effect)."""
+        return self.outcome is not None and all(
+            is_parameter_effect(e) for e, _ in self.outcome.space.candidate.entries)
+
+    @property
+    def effect_entries(self) -> list[tuple[Any, dict[str, Any]]]:
+        """``[(effect, {param: value, option: value})]`` for TableModel/effects_to_table."""
+        entries = (self.outcome.space.candidate.entries if self.outcome is not None
+                   else [(eid, {}) for eid in self.effects])
         out = []
-        for eid, opts in zip(self.effects, self.options):
+        for (eff, _), eid, opts in zip(entries, self.effects, self.options):
             values = {p.name: p.value for p in self.parameters if p.effect == eid}
-            out.append((eid, {**values, **opts}))
+            out.append((eff, {**values, **opts}))
         return out
 
     def to_dict(self) -> dict[str, Any]:
         return {"label": self.label, "effects": list(self.effects),
                 "options": [dict(o) for o in self.options], "stage": self.stage,
+                "kind": "parameter" if self.is_parameter else "effect",
                 "score": _num(self.score), "delta": _num(self.delta), "chi2": _num(self.chi2),
                 "chi2_per_point": _num(self.chi2_per_point), "n_parameters": self.n_parameters,
                 "parameters": [{"effect": p.effect, "name": p.name, "unit": p.unit,
                                 "value": _num(p.value), "standard_error": _num(p.standard_error)}
-                               for p in self.parameters]}
+                               for p in self.parameters],
+                "claim": None if self.claim is None else self.claim.to_dict()}
 
 
 @dataclass(frozen=True)
 class Verdict:
-    """``kind``: ``missing_effect``, ``missing_effects``, ``no_missing_effect`` or
-    ``unexplained``; ``effects`` the candidate label(s) found; ``text`` one paragraph."""
+    """``kind``: ``missing_effect``, ``missing_effects``, ``parameter_off``,
+    ``no_missing_effect`` or ``unexplained``; ``label`` the candidate claimed (or, when
+    unexplained, the best one that removes part of the misfit); ``text`` one paragraph."""
 
     kind: str
     label: str | None
@@ -226,6 +271,9 @@ class Diagnosis:
     elapsed_s: float
     before: Comparison
     after: Comparison | None
+    fit_set: FitSet | None = None
+    not_claimed: list[tuple[str, list[str]]] = field(default_factory=list)
+    pair_support: list[str] = field(default_factory=list)
 
     def summary(self) -> str:
         """The diagnosis in plain words."""
@@ -233,36 +281,47 @@ class Diagnosis:
         lines = [f"Diagnosis of campaign {self.campaign}: {self.n_points} points in "
                  f"{self.band_hz[0]:g}-{self.band_hz[1]:g} Hz, {len(self.ranking)} candidates, "
                  f"criterion {self.criterion.upper()}, {self.elapsed_s:.1f} s.",
-                 f"Nominal model refitted ({len(n.nominal_values)} parameters, no effect): "
-                 f"chi-square per residual {n.chi2_per_point:.3g} (about 1, or below, when the "
-                 "model explains the data within its noise).",
-                 "", f"Verdict: {self.verdict.text}"]
+                 f"Nominal model refitted ({len(self.fit_set.fitted) if self.fit_set else len(n.nominal_values)} "
+                 f"parameters, no effect): chi-square per residual {n.chi2_per_point:.3g} "
+                 "(about 1, or below, when the model explains the data within its noise)."]
+        if self.fit_set is not None:
+            lines.append(f"Fit set: {self.fit_set.text()}.")
+        lines += ["", f"Verdict: {self.verdict.text}"]
+        if self.pair_support:
+            lines += ["How sure each member of the pair is:"] + [f"  - {s}" for s in self.pair_support]
         if self.near_equivalent:
             lines.append("Near-equivalent alternatives (the data cannot tell them apart from "
-                         f"the best): {', '.join(self.near_equivalent)}.")
+                         f"the claimed one): {', '.join(self.near_equivalent)}.")
+        if self.not_claimed:
+            lines += ["", "Candidates that scored well but were not claimed:"]
+            lines += [f"  - {label}: {'; '.join(reasons)}" for label, reasons in self.not_claimed]
         if self.explained:
             lines += ["", "What it explains (misfit regions of the nominal fit that vanish):"]
             lines += [f"  - {r}" for r in self.explained]
         if self.remaining:
-            lines += ["", "Misfit that remains:"] + [f"  - {r}" for r in self.remaining]
+            lines += ["", "Misfit that remains:"] + [f"  - {r}" for r in self.remaining[:20]]
+            if len(self.remaining) > 20:
+                lines.append(f"  ... {len(self.remaining) - 20} more regions")
         if self.data_quality:
             lines += ["", "Data quality (low coherence: not a model failure, the weighting "
                       "discounts these points):"] + [f"  - {d}" for d in self.data_quality]
         lines += ["", f"Ranking (score = {self.criterion.upper()}; delta against the nominal fit, "
-                  "negative is better):",
-                  f"  {'candidate':<34}{'delta':>12}{'chi2/res':>10}{'k':>4}  {'stage':<9} parameters"]
-        for c in self.ranking[:12]:
+                  "negative is better; claim: may the fit be claimed as physical):",
+                  f"  {'candidate':<36}{'delta':>12}{'chi2/res':>10}{'k':>4}  {'stage':<9}"
+                  f"{'claim':<6} parameters"]
+        for c in self.ranking[:14]:
             params = "; ".join(p.text() for p in c.parameters)
-            lines.append(f"  {c.label:<34}{c.delta:>12.1f}{c.chi2_per_point:>10.3g}"
-                         f"{c.n_parameters:>4}  {c.stage:<9} {params}")
-        if len(self.ranking) > 12:
-            lines.append(f"  ... {len(self.ranking) - 12} more")
+            claim = "-" if c.claim is None else ("yes" if c.claim.claimable else "no")
+            lines.append(f"  {c.label:<36}{c.delta:>12.1f}{c.chi2_per_point:>10.3g}"
+                         f"{c.n_parameters:>4}  {c.stage:<9}{claim:<6} {params}")
+        if len(self.ranking) > 14:
+            lines.append(f"  ... {len(self.ranking) - 14} more")
         if self.notes:
             lines += ["", "Notes:"] + [f"  - {x}" for x in self.notes]
         return "\n".join(lines)
 
     def per_test(self) -> list[dict[str, Any]]:
-        """Error per test before (nominal fit) and after (best candidate)."""
+        """Error per test before (nominal fit) and after (the claimed candidate)."""
         after = {t["test"]: t for t in (self.after.per_test() if self.after else [])}
         rows = []
         for t in self.before.per_test():
@@ -276,10 +335,13 @@ class Diagnosis:
         return {
             "campaign": self.campaign, "band_hz": list(self.band_hz), "criterion": self.criterion,
             "n_points": self.n_points, "n_residuals": self.n_residuals,
+            "fit_set": None if self.fit_set is None else self.fit_set.to_dict(),
             "verdict": {"kind": self.verdict.kind, "label": self.verdict.label,
                         "text": self.verdict.text},
             "best": None if self.best is None else self.best.to_dict(),
+            "pair_support": list(self.pair_support),
             "near_equivalent": list(self.near_equivalent),
+            "not_claimed": [{"label": lbl, "objections": list(r)} for lbl, r in self.not_claimed],
             "error_before": {"chi2_per_point": _num(self.nominal.chi2_per_point),
                              "score": _num(self.nominal.score)},
             "error_after": None if self.best is None else {
@@ -299,126 +361,34 @@ def _num(x):
     return None if x is None or not math.isfinite(float(x)) else float(x)
 
 
-# ----------------------------------------------------------------------------- engine
-class RefitEngine:
-    def __init__(self, data: CampaignData, table: TableDescription, nominal: Sequence[str],
-                 options: DiagnoseOptions):
-        self.data, self.table, self.nominal_names, self.options = data, table, tuple(nominal), options
-        self.log_n = math.log(data.n_residuals)
-
-    def score(self, chi2: float, k: int) -> float:
-        return chi2 + k * (self.log_n if self.options.criterion == "bic" else 2.0)
-
-    def space(self, candidate: Candidate, reference: Mapping[str, float]) -> ParameterSpace:
-        return ParameterSpace(self.table, self.nominal_names, candidate, reference)
-
-    def result(self, outcome: FitOutcome, nominal_score: float | None) -> CandidateResult:
-        space = outcome.space
-        se = outcome.standard_errors(self.data.n_residuals)
-        params, nominal_values = [], {}
-        for k, p in enumerate(space.params):
-            value = space.value(k, float(outcome.theta[k]))
-            s = se[k] * space.derivative(k, float(outcome.theta[k]))
-            if p.kind == "nominal":
-                nominal_values[p.name] = value
-            else:
-                params.append(FittedParameter(space.candidate.entries[p.entry][0].id, p.name,
-                                              p.unit, value, float(s)))
-        score = self.score(outcome.chi2, outcome.n_parameters)
-        cand = space.candidate
-        return CandidateResult(cand.label, cand.ids, tuple(dict(o) for _, o in cand.entries),
-                               outcome.stage, outcome.chi2, outcome.chi2 / self.data.n_residuals,
-                               outcome.n_parameters, score,
-                               score - (nominal_score if nominal_score is not None else score),
-                               params, nominal_values, self.data.chi2_per_test(outcome.model),
-                               outcome)
-
-    # -- steps -----------------------------------------------------------------------------
-    def fit_nominal(self, start: Mapping[str, float]) -> FitOutcome:
-        space = self.space(Candidate(()), start)
-        return fit_parameters(self.data, space, np.zeros(len(space.params)),
-                              max_nfev=self.options.max_nfev_nominal)
-
-    def screen(self, candidate: Candidate, nominal: FitOutcome, projector: np.ndarray,
-               nominal_k: int, starts: Sequence[Sequence[Mapping[str, float]]] | None = None,
-               table_values: Mapping[str, float] | None = None) -> FitOutcome | None:
-        """Fit the candidate's effect parameters with the nominal ones held (projected
-        residual), from each start and from two nominal bases: the nominal fit (which
-        may have bent to mimic the effect) and the table's own values (right when the
-        effect adds to them, e.g. back-EMF damping on top of the mounts' damping)."""
-        nominal_values, _ = nominal.space.split(nominal.theta)
-        space = self.space(candidate, nominal_values)
-        free = np.array([p.kind == "effect" for p in space.params])
-        best: FitOutcome | None = None
-        best_start = None
-
-        def run(base, start):
-            theta0 = space.start(base, start)
-            try:
-                out = fit_parameters(self.data, space, theta0, free=free, projector=projector,
-                                     max_nfev=self.options.max_nfev_screen, stage="screened")
-            except (ValueError, np.linalg.LinAlgError):
-                return None
-            # The projected fit ignores how the nominal parameters would move; take the
-            # linearised step of the nominal parameters too when it lowers the chi-square.
-            out = self._with_nominal_step(out, nominal)
-            out.n_parameters = nominal_k + int(free.sum())
-            return out
-
-        for start in starts or candidate_starts(candidate):
-            out = run(nominal_values, start)
-            if out is not None and (best is None or out.chi2 < best.chi2):
-                best, best_start = out, start
-        if table_values and best_start is not None:
-            # the table's values as the base, from the best start only (half the cost)
-            out = run(dict(table_values), best_start)
-            if out is not None and out.chi2 < best.chi2:
-                best = out
-        return best
-
-    def _with_nominal_step(self, out: FitOutcome, nominal: FitOutcome) -> FitOutcome:
-        J = nominal.jacobian[:, : nominal.space.n_nominal]
-        r = self.data.residuals(out.model, subset=True)
-        step, *_ = np.linalg.lstsq(J, -r, rcond=1e-10)
-        theta = out.theta.copy()
-        n = nominal.space.n_nominal
-        theta[:n] = np.clip(theta[:n] + step, out.space.lower[:n], out.space.upper[:n])
-        try:
-            model = out.space.model(theta, self.data.drive_band)
-            rf = self.data.residuals(model)
-        except (ValueError, np.linalg.LinAlgError):
-            return out
-        chi2 = float(rf @ rf)
-        if np.isfinite(chi2) and chi2 < out.chi2:
-            out.theta, out.chi2, out.model = theta, chi2, model
-        return out
-
-    def refit(self, screened: FitOutcome) -> FitOutcome:
-        out = fit_parameters(self.data, screened.space, screened.theta,
-                             max_nfev=self.options.max_nfev_refit)
-        if out.chi2 > screened.chi2:  # keep the better point, with the refit's Jacobian
-            out.theta, out.chi2, out.model = screened.theta, screened.chi2, screened.model
-        return out
-
-
-def candidate_starts(candidate: Candidate) -> list[list[dict[str, float]]]:
-    """Start values per entry: the effect's START_VALUES, else its typical values;
-    for a pair the product of the two lists, capped."""
-    per_entry = []
-    for eff, _ in candidate.entries:
-        listed = START_VALUES.get(eff.id)
-        typical = {p.name: (p.typical if p.typical is not None else
-                            (p.default if p.bounds[0] <= p.default <= p.bounds[1] and p.default
-                             else math.sqrt(max(p.bounds[0], 1e-12) * p.bounds[1])))
-                   for p in eff.parameters if p.fitted}
-        if listed:
-            per_entry.append([{**typical, **s} for s in listed])
+# ----------------------------------------------------------------------------- results
+def candidate_result(engine: RefitEngine, outcome: FitOutcome,
+                     nominal_score: float | None) -> CandidateResult:
+    """A :class:`CandidateResult` of a fit (parameters in SI with standard errors)."""
+    space = outcome.space
+    se = outcome.standard_errors(engine.data.n_residuals)
+    params, nominal_values = [], {}
+    for k, p in enumerate(space.params):
+        value = space.value(k, float(outcome.theta[k]))
+        s = se[k] * space.derivative(k, float(outcome.theta[k]))
+        if p.kind == "nominal":
+            nominal_values[p.name] = value
         else:
-            per_entry.append([typical])
-    combos: list[list[dict[str, float]]] = [[]]
-    for starts in per_entry:
-        combos = [c + [s] for c in combos for s in starts]
-    return combos[:12]
+            params.append(FittedParameter(space.candidate.entries[p.entry][0].id, p.name,
+                                          p.unit, value, float(s)))
+    for tied, source in space.ties.items():
+        if source in nominal_values:
+            nominal_values[tied] = nominal_values[source]
+    score = engine.score(outcome.chi2, outcome.n_parameters)
+    cand = space.candidate
+    claim = (check_claim(outcome, engine.data.n_residuals, engine.table)
+             if cand.entries and outcome.stage == "refit" else None)
+    return CandidateResult(cand.label, cand.ids, tuple(dict(o) for _, o in cand.entries),
+                           outcome.stage, outcome.chi2, outcome.chi2 / engine.data.n_residuals,
+                           outcome.n_parameters, score,
+                           score - (nominal_score if nominal_score is not None else score),
+                           params, nominal_values, engine.data.chi2_per_test(outcome.model),
+                           outcome, claim)
 
 
 def _response_difference(data: CampaignData, a, b) -> float:
@@ -443,11 +413,28 @@ def _vanished(before: Comparison, after: Comparison) -> tuple[list[str], list[st
     return gone, [r.sentence() for r in after.regions]
 
 
+#: Effects a model may carry twice (a second elastic mode of the plate).
+REPEATABLE = frozenset({"plate_mode"})
+
+
+def _support_words(delta: float) -> str:
+    """Kass and Raftery's scale for a BIC difference."""
+    if delta > 10:
+        return "very strong"
+    if delta > 6:
+        return "strong"
+    if delta > 2:
+        return "positive"
+    return "weak"
+
+
 # ----------------------------------------------------------------------------- entry point
 def diagnose(campaign: Campaign, *, table: TableDescription | None = None,
              effects: Sequence[Any] | None = None, candidates: Sequence[Candidate] | None = None,
              pairs: bool = True, band: tuple[float, float] | None = None,
              criterion: str | None = None, parameters: Sequence[str] = IDENTIFIED_PARAMETERS,
+             free: Sequence[str] = (), fix: Sequence[str] = (),
+             ties: Mapping[str, str] | None = None, uncertain: bool = True,
              options: DiagnoseOptions = DiagnoseOptions(),
              weights: MeasurementWeights = MeasurementWeights()) -> Diagnosis:
     """Rank candidate missing effects for ``campaign`` (see the module docstring).
@@ -456,42 +443,74 @@ def diagnose(campaign: Campaign, *, table: TableDescription | None = None,
     ----------
     campaign : measured tests (coherence and averages give the weights).
     table : the model's table (default ``campaign.table``); its values start the fit.
-    effects : effect ids, ``path.py:Class`` specs or Effects (default: the catalog).
-    candidates : explicit :class:`Candidate` list (overrides ``effects``).
+    effects : effect ids, ``path.py:Class`` specs, Effects or ``(effect, {options})``
+        (default: the catalog, with the variants of :func:`default_candidates`).
+    candidates : explicit :class:`Candidate` list (overrides ``effects`` and ``uncertain``).
     pairs : also try pairs when no single effect explains the data.
     band : Hz; default the campaign's measured band, else 0.5-100 Hz.
     criterion : ``"bic"`` (default) or ``"aic"``; overrides ``options.criterion``.
-    parameters : nominal parameters refitted with every candidate.
+    parameters, free, fix, ties : the nominal fit set (:func:`resolve_fit_set`): the
+        paper's unknowns with d2 tied to d1 by default; ``free`` adds parameters (a tied
+        one is then fitted on its own), ``fix`` holds them at the table's values,
+        ``ties={}`` unties d2 (it is then held).
+    uncertain : also rank the known-but-uncertain parameters the fit holds (the mass,
+        L1..L5) as candidates.
     """
     with single_threaded_blas():
         return _diagnose(campaign, table, effects, candidates, pairs, band, criterion,
-                         parameters, options, weights)
+                         parameters, free, fix, ties, uncertain, options, weights)
 
 
-def _diagnose(campaign, table, effects, candidates, pairs, band, criterion, parameters,
-              options, weights) -> Diagnosis:
+def _campaign_band(campaign: Campaign, band):
+    if band is not None:
+        return band
+    measured = campaign.extra.get("measurement", {}) if isinstance(campaign.extra, Mapping) else {}
+    return tuple(measured.get("band", (0.5, 100.0))) if isinstance(measured, Mapping) else (0.5, 100.0)
+
+
+def _diagnose(campaign, table, effects, candidates, pairs, band, criterion, parameters, free,
+              fix, ties, uncertain, options, weights) -> Diagnosis:
     t0 = time.perf_counter()
     if criterion is not None:
-        options = DiagnoseOptions(**{**options.__dict__, "criterion": criterion})
+        options = replace(options, criterion=criterion)
     table = campaign.table if table is None else table
-    if band is None:
-        measured = campaign.extra.get("measurement", {}) if isinstance(campaign.extra, Mapping) else {}
-        band = tuple(measured.get("band", (0.5, 100.0))) if isinstance(measured, Mapping) else (0.5, 100.0)
+    band = _campaign_band(campaign, band)
+    fitset = resolve_fit_set(table, parameters, free=free, fix=fix, ties=ties)
     data = CampaignData(campaign, band, weights)
-    engine = RefitEngine(data, table, parameters, options)
+    engine = RefitEngine(data, table, fitset.fitted, options, ties=fitset.ties)
     notes: list[str] = []
 
     # 1. nominal
-    start = {n: table.parameters()[n] for n in parameters}
+    start = {n: table.parameters()[n] for n in fitset.fitted}
     nominal_fit = engine.fit_nominal(start)
-    nominal = engine.result(nominal_fit, None)
+    nominal = candidate_result(engine, nominal_fit, None)
     nominal_k = nominal_fit.n_parameters
     Jn = nominal_fit.jacobian[:, : nominal_fit.space.n_nominal]
     live = np.linalg.norm(Jn, axis=0) > 0
     projector, _ = np.linalg.qr(Jn[:, live])
+    if nominal_fit.notes:
+        notes += [f"nominal fit: {n}" for n in nominal_fit.notes]
+    # where the nominal model misses most: those points join the fit subset, and the
+    # misfit's peaks start the resonances of the candidates
+    misfit = data.misfit_by_frequency(nominal_fit.model)
+    subset = {float(f) for t, idx in zip(data.tests, data.fit_index)
+              for f in np.round(t.frequency_hz[idx], 9)}
+    hot = sorted(((m, f) for f, (m, _, _) in misfit.items()
+                  if m > options.hot_sigma and f not in subset), reverse=True)
+    hot = [f for _, f in hot[: int(options.hot_share * len(subset))]]
+    if hot and data.augment(hot):
+        nominal_fit = engine.fit_nominal(start, theta0=nominal_fit.theta,
+                                         max_nfev=max(3, options.max_nfev_nominal // 4))
+        nominal = candidate_result(engine, nominal_fit, None)
+        nominal_k = nominal_fit.n_parameters
+        Jn = nominal_fit.jacobian[:, : nominal_fit.space.n_nominal]
+        live = np.linalg.norm(Jn, axis=0) > 0
+        projector, _ = np.linalg.qr(Jn[:, live])
+    peaks = misfit_peaks(misfit, len(data.tests))
 
     # 2. screen
-    cands = list(candidates) if candidates is not None else default_candidates(table, effects)
+    cands = (list(candidates) if candidates is not None else
+             default_candidates(table, effects, fitted=fitset.fitted, uncertain=uncertain))
     if not data.has_levels:
         dropped = [c.label for c in cands if c.amplitude_dependent]
         cands = [c for c in cands if not c.amplitude_dependent]
@@ -501,77 +520,167 @@ def _diagnose(campaign, table, effects, candidates, pairs, band, criterion, para
         notes.append("every test was driven at one level: an amplitude-dependent effect "
                      "(friction) cannot be told from a linear damping")
     screened: dict[str, FitOutcome] = {}
+    by_label: dict[str, Candidate] = {}
     for cand in cands:
-        out = engine.screen(cand, nominal_fit, projector, nominal_k, table_values=start)
+        out = engine.screen(cand, nominal_fit, projector, nominal_k, table_values=start,
+                            peaks=peaks)
+        by_label[cand.label] = cand
         if out is not None:
             screened[cand.label] = out
         else:
             notes.append(f"{cand.label}: every fit failed")
 
-    # 3. refit the best
-    order = sorted(screened, key=lambda k: engine.score(screened[k].chi2, screened[k].n_parameters))
+    # the projected chi-square ranks what each candidate explains beyond the nominal
+    # parameters; the most promising get a few free iterations (engine.polish)
+    scale = data.n_residuals / data.n_fit_residuals
+    by_projection = sorted(screened, key=lambda k: engine.score(scale * screened[k].fit_cost,
+                                                                screened[k].n_parameters))
+    for label in by_projection[: options.polish_top]:
+        screened[label] = engine.polish(screened[label])
     final: dict[str, FitOutcome] = dict(screened)
-    for label in order[: options.refit_top]:
-        final[label] = engine.refit(screened[label])
 
-    def ranked():
-        return sorted(final, key=lambda k: engine.score(final[k].chi2, final[k].n_parameters))
+    def ranked(pool=None):
+        pool = final if pool is None else pool
+        return sorted(pool, key=lambda k: engine.score(pool[k].chi2, pool[k].n_parameters))
 
-    # 4. pairs
-    best_label = ranked()[0] if final else None
-    explained_chi2 = options.explained_chi2
-    if (pairs and best_label is not None
-            and final[best_label].chi2 / data.n_residuals > explained_chi2):
-        singles = [lbl for lbl in ranked() if " + " not in lbl][: options.pair_top]
-        by_label = {c.label: c for c in cands}
+    nominal_score = nominal.score
+
+    def significant(out: FitOutcome) -> bool:
+        return (engine.score(out.chi2, out.n_parameters) - nominal_score <= -options.significance
+                and nominal.chi2 - out.chi2 >= options.min_improvement * nominal.chi2)
+
+    # 3. refit the best, and further ones while none of the refitted may be claimed
+    results: dict[str, CandidateResult] = {}
+
+    def refit(label: str) -> CandidateResult:
+        final[label] = engine.refit(final[label])
+        results[label] = candidate_result(engine, final[label], nominal_score)
+        return results[label]
+
+    order = ranked(screened)
+    refitted = 0
+    for label in order:
+        if refitted >= options.refit_max:
+            break
+        if refitted >= options.refit_top and (
+                any(significant(final[lbl]) and r.claim is not None and r.claim.claimable
+                    for lbl, r in results.items()) or not significant(screened[label])):
+            break
+        refit(label)
+        refitted += 1
+
+    def best_claimable(pool_labels) -> str | None:
+        for lbl in sorted(pool_labels, key=lambda k: engine.score(final[k].chi2, final[k].n_parameters)):
+            r = results.get(lbl)
+            if r is not None and significant(final[lbl]) and r.claim is not None and r.claim.claimable:
+                return lbl
+        return None
+
+    # 4. pairs: a second effect on top of the best single one (forward selection: each
+    # candidate fitted against the misfit the first one's refit leaves)
+    lead = best_claimable(results) or next((lbl for lbl in ranked() if lbl in results
+                                            and significant(final[lbl])), None)
+    pair_labels: list[str] = []
+    if (pairs and lead is not None and " + " not in lead
+            and final[lead].chi2 / data.n_residuals > options.explained_chi2
+            and final[lead].jacobian is not None):
+        lead_fit, lead_cand = final[lead], by_label[lead]
+        Jl = lead_fit.jacobian
+        projector_l, _ = np.linalg.qr(Jl[:, np.linalg.norm(Jl, axis=0) > 0])
+        lead_values = lead_fit.space.split(lead_fit.theta)[1]
         pair_out = {}
-        for i, a in enumerate(singles):
-            for b in singles[i + 1:]:
-                ca, cb = by_label[a], by_label[b]
-                if set(ca.ids) & set(cb.ids):
-                    continue  # two variants of one effect (misalignment targets)
-                cand = ca.combined(cb)
-                sa, sb = final[a].space.split(final[a].theta)[1], final[b].space.split(final[b].theta)[1]
-                out = engine.screen(cand, nominal_fit, projector, nominal_k, starts=[sa + sb])
-                if out is not None:
-                    pair_out[cand.label] = out
+        for cand in cands:
+            repeated = set(cand.ids) & set(lead_cand.ids)
+            # a second plate mode is physics (any plate has many); two variants of
+            # another effect are not
+            if (repeated - REPEATABLE) or cand.label != cand.ids[0] and repeated or all(
+                    is_parameter_effect(e) for e, _ in cand.entries):
+                continue
+            combo = lead_cand.combined(cand)
+            starts = [list(lead_values) + [s[0]] for s in candidate_starts(cand, table, peaks=peaks)]
+            out = engine.screen(combo, lead_fit, projector_l, lead_fit.n_parameters,
+                                starts=starts, free_from_entry=len(lead_cand.entries))
+            if out is not None:
+                pair_out[combo.label] = out
+                by_label[combo.label] = combo
         for label in sorted(pair_out, key=lambda k: engine.score(pair_out[k].chi2,
                                                                  pair_out[k].n_parameters))[:2]:
-            pair_out[label] = engine.refit(pair_out[label])
-        final.update(pair_out)
+            final[label] = pair_out[label]
+            refit(label)
+            pair_labels.append(label)
+            # the second member alone, refitted, says how much the first one adds
+            second = label.split(" + ", 1)[1]
+            if second in final and second not in results:
+                refit(second)
+        for label, out in pair_out.items():
+            final.setdefault(label, out)
 
-    results = [engine.result(final[k], nominal.score) for k in ranked()]
-    best = results[0] if results else None
-    if best is not None and len(best.effects) > 1:
-        # A pair is the finding only if it removes at least half of the misfit its best
-        # single member leaves above the noise; otherwise the second effect is fitting
-        # the first one's model error.
-        singles = [r for r in results if len(r.effects) == 1 and set(r.effects) <= set(best.effects)]
-        if singles:
-            single = singles[0]
+    ranking = [results.get(k) or candidate_result(engine, final[k], nominal_score) for k in ranked()]
+
+    # 5. the finding: the best significant candidate that may be claimed
+    finding_label = best_claimable(results)
+    pair_support: list[str] = []
+    if finding_label is not None and " + " in finding_label:
+        pair = results[finding_label]
+        first, second = finding_label.split(" + ", 1)
+        single = results.get(first)
+        if single is not None:
             excess = max(single.chi2 - data.n_residuals, 1e-300)
-            if (single.chi2 - best.chi2) < 0.5 * excess:
-                best = single
-                notes.append(f"{results[0].label} scores best but removes less than half of the "
-                             f"misfit {single.label} leaves: {single.label} is the finding")
+            if single.chi2 - pair.chi2 < options.pair_gain * excess:
+                notes.append(f"{finding_label} scores best but removes less than "
+                             f"{100 * options.pair_gain:g} % of the misfit {first} leaves: the "
+                             "second effect would only be fitting the first one's model error")
+                finding_label = best_claimable([k for k in results if " + " not in k])
+    if finding_label is not None and " + " in finding_label:
+        pair = results[finding_label]
+        first, second = finding_label.split(" + ", 1)
+        for member, other in ((first, second), (second, first)):
+            alone = results.get(other)
+            mine = "; ".join(e for e in pair.claim.evidence
+                             if e.startswith(member.split("[")[0] + ":"))
+            if alone is not None:
+                d = alone.score - pair.score
+                pair_support.append(f"{member}: without it the {options.criterion.upper()} rises "
+                                    f"by {d:.4g} ({_support_words(d)} evidence); {mine}")
+            else:
+                pair_support.append(f"{member}: {mine}")
+    best = results.get(finding_label) if finding_label else None
+
+    # candidates that scored better than the finding (or than nothing) but were not claimed
+    not_claimed: list[tuple[str, list[str]]] = []
+    for r in ranking:
+        if best is not None and r.score >= best.score:
+            break
+        if r.delta > -options.significance:
+            break
+        if r.claim is not None and not r.claim.claimable:
+            not_claimed.append((r.label, list(r.claim.objections)))
+        elif r.claim is None:
+            not_claimed.append((r.label, ["ranked from its screening fit only"]))
+        if len(not_claimed) >= 6:
+            break
 
     # verdict
     before = compare_campaign(campaign, nominal_fit.model, band=band,
                               coherence_floor=options.coherence_floor, weights=weights)
     data_quality = [f"test {t}: coherence below {options.coherence_floor:g} in {a:.3g}-{b:.3g} Hz "
                     f"(down to {c:.2f})" for t, a, b, c in before.unreliable]
-    significant = (best is not None and best.delta <= -options.significance
-                   and (nominal.chi2 - best.chi2) >= options.min_improvement * nominal.chi2)
     after = None
     explained, remaining = [], _regions_text(before)
     near: list[str] = []
-    if significant:
+    tried = (f"{len(cands)} candidates tried ({len(results)} refitted with every parameter"
+             f"{', and pairs' if pair_labels else ''})")
+    why = "; ".join(f"{lbl}: {r[0]}" + (f" (and {len(r) - 1} more)" if len(r) > 1 else "")
+                    for lbl, r in not_claimed[:3])
+    if best is not None:
         after = compare_campaign(campaign, best.model, band=band,
                                  coherence_floor=options.coherence_floor, weights=weights)
         explained, remaining = _vanished(before, after)
-        for c in results[1:]:
-            close = c.score - best.score <= options.near_equivalent
-            if not close and c.stage == "refit":
+        for c in ranking:
+            if c.label == best.label:
+                continue
+            close = abs(c.score - best.score) <= options.near_equivalent
+            if not close and c.stage == "refit" and c.model is not None:
                 close = _response_difference(data, best.model, c.model) <= options.near_equivalent
             if close:
                 near.append(c.label)
@@ -582,42 +691,56 @@ def _diagnose(campaign, table, effects, candidates, pairs, band, criterion, para
                 f"{-best.delta:.4g}")
         excess = max(nominal.chi2 - data.n_residuals, 1e-300)
         share = (nominal.chi2 - best.chi2) / excess
-        if best.chi2_per_point <= explained_chi2 or share >= options.most_of_misfit:
-            kind = "missing_effects" if len(best.effects) > 1 else "missing_effect"
-            text = (f"missing effect{'s' if len(best.effects) > 1 else ''}: {best.label} "
-                    f"({params}); {what}.")
-            if best.chi2_per_point <= explained_chi2:
+        sure = "; ".join(best.claim.evidence) if best.claim else ""
+        if best.chi2_per_point <= options.explained_chi2 or share >= options.most_of_misfit:
+            if best.is_parameter:
+                kind = "parameter_off"
+                words = "; ".join(describe_parameter(e, v, table) for e, v in best.effect_entries)
+                text = (f"a table parameter the fit held is off: {words} ({params}); {what}. "
+                        f"Not a physical effect: correct the table.")
+            else:
+                kind = "missing_effects" if len(best.effects) > 1 else "missing_effect"
+                text = (f"missing effect{'s' if len(best.effects) > 1 else ''}: {best.label} "
+                        f"({params}); {what}; {sure}.")
+            if best.chi2_per_point <= options.explained_chi2:
                 text += " It explains the data within the noise."
             else:
                 text += (f" It removes {100 * share:.3g} % of the misfit above the noise, but "
                          f"the chi-square per residual stays at {best.chi2_per_point:.3g} "
-                         f"(> {explained_chi2:g}): part of the misfit remains (the effect's "
+                         f"(> {options.explained_chi2:g}): part of the misfit remains (the effect's "
                          "model may be approximate, or a second effect is present).")
         else:
             kind = "unexplained"
-            text = (f"no catalog effect explains this: the best candidate, {best.label} "
-                    f"({params}), removes part of the misfit ({what}) but leaves it "
+            text = (f"no catalog effect explains this: the best candidate that may be claimed, "
+                    f"{best.label} ({params}), removes part of the misfit ({what}) but leaves it "
                     f"well above the noise (chi-square per residual {best.chi2_per_point:.3g} > "
-                    f"{explained_chi2:g}); see the remaining misfit.")
-        if best.stage != "refit":
-            notes.append(f"{best.label} was ranked from its screening fit only")
-    elif nominal.chi2_per_point <= explained_chi2:
+                    f"{options.explained_chi2:g}); {tried}; see the remaining misfit.")
+            if why:
+                text += f" Better-scoring candidates not claimed: {why}."
+    elif nominal.chi2_per_point <= options.explained_chi2:
         kind = "no_missing_effect"
-        top = f" (best candidate {best.label}: {options.criterion.upper()} {best.delta:+.1f}, chi-square " \
-              f"{100 * (nominal.chi2 - best.chi2) / nominal.chi2:.2g} % lower)" if best else ""
+        top = ranking[0] if ranking else None
         text = (f"no missing effect: the nominal model explains the data (chi-square per residual "
-                f"{nominal.chi2_per_point:.3g}) and no candidate improves it significantly{top}.")
+                f"{nominal.chi2_per_point:.3g}); {tried}, none claimed")
+        if top is not None:
+            text += (f" (best {top.label}: {options.criterion.upper()} {top.delta:+.1f}, chi-square "
+                     f"{100 * (nominal.chi2 - top.chi2) / nominal.chi2:.2g} % lower"
+                     + (f"; not claimed: {'; '.join(top.claim.objections)}" if top.claim is not None
+                        and not top.claim.claimable and top.delta <= -options.significance else "")
+                     + ")")
+        text += "."
         if data_quality:
             text += (" Low coherence in some bands is data quality (ground motion or sensor "
                      "noise), not a model failure.")
     else:
         kind = "unexplained"
         text = (f"no catalog effect explains this: the nominal model misses the data (chi-square "
-                f"per residual {nominal.chi2_per_point:.3g}) and no candidate improves it "
-                f"significantly; see where it fails.")
-    label = best.label if kind in ("missing_effect", "missing_effects") else (
-        best.label if (kind == "unexplained" and significant) else None)
+                f"per residual {nominal.chi2_per_point:.3g}); {tried}, none claimed")
+        text += (f": {why}." if why else ": none improves it significantly.")
+        text += " See where it fails."
+    label = best.label if best is not None else None
     return Diagnosis(campaign.name, (float(band[0]), float(band[1])), options.criterion,
-                     data.n_points, data.n_residuals, nominal, results, best if significant else None,
+                     data.n_points, data.n_residuals, nominal, ranking, best,
                      Verdict(kind, label, text), near, explained, remaining, data_quality,
-                     list(dict.fromkeys(notes)), time.perf_counter() - t0, before, after)
+                     list(dict.fromkeys(notes)), time.perf_counter() - t0, before, after,
+                     fitset, not_claimed, pair_support)

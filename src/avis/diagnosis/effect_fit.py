@@ -70,6 +70,37 @@ class CampaignData:
         self.drive_band = (tuple(float(v) for v in band_rec) if band_rec is not None
                            else self.band)
 
+    def augment(self, frequencies_hz) -> int:
+        """Add the points at ``frequencies_hz`` (every test that has them) to the fit
+        subset: where a lightly damped resonance lies between the thinned points, the
+        fit must see it. Returns the number of points added."""
+        wanted = np.round(np.asarray(sorted(frequencies_hz), dtype=float), 9)
+        before = sum(len(i) for i in self.fit_index)
+        new = []
+        for t, idx in zip(self.tests, self.fit_index):
+            extra = np.nonzero(np.isin(np.round(t.frequency_hz, 9), wanted))[0]
+            new.append(np.union1d(idx, extra).astype(int))
+        self.fit_index = tuple(new)
+        self.n_fit_residuals = int(2 * sum(len(i) for i in self.fit_index))
+        return sum(len(i) for i in self.fit_index) - before
+
+    def misfit_by_frequency(self, model) -> dict[float, tuple[float, float, float]]:
+        """(largest |z|, sum of |z|^2, largest ln |H_measured / H_model| of a point off by
+        more than 5 standard deviations) over the tests at each frequency (every point),
+        z = |H_model - H_measured| / sigma. A resonance the model lacks shows as a peak
+        of the log ratio (the measured response much larger), its antiresonance and
+        skirts as peaks of z."""
+        out: dict[float, tuple[float, float, float]] = {}
+        for k, t in enumerate(self.tests):
+            h = model.frequency_response(t.frequency_hz, dict(t.drive), t.response, level=t.level)
+            z = np.abs(h - t.H) / self.sigma[k]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lr = np.where((z > 5.0) & (np.abs(h) > 0), np.log(np.abs(t.H) / np.abs(h)), 0.0)
+            for f, zi, li in zip(np.round(t.frequency_hz, 9), z, lr):
+                m, s2, lm = out.get(float(f), (0.0, 0.0, 0.0))
+                out[float(f)] = (max(m, float(zi)), s2 + float(zi) ** 2, max(lm, float(li)))
+        return out
+
     def residuals(self, model, subset: bool = False) -> np.ndarray:
         """Weighted residuals (real parts then imaginary parts, test by test)."""
         out = []
@@ -205,21 +236,23 @@ class _Param:
 
 class ParameterSpace:
     """The fitted parameters of a candidate: nominal (``ln(p / p_ref)`` within a factor
-    ``nominal_bound_factor``) and effect parameters (log or linear within their bounds)."""
+    ``nominal_bound_factor``) and effect parameters (log or linear within their bounds).
+    ``ties`` ``{tied: source}`` give a table parameter its source's fitted value (the
+    paper's d2 = d1); tied parameters are not in theta."""
 
     def __init__(self, table: TableDescription, nominal: Sequence[str], candidate: Candidate,
-                 nominal_reference: Mapping[str, float], nominal_bound_factor: float = 10.0):
+                 nominal_reference: Mapping[str, float], nominal_bound_factor: float = 10.0,
+                 ties: Mapping[str, str] | None = None):
         self.table = table
         self.candidate = candidate
+        self.ties = dict(ties or {})
         params: list[_Param] = []
         for n in nominal:
             ref = float(nominal_reference[n])
             b = math.log(nominal_bound_factor)
             params.append(_Param("nominal", -1, n, table.parameter_unit(n), True, ref, 1.0, -b, b))
-        for i, (eff, _) in enumerate(candidate.entries):
-            for spec in eff.parameters:
-                if not spec.fitted:
-                    continue
+        for i, (eff, opts) in enumerate(candidate.entries):
+            for spec in eff.fitted_parameters(opts):
                 params.append(_effect_param(i, spec))
         self.params = tuple(params)
         self.n_nominal = len(nominal)
@@ -263,20 +296,55 @@ class ParameterSpace:
                 nominal[p.name] = v
             else:
                 effects[p.entry][p.name] = v
+        for tied, source in self.ties.items():
+            if source in nominal:
+                nominal[tied] = nominal[source]
         return nominal, effects
 
     def start(self, nominal: Mapping[str, float], effect_values: Sequence[Mapping[str, float]]) -> np.ndarray:
         theta = np.empty(len(self.params))
         for k, p in enumerate(self.params):
-            v = nominal[p.name] if p.kind == "nominal" else effect_values[p.entry][p.name]
+            if p.kind == "nominal":
+                v = nominal[p.name]
+            else:
+                given = effect_values[p.entry] if p.entry < len(effect_values) else {}
+                eff = self.candidate.entries[p.entry][0]
+                v = given.get(p.name, _typical(eff.parameter(p.name)))
             theta[k] = self.theta_of(k, v)
         return np.clip(theta, self.lower, self.upper)
+
+    def at_bound(self, theta: np.ndarray, tol: float = 1e-3) -> list[int]:
+        """Indices of the parameters within ``tol`` (in theta) of a bound."""
+        return [k for k in range(len(self.params))
+                if theta[k] <= self.params[k].lo + tol or theta[k] >= self.params[k].hi - tol]
+
+    def bound_is_off(self, k: int, theta_k: float, tol: float = 1e-3) -> bool:
+        """True when parameter k sits at the bound that stands for its off value (zero
+        of a quantity that may vanish, such as a damping, or a stiffness's rigid limit
+        where the effect's default is rigid)."""
+        p = self.params[k]
+        if p.kind != "effect":
+            return False
+        spec = self.candidate.entries[p.entry][0].parameter(p.name)
+        lo, hi = spec.bounds
+        if theta_k <= p.lo + tol:
+            return spec.default <= lo or (p.log and lo <= 0.0)
+        return spec.default >= hi
 
     def model(self, theta: np.ndarray, drive_band: tuple[float, float]) -> FrfModel:
         nominal, effects = self.split(theta)
         table = self.table.with_parameters(nominal) if nominal else self.table
         entries = [(eff, values) for (eff, _), values in zip(self.candidate.entries, effects)]
         return FrfModel(TableModel(table, entries), drive_band, self._warm)
+
+
+def _typical(spec) -> float:
+    if spec.typical is not None:
+        return float(spec.typical)
+    lo, hi = spec.bounds
+    if lo <= spec.default <= hi and spec.default:
+        return float(spec.default)
+    return math.sqrt(max(lo, 1e-12) * hi) if lo > 0 else 0.5 * (lo + hi)
 
 
 def _effect_param(entry: int, spec) -> _Param:
@@ -306,21 +374,38 @@ class FitOutcome:
     model: FrfModel
     stage: str  # "screened" or "refit"
     notes: list[str] = field(default_factory=list)
+    fit_residuals: int = 0  # residuals of the subset the Jacobian was computed on
+    fit_cost: float = float("nan")  # the minimised sum of squares (projected, on the subset)
 
-    def standard_errors(self, n_residuals: int) -> np.ndarray:
-        """Standard errors of theta from (J^T J)^-1, inflated by chi2 / dof when the
-        model does not explain the data (chi2 / dof > 1)."""
+    def covariance(self, n_residuals: int) -> np.ndarray | None:
+        """Covariance of theta from (J^T J)^-1 (J on the fit subset), inflated by chi2 / dof when the model does not explain the data (chi2 /
+        dof > 1); rows and columns of parameters the data do not see are infinite on the
+        diagonal. None without a Jacobian (a screened fit)."""
         if self.jacobian is None:
-            return np.full(len(self.theta), np.nan)
+            return None
         J = self.jacobian
         norms = np.linalg.norm(J, axis=0)
-        safe = np.where(norms > 0, norms, 1.0)
-        cov = np.linalg.pinv((J / safe).T @ (J / safe), rcond=1e-12) / np.outer(safe, safe)
+        live = norms > 1e-12 * max(norms.max(initial=0.0), 1e-300)
+        cov = np.zeros((len(norms), len(norms)))
+        if live.any():
+            Jl = J[:, live] / norms[live]
+            sub = np.linalg.pinv(Jl.T @ Jl, rcond=1e-12) / np.outer(norms[live], norms[live])
+            cov[np.ix_(live, live)] = sub
+        # The Jacobian lives on the thinned grid (a quarter to a half of the points): the
+        # information of every point would be larger, so these errors are conservative.
         dof = max(n_residuals - self.n_parameters, 1)
         cov *= max(1.0, self.chi2 / dof)
-        se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-        se[norms == 0] = np.inf
-        return se
+        cov[~live, :] = 0.0
+        cov[:, ~live] = 0.0
+        cov[~live, ~live] = np.inf
+        return cov
+
+    def standard_errors(self, n_residuals: int) -> np.ndarray:
+        """Standard errors of theta (see :meth:`covariance`); NaN for a screened fit."""
+        cov = self.covariance(n_residuals)
+        if cov is None:
+            return np.full(len(self.theta), np.nan)
+        return np.sqrt(np.clip(np.diag(cov), 0.0, None))
 
 
 def effective_parameters(J: np.ndarray) -> int:
@@ -375,4 +460,5 @@ def fit_parameters(data: CampaignData, space: ParameterSpace, theta0: np.ndarray
     if res.status == 0:
         notes.append(f"stopped at {max_nfev} evaluations")
     return FitOutcome(space, theta, float(r_full @ r_full), k if k is not None else nfree,
-                      J if projector is None else None, counter["n"], model, stage, notes)
+                      J if projector is None else None, counter["n"], model, stage, notes,
+                      data.n_fit_residuals, float(2.0 * res.cost))

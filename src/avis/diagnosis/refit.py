@@ -28,8 +28,11 @@ from ..physics import TableDescription
 from ..physics.effects import effects_to_table, resolve_effect
 from .blas_threads import single_threaded_blas
 from .compare import Comparison, compare_campaign
-from .diagnose import CandidateResult, DiagnoseOptions, candidate_starts, RefitEngine
+from .diagnose import (CandidateResult, DiagnoseOptions, FitSet, candidate_result,
+                       resolve_fit_set)
 from .effect_fit import Candidate, CampaignData
+from .engine import RefitEngine, candidate_starts
+from .parameters import LengthError, MassChange, table_with_parameter_effects
 
 __all__ = ["Refit", "RefitStep", "add_effects", "parse_effect_spec"]
 
@@ -72,6 +75,7 @@ class Refit:
     after: Comparison
     table: TableDescription
     notes: list[str] = field(default_factory=list)
+    fit_set: FitSet | None = None
 
     @property
     def final(self) -> CandidateResult:
@@ -103,6 +107,8 @@ class Refit:
         for row in self.history():
             lines.append(f"  {row['model']:<45} chi-square per residual {row['chi2_per_point']:.4g}")
         lines.append(f"The error falls {self.error_fall:.3g}x.")
+        if self.fit_set is not None:
+            lines.append(f"Fit set: {self.fit_set.text()}.")
         for p in self.final.parameters:
             lines.append(f"  {p.effect}.{p.text()}")
         return "\n".join(lines)
@@ -112,6 +118,7 @@ class Refit:
                 "history": [{k: (float(v) if isinstance(v, (float, np.floating)) else v)
                              for k, v in row.items()} for row in self.history()],
                 "error_fall": float(self.error_fall), "final": self.final.to_dict(),
+                "fit_set": None if self.fit_set is None else self.fit_set.to_dict(),
                 "per_test": self.per_test(), "notes": list(self.notes)}
 
     def write_table(self, path: str | Path) -> Path:
@@ -119,20 +126,37 @@ class Refit:
 
         return save_table(self.table, path)
 
+#: ``add_effects`` names for the known-but-uncertain parameters (see :mod:`.parameters`)
+PARAMETER_EFFECTS = {"mass_change": MassChange, "length_error": LengthError}
+
+
 def add_effects(campaign: Campaign, effects: Sequence[Any] = (), *, model=None,
                 table: TableDescription | None = None, band: tuple[float, float] | None = None,
                 parameters: Sequence[str] = IDENTIFIED_PARAMETERS,
+                free: Sequence[str] = (), fix: Sequence[str] = (),
+                ties: Mapping[str, str] | None = None,
                 options: DiagnoseOptions = DiagnoseOptions(max_nfev_refit=25),
                 weights: MeasurementWeights = MeasurementWeights()) -> Refit:
     """Refit ``campaign`` with ``effects`` added one by one (ids, ``"id[option=value]"``,
-    ``path.py:Class`` specs or ``(id, {options})``), or with the effects of ``model``
-    (an :class:`~avis.physics.effects.TableModel`, e.g. from ``TableModel.with_effect``,
-    whose values start the fit). Returns a :class:`Refit`."""
+    ``path.py:Class`` specs or ``(id, {options})``; also ``mass_change`` and
+    ``length_error[target=L3]``, the table parameters of :mod:`.parameters`), or with
+    the effects of ``model`` (an :class:`~avis.physics.TableModel`, e.g. from
+    ``TableModel.with_effect``, whose values start the fit). ``parameters``, ``free``,
+    ``fix`` and ``ties`` are the nominal fit set as in :func:`.diagnose.diagnose`.
+    Returns a :class:`Refit`."""
     with single_threaded_blas():
-        return _add_effects(campaign, effects, model, table, band, parameters, options, weights)
+        return _add_effects(campaign, effects, model, table, band, parameters, free, fix, ties,
+                            options, weights)
 
 
-def _add_effects(campaign, effects, model, table, band, parameters, options, weights) -> Refit:
+def _resolve(effect):
+    if isinstance(effect, str) and effect in PARAMETER_EFFECTS:
+        return PARAMETER_EFFECTS[effect]()
+    return resolve_effect(effect)
+
+
+def _add_effects(campaign, effects, model, table, band, parameters, free, fix, ties, options,
+                 weights) -> Refit:
     starts_given: list[dict[str, float]] = []
     specs: list[tuple[Any, dict[str, Any]]] = []
     if model is not None:
@@ -144,7 +168,7 @@ def _add_effects(campaign, effects, model, table, band, parameters, options, wei
                                  if p.fitted and not eff.is_off(values)})
     for spec in effects:
         eff, extra = parse_effect_spec(spec)
-        eff = resolve_effect(eff)
+        eff = _resolve(eff)
         opts = {k: v for k, v in extra.items() if isinstance(v, str)}
         specs.append((eff, opts))
         starts_given.append({k: float(v) for k, v in extra.items() if not isinstance(v, str)})
@@ -154,11 +178,12 @@ def _add_effects(campaign, effects, model, table, band, parameters, options, wei
     if band is None:
         measured = campaign.extra.get("measurement", {}) if isinstance(campaign.extra, Mapping) else {}
         band = tuple(measured.get("band", (0.5, 100.0))) if isinstance(measured, Mapping) else (0.5, 100.0)
+    fitset = resolve_fit_set(table, parameters, free=free, fix=fix, ties=ties)
     data = CampaignData(campaign, band, weights)
-    engine = RefitEngine(data, table, parameters, options)
-    start = {n: table.parameters()[n] for n in parameters}
+    engine = RefitEngine(data, table, fitset.fitted, options, ties=fitset.ties)
+    start = {n: table.parameters()[n] for n in fitset.fitted}
     nominal_fit = engine.fit_nominal(start)
-    nominal = engine.result(nominal_fit, None)
+    nominal = candidate_result(engine, nominal_fit, None)
     Jn = nominal_fit.jacobian[:, : nominal_fit.space.n_nominal]
     projector, _ = np.linalg.qr(Jn[:, np.linalg.norm(Jn, axis=0) > 0])
     notes: list[str] = []
@@ -171,23 +196,25 @@ def _add_effects(campaign, effects, model, table, band, parameters, options, wei
         cand = Candidate(tuple(entries))
         # starts: the previous step's fitted effects, then this effect's starts
         prev_values = previous.space.split(previous.theta)[1] if steps else []
-        own = [{**combo[0], **given} for combo in candidate_starts(Candidate(((eff, opts),)))]
+        own = [{**combo[0], **given} for combo in candidate_starts(Candidate(((eff, opts),)), table)]
         if given and not any(own_s == given for own_s in own):
             own = [{**own[0], **given}] + own
         starts = [list(prev_values) + [s] for s in own]
         screened = engine.screen(cand, nominal_fit, projector, nominal_fit.n_parameters,
-                                 starts=starts, table_values=start)
+                                 starts=starts, table_values=start,
+                                 n_fitted_starts=max(options.screen_starts, 3))
         if screened is None:
             raise ValueError(f"every fit of {cand.label} failed")
         previous = engine.refit(screened)
-        steps.append(RefitStep(cand.label, engine.result(previous, nominal.score)))
+        steps.append(RefitStep(cand.label, candidate_result(engine, previous, nominal.score)))
     final = steps[-1].result
     before = compare_campaign(campaign, nominal_fit.model, band=band, weights=weights)
     after = compare_campaign(campaign, previous.model, band=band, weights=weights)
     fitted_table = table.with_parameters(final.nominal_values)
-    fitted_table = replace(effects_to_table(fitted_table, final.effect_entries),
+    fitted_table, physical = table_with_parameter_effects(fitted_table, final.effect_entries)
+    fitted_table = replace(effects_to_table(fitted_table, physical),
                            name=f"{table.name}-with-effects",
                            description=f"{table.description} -- nominal parameters refitted with "
                                        f"{final.label} from campaign {campaign.name!r} (avis diagnose --add)")
     return Refit(campaign, (float(band[0]), float(band[1])), nominal, steps, before, after,
-                 fitted_table, notes)
+                 fitted_table, notes, fitset)

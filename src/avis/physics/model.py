@@ -54,6 +54,36 @@ def _ellipse_mean_speed(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return 2.0 * a / np.pi * ellipe(np.clip(m, 0.0, 1.0)), gpp + gqq
 
 
+def _gaussian_norm_rule(d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Quadrature of E[g(|v|)] for v = sum_i sqrt(l_i) z_i e_i, z standard normal in d
+    (2 or 3) dimensions: |z| = sqrt(2 t) with t Gamma(d/2) (generalised Gauss-Laguerre)
+    and the direction u uniform on the sphere (midpoint rule over the positive
+    quadrant or octant, which the squares make enough): |v| = |z| sqrt(sum l_i u_i^2).
+    Returns (radii, squared direction components (n_dir, d), weights (n_r, n_dir))."""
+    from scipy.special import gamma, roots_genlaguerre  # lazily, as ellipe above
+
+    alpha = d / 2.0 - 1.0
+    t, wt = roots_genlaguerre(24, alpha)
+    wt = wt / gamma(alpha + 1.0)
+    radius = np.sqrt(2.0 * t)
+    if d == 2:
+        phi = (np.arange(32) + 0.5) * (0.5 * np.pi / 32)
+        dirs = np.column_stack([np.cos(phi), np.sin(phi)])
+        wd = np.full(len(phi), 1.0 / len(phi))
+    elif d == 3:
+        n = 16
+        theta = (np.arange(n) + 0.5) * (0.5 * np.pi / n)
+        phi = (np.arange(n) + 0.5) * (0.5 * np.pi / n)
+        T, P = np.meshgrid(theta, phi, indexing="ij")
+        dirs = np.column_stack([(np.sin(T) * np.cos(P)).ravel(), (np.sin(T) * np.sin(P)).ravel(),
+                                np.cos(T).ravel()])
+        wd = np.sin(T).ravel()
+        wd = wd / wd.sum()
+    else:
+        raise ValueError(f"friction contacts slide in 2 or 3 dimensions, not {d}")
+    return radius, dirs ** 2, wt[:, None] * wd[None, :]
+
+
 class TableModel:
     """The linear model of a table and its effects. All matrices in SI units.
 
@@ -269,13 +299,32 @@ class TableModel:
         key = f.tobytes()
         X = self._cache.get(key)
         if X is None:
-            s = 2j * np.pi * f
-            Z = s[:, None, None] * np.eye(self.A.shape[0])[None] - self.A[None]
-            X = np.linalg.solve(Z, np.broadcast_to(self.B_voltage, (len(f),) + self.B_voltage.shape))
+            X = self._mechanical_resolvent(2j * np.pi * f)
             if len(self._cache) >= 16:
                 self._cache.pop(next(iter(self._cache)))
             self._cache[key] = X
         return X
+
+    def _mechanical_resolvent(self, s: np.ndarray) -> np.ndarray:
+        """(sI - A)^-1 B_voltage from the second-order form: the drive path
+        z = (sI - A_c)^-1 B_c v, u = C_c z + D_c v, then (s^2 M + s D + K) q = P diag(e) u
+        and q' = s q. The same numbers as the first-order solve, from systems of nq (not
+        2 nq + nz) unknowns."""
+        sys_ = self.system
+        nq, nz, nv = sys_.n_coordinates, sys_.n_drive_states, sys_.n_actuators
+        nf = len(s)
+        F = sys_.actuator_plate * sys_.actuator_gain
+        if nz:
+            Zc = s[:, None, None] * np.eye(nz)[None] - sys_.drive_A[None]
+            Xz = np.linalg.solve(Zc, np.broadcast_to(sys_.drive_B, (nf, nz, nv)))
+            G = sys_.drive_C[None] @ Xz + sys_.drive_D[None]
+        else:
+            Xz = np.zeros((nf, 0, nv), dtype=complex)
+            G = np.broadcast_to(sys_.drive_D.astype(complex), (nf, nv, nv))
+        Zm = (s[:, None, None] ** 2 * sys_.M[None] + s[:, None, None] * sys_.D[None]
+              + sys_.K[None])
+        q = np.linalg.solve(Zm, F[None] @ G)
+        return np.concatenate([q, s[:, None, None] * q, Xz], axis=1)
 
     def _need_level(self, level: float | None) -> float:
         if level is None:
@@ -430,13 +479,7 @@ class TableModel:
         forces = np.array([c.force for c, _, _ in self._contacts])
         scales = np.array([c.velocity_scale for c, _, _ in self._contacts])
         nc = len(Q)
-        # E[g(|v|)] for v = sqrt(l1) a e1 + sqrt(l2) b e2, (a, b) standard normal, in polar
-        # coordinates: rho^2 / 2 ~ Exp(1) (Gauss-Laguerre), the angle uniform (midpoint).
-        t_nodes, t_weights = np.polynomial.laguerre.laggauss(24)
-        rho = np.sqrt(2.0 * t_nodes)
-        phi = (np.arange(32) + 0.5) * (0.5 * np.pi / 32)
-        cos2 = np.cos(phi) ** 2
-        weights = t_weights[:, None] / 32 * np.ones((1, 32))
+        rules = {J.shape[0]: _gaussian_norm_rule(J.shape[0]) for _, J, _ in self._contacts}
 
         def solve(Z0, c, rhs_len):
             Z = Z0.copy()
@@ -448,15 +491,16 @@ class TableModel:
             X = solve(Zg, np.exp(u), n_grid)
             out = np.empty(nc)
             for k, (_, J, _) in enumerate(self._contacts):
-                V = X[:, nq:2 * nq] @ J.T  # (n_grid, 2) sliding velocity per volt
+                V = X[:, nq:2 * nq] @ J.T  # (n_grid, d) sliding velocity per volt
                 cov = psd * np.einsum("f,fi,fj->ij", wg, V, V.conj()).real
-                l2, l1 = np.clip(np.linalg.eigvalsh(cov), 0.0, None)
-                if l1 <= 0.0:
+                lam = np.clip(np.linalg.eigvalsh(cov), 0.0, None)
+                if lam.max() <= 0.0:
                     out[k] = math.log(min(forces[k] / scales[k], _MAX_CONTACT_DAMPING))
                     continue
-                speed = rho[:, None] * np.sqrt(l1 * cos2[None, :] + l2 * (1.0 - cos2[None, :]))
+                radius, dirs2, weights = rules[J.shape[0]]
+                speed = radius[:, None] * np.sqrt(dirs2 @ lam)[None, :]
                 power = forces[k] * float(np.sum(weights * speed * np.tanh(speed / scales[k])))
-                out[k] = math.log(min(max(power / (l1 + l2), 1e-12), _MAX_CONTACT_DAMPING))
+                out[k] = math.log(min(max(power / lam.sum(), 1e-12), _MAX_CONTACT_DAMPING))
             return out
 
         Jg = None
@@ -516,7 +560,8 @@ class TableModel:
         """The time-domain model of ``outputs`` (Responses, or an int: that state) in the
         descriptor form of :mod:`.descriptor`: states [q, q', z, sensor-filter states],
         algebraic variables [accelerations q'', actuator forces, sensor signals before
-        their filters], inputs [v, wd, wd'], friction force rows 2 per contact. Each
+        their filters], inputs [v, wd, wd'], friction force rows: one per sliding
+        direction of each contact (2 for a contact sliding in a plane, 3 in space). Each
         block holds one kind of physical quantity, so each entry is affine in each
         parameter that builds it."""
         s = self.system
@@ -530,7 +575,8 @@ class TableModel:
         m = nq + nv + n_sig
         p = nv + 12
         nc = len(self._contacts)
-        k = 2 * nc
+        dims = tuple(int(J.shape[0]) for _, J, _ in self._contacts)
+        k = int(sum(dims))
         q_out = len(outputs)
         Q, V, Z = slice(0, nq), slice(nq, 2 * nq), slice(2 * nq, n0)
         ACC, FORCE = slice(0, nq), slice(nq, nq + nv)
@@ -558,10 +604,13 @@ class TableModel:
         A_ax[FORCE, Z] = s.actuator_gain[:, None] * s.drive_C
         B_a[FORCE, VOLT] = s.actuator_gain[:, None] * s.drive_D
         J_x, J_u = np.zeros((k, n)), np.zeros((k, p))
-        for c, (_, J, G) in enumerate(self._contacts):
-            F_a[ACC, 2 * c:2 * c + 2] = J.T
-            J_x[2 * c:2 * c + 2, V] = J
-            J_u[2 * c:2 * c + 2, RATE] = -G
+        row = 0
+        for _, J, G in self._contacts:
+            rows = slice(row, row + J.shape[0])
+            F_a[ACC, rows] = J.T
+            J_x[rows, V] = J
+            J_u[rows, RATE] = -G
+            row += J.shape[0]
         state_names = list(self.state_names)
         algebraic = ([f"{c}_ddot" for c in s.coordinates]
                      + [f"force_{a}" for a in self.table.actuator_names])
@@ -610,7 +659,7 @@ class TableModel:
             E=np.eye(n), A_xx=A_xx, A_xa=A_xa, A_ax=A_ax, A_aa=A_aa, B_x=B_x, B_a=B_a,
             F_x=F_x, F_a=F_a, C_x=C_x, C_a=C_a, D=D, F_y=F_y, J_x=J_x, J_u=J_u,
             contact_force=contact_force, contact_scale=contact_scale,
-            delay=np.array([float(s.voltage_delay)]), contact_dims=(2,) * nc,
+            delay=np.array([float(s.voltage_delay)]), contact_dims=dims,
             delayed_inputs=tuple(range(nv)) if s.voltage_delay else (),
             ramps=tuple((nv + i, nv + 6 + i) for i in range(6)),
             state_names=tuple(state_names), algebraic_names=tuple(algebraic),

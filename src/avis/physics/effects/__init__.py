@@ -21,12 +21,13 @@ from .system import (ExtendedSystem, FlexibleShape, FrictionContact, OutputFilte
                      SensorRotation, nominal_system)
 from . import signal_path, geometry, structure, damping, base_compliance  # noqa: F401  (register)
 from .base_compliance import BaseCompliance
-from .damping import BackEmf, Friction, MountDamping, spring_damping_matrix
+from .damping import BackEmf, Friction, MountDamping, mount_parameter_names, spring_damping_matrix
 from .geometry import CmOffset, Misalignment, shifted_table, tilt_rotation
 from .entries import (EffectEntry, effect_parameter_names, effects_to_table, parse_effects,
                       table_effects)
-from .signal_path import ActuatorLag, SensorHighpass, TimeDelay, highpass_realisation
-from .structure import PlateMode, ReactionMass, twist_shape
+from .signal_path import (ActuatorLag, SensorHighpass, TimeDelay,
+                          first_order_highpass_realisation, highpass_realisation)
+from .structure import PlateMode, ReactionMass, plate_shape, twist_shape, twist_values
 
 __all__ = [
     "Effect", "EffectError", "OptionSpec", "ParameterSpec", "Stage", "available_effects",
@@ -35,7 +36,9 @@ __all__ = [
     "nominal_system",
     "EffectEntry", "effect_parameter_names", "effects_to_table", "parse_effects", "table_effects",
     "BaseCompliance", "BackEmf", "Friction", "MountDamping", "spring_damping_matrix",
+    "mount_parameter_names",
     "CmOffset", "Misalignment", "shifted_table", "tilt_rotation",
     "ActuatorLag", "SensorHighpass", "TimeDelay", "highpass_realisation",
-    "PlateMode", "ReactionMass", "twist_shape",
+    "first_order_highpass_realisation",
+    "PlateMode", "ReactionMass", "plate_shape", "twist_shape", "twist_values",
 ]

@@ -164,6 +164,30 @@ class Effect:
             raise EffectError(problems, source=where)
         return out
 
+    #: Groups of parameters whose values say the effect is there at all (e.g. a reaction
+    #: mass needs both its mass and its spring): a diagnosis claims the effect only when
+    #: each group is, jointly, at least three standard errors away from its off values
+    #: (``ParameterSpec.default``). Empty: every fitted parameter is one group.
+    claim_groups: ClassVar[tuple[tuple[str, ...], ...]] = ()
+
+    def fitted_parameters(self, options: Mapping[str, Any] | None = None) -> tuple[ParameterSpec, ...]:
+        """The parameters a fit varies for these options (default: every ``fitted``
+        one). An effect whose options make a parameter unused leaves it out (a
+        first-order high-pass has no damping ratio)."""
+        return tuple(p for p in self.parameters if p.fitted)
+
+    def claim_parameter_groups(self, options: Mapping[str, Any] | None = None) -> tuple[tuple[str, ...], ...]:
+        """:attr:`claim_groups` restricted to the parameters fitted with ``options``."""
+        fitted = {p.name for p in self.fitted_parameters(options)}
+        groups = self.claim_groups or (tuple(sorted(fitted)),)
+        return tuple(g for g in (tuple(n for n in grp if n in fitted) for grp in groups) if g)
+
+    def implausible(self, values: Mapping[str, Any], table: "TableDescription") -> list[str]:
+        """Reasons why fitted ``values`` are not a physical instance of the effect (beyond
+        the bounds), in words; empty when they are plausible. A diagnosis does not claim
+        an effect with reasons here."""
+        return []
+
     def is_off(self, values: Mapping[str, Any]) -> bool:
         """True when the values leave the model unchanged (then :meth:`apply` is skipped).
         Default: every fitted parameter equals its off value."""

@@ -31,32 +31,49 @@ def shifted_table(table, offset):
 
 @register_effect
 class CmOffset(Effect):
-    """Centre of mass of the upper plate off its geometric centre.
+    """Centre of mass of the upper plate away from where the table description puts it.
 
     The reference geometry puts the centre of mass G at the centre of the spring
-    pattern. A load or an asymmetric plate moves G by (dx, dy): the coordinates are
-    still taken at G, so every point of the table (springs, actuators, sensors,
-    measurement points) sits at its nominal position minus (dx, dy). The modes couple
-    (z with rocking), and drives that were pure now excite several modes. The
-    moments of inertia about G are kept.
+    pattern, at the heights L3 and L6 above the springs and the measurement points. A
+    load, an asymmetric plate or a heavier underside moves G by (dx, dy, dz): the
+    coordinates are still taken at G, so every point of the table (springs,
+    actuators, sensors, measurement points) sits at its nominal position minus
+    (dx, dy, dz). The modes couple (z with rocking, x with rocking through the
+    height), and drives that were pure now excite several modes. The moments of
+    inertia about G are kept.
 
-    Sign: dx > 0 means G lies at +x of the geometric centre, so the points move by
-    -dx. Responses at explicit coordinates are taken as given in the G frame (not moved).
+    Sign: dx > 0 means G lies at +x of the described centre, so the points move by
+    -dx. Responses at explicit coordinates are taken as given in the G frame (not
+    moved). With L6 fitted (it is one of the paper's unknowns) dz is seen only through
+    the springs' and vertical actuators' height relative to the measurement points.
     """
 
     id = "cm_offset"
-    title = "centre of mass off centre (x, y)"
+    title = "centre of mass off centre (x, y, z)"
     explanation = __doc__
     stage = Stage.TABLE
     parameters = (
         ParameterSpec("dx", "m", 0.0, (-0.05, 0.05), "offset of G along x", typical=0.005),
         ParameterSpec("dy", "m", 0.0, (-0.05, 0.05), "offset of G along y", typical=0.005),
+        ParameterSpec("dz", "m", 0.0, (-0.05, 0.05), "offset of G along z (up)", typical=0.005),
     )
+    claim_groups = (("dx", "dy", "dz"),)
+
+    def implausible(self, values, table):
+        # G cannot lie outside the spring pattern's footprint: the table would tip.
+        springs = np.array([table.position(p) for p in table.suspension.spring_positions])
+        half = np.max(np.abs(springs[:, :2]), axis=0)
+        out = []
+        for k, name in enumerate(("dx", "dy")):
+            if abs(values[name]) > half[k]:
+                out.append(f"{name} = {values[name]:.3g} m puts G outside the springs "
+                           f"(half-span {half[k]:.3g} m)")
+        return out
 
     def apply(self, system, table, values):
         # Table stage: only other table-stage effects can precede, and their changes
         # live in the table or in sensor rotations, which carry over.
-        moved = shifted_table(table, (-values["dx"], -values["dy"], 0.0))
+        moved = shifted_table(table, (-values["dx"], -values["dy"], -values["dz"]))
         return replace(nominal_system(moved), applied=system.applied,
                        sensor_rotations=system.sensor_rotations).marked(self.id)
 
@@ -91,9 +108,11 @@ class Misalignment(Effect):
     Parameters: ``target`` (option) names an actuator (its force direction tilts), a
     built-in accelerometer (the direction it reads tilts) or ``external`` (the
     external accelerometer: every response at a measurement point reads along the
-    tilted direction; its mount tilts about x by tilt_a and about y by tilt_b, whatever
-    axis it reads). ``tilt_a`` rotates the direction about e_a = z x n (x for a
-    vertical n), ``tilt_b`` about e_b = n x e_a.
+    tilted direction; its mount turns rigidly by tilt_a about x, tilt_b about y and
+    tilt_c about z, whatever axis it reads, so an x reading picks up y through tilt_c
+    and z through tilt_b). For a named part ``tilt_a`` rotates its direction about
+    e_a = z x n (x for a vertical n), ``tilt_b`` about e_b = n x e_a (a turn about n
+    itself changes nothing, so tilt_c is not used).
     """
 
     id = "misalignment"
@@ -103,12 +122,23 @@ class Misalignment(Effect):
     parameters = (
         ParameterSpec("tilt_a", "rad", 0.0, (-0.2, 0.2), "tilt about e_a = z x n", typical=0.02),
         ParameterSpec("tilt_b", "rad", 0.0, (-0.2, 0.2), "tilt about e_b = n x e_a", typical=0.02),
+        ParameterSpec("tilt_c", "rad", 0.0, (-0.2, 0.2), "turn of the external sensor's mount "
+                      "about z (target external only)", typical=0.02),
     )
+    claim_groups = (("tilt_a", "tilt_b", "tilt_c"),)
+
+    def fitted_parameters(self, options=None):
+        if (options or {}).get("target", "A1") == "external":
+            return self.parameters
+        return self.parameters[:2]
     options = (OptionSpec("target", "A1", "actuator name, built-in accelerometer name or "
                           "'external'"),)
 
     def check_table(self, table, values):
         t = values["target"]
+        if t != "external" and values["tilt_c"] != 0.0:
+            return [("tilt_c", "only the external sensor's mount turns about z (a turn of "
+                               f"{t} about its own direction changes nothing)")]
         if t == "external" or t in table.actuator_names or t in table.accelerometer_names:
             return []
         return [("target", f"{t!r} is no actuator, accelerometer or 'external' (actuators: "
@@ -141,5 +171,8 @@ class Misalignment(Effect):
             def applies(response, tbl, name=target):
                 return response.point == name
         R = tilt_rotation(n_ref, values["tilt_a"], values["tilt_b"])
+        if target == "external" and values["tilt_c"]:
+            c, s = np.cos(values["tilt_c"]), np.sin(values["tilt_c"])
+            R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ R
         rot = SensorRotation(f"tilt_{target}", R, applies)
         return system.marked(self.id, sensor_rotations=system.sensor_rotations + (rot,))

@@ -8,7 +8,8 @@ import numpy as np
 from .base import Effect, OptionSpec, ParameterSpec, Stage, register_effect
 from .system import OutputFilter
 
-__all__ = ["SensorHighpass", "ActuatorLag", "TimeDelay", "highpass_realisation"]
+__all__ = ["SensorHighpass", "ActuatorLag", "TimeDelay", "highpass_realisation",
+           "first_order_highpass_realisation"]
 
 
 def highpass_realisation(f_hp: float, zeta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
@@ -19,6 +20,12 @@ def highpass_realisation(f_hp: float, zeta: float) -> tuple[np.ndarray, np.ndarr
     b = np.array([0.0, 1.0])
     c = np.array([-w * w, -2 * zeta * w])
     return a, b, c, 1.0
+
+
+def first_order_highpass_realisation(f_hp: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """(a, b, c, d) of H(s) = s / (s + w) = 1 - w / (s + w), w = 2 pi f_hp."""
+    w = 2 * np.pi * f_hp
+    return np.array([[-w]]), np.array([1.0]), np.array([-w]), 1.0
 
 
 def _sensor_selector(which: str):
@@ -33,15 +40,18 @@ class SensorHighpass(Effect):
     """Low-frequency roll-off of the accelerometer and its signal conditioner.
 
     A piezoelectric accelerometer with a charge amplifier (the paper's B&K 4381 and the
-    conditioner that integrates acceleration to displacement) does not pass DC: below
-    its corner the measured response falls as f^2 (a second-order high-pass) and its
-    phase leads by up to 180 degrees. The paper blames its low-frequency misfit on
-    this and on ground motion (section 3.2).
+    conditioner that integrates acceleration to displacement) does not pass DC. A
+    conditioner's AC coupling is one RC stage, a first-order high-pass s / (s + w)
+    (magnitude falling as f below the corner, phase lead up to 90 degrees); a
+    conditioner with a second-order input filter, or an RC stage and the transducer's
+    own time constant at one corner, gives s^2 / (s^2 + 2 zeta w s + w^2) (falling as
+    f^2, lead up to 180 degrees). The paper blames its low-frequency misfit on this and
+    on ground motion (section 3.2).
 
     Model change: every measured response (built-in accelerometers and the external
     accelerometer at measurement points, in whatever quantity the conditioner
-    delivers) is multiplied by H(s) = s^2 / (s^2 + 2 zeta w s + w^2), w = 2 pi f_hp.
-    The plant FMU's sensor outputs carry two filter states each; its rigid-body
+    delivers) is multiplied by H(s), w = 2 pi f_hp, of the chosen ``order``. The plant
+    FMU's sensor outputs carry one or two filter states each; its rigid-body
     coordinate outputs (``x`` .. ``phi_z``) are not sensors and are not filtered.
     """
 
@@ -50,21 +60,33 @@ class SensorHighpass(Effect):
     explanation = __doc__
     stage = Stage.SIGNAL
     parameters = (
-        ParameterSpec("f_hp", "Hz", 0.0, (0.05, 20.0), "corner frequency of the high-pass "
+        ParameterSpec("f_hp", "Hz", 0.0, (0.02, 20.0), "corner frequency of the high-pass "
                       "(0: no roll-off)", typical=1.0),
         ParameterSpec("zeta_hp", "1", 0.7071067811865476, (0.2, 2.0),
-                      "damping ratio of the high-pass (1/sqrt 2: Butterworth)", typical=0.707),
+                      "damping ratio of the second-order high-pass (1/sqrt 2: Butterworth; "
+                      "unused at order 1)", typical=0.707),
     )
     options = (OptionSpec("sensors", "all", "which sensors roll off: all, built_in "
                           "(the table's accelerometers) or external (measurement points)",
-                          ("all", "built_in", "external")),)
-    time_domain = "two filter states per sensor output in the FMU's state space (exact)"
+                          ("all", "built_in", "external")),
+               OptionSpec("order", "2", "1: s / (s + w) (one RC stage); 2: s^2 / (s^2 + "
+                          "2 zeta w s + w^2)", ("1", "2")))
+    claim_groups = (("f_hp",),)
+    time_domain = "one or two filter states per sensor output in the FMU's state space (exact)"
+
+    def fitted_parameters(self, options=None):
+        if (options or {}).get("order", "2") == "1":
+            return (self.parameters[0],)
+        return self.parameters
 
     def is_off(self, values) -> bool:
         return values["f_hp"] == 0.0
 
     def apply(self, system, table, values):
-        a, b, c, d = highpass_realisation(values["f_hp"], values["zeta_hp"])
+        if values["order"] == "1":
+            a, b, c, d = first_order_highpass_realisation(values["f_hp"])
+        else:
+            a, b, c, d = highpass_realisation(values["f_hp"], values["zeta_hp"])
         f = OutputFilter("highpass", a, b, c, d, _sensor_selector(values["sensors"]))
         return system.marked(self.id, output_filters=system.output_filters + (f,))
 

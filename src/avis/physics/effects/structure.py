@@ -10,7 +10,13 @@ from ..rigid_body import point_jacobian
 from .base import Effect, OptionSpec, ParameterSpec, Stage, register_effect
 from .system import FlexibleShape
 
-__all__ = ["PlateMode", "ReactionMass", "twist_shape", "selected_actuators", "check_actuator_spec"]
+__all__ = ["PlateMode", "ReactionMass", "twist_shape", "twist_values", "plate_shape",
+           "SHAPE_NODES", "selected_actuators", "check_actuator_spec"]
+
+
+def _plate_spans(table) -> tuple[float, float]:
+    springs = np.array([table.position(p) for p in table.suspension.spring_positions])
+    return float(np.max(np.abs(springs[:, 0]))), float(np.max(np.abs(springs[:, 1])))
 
 
 def twist_shape(table):
@@ -18,50 +24,108 @@ def twist_shape(table):
     spring pattern (a x b), mass-normalised: kappa = 12 / (a b sqrt(m)), so the modal
     mass is 1 (coordinate unit: m sqrt(kg)). Orthogonal to z, phi_x and phi_y for any
     mass distribution symmetric about the x and y axes."""
-    springs = np.array([table.position(p) for p in table.suspension.spring_positions])
-    a = 2 * float(np.max(np.abs(springs[:, 0])))
-    b = 2 * float(np.max(np.abs(springs[:, 1])))
-    kappa = 12.0 / (a * b * np.sqrt(table.inertia.m))
+    a, b = _plate_spans(table)
+    kappa = 12.0 / (4 * a * b * np.sqrt(table.inertia.m))
 
     def shape(r):
         return np.array([0.0, 0.0, kappa * r[0] * r[1]])
     return shape
 
 
+#: The six nodes of a plate mode's shape, in units of the spring pattern's half-spans
+#: (a, b): the four corners (the springs and the corner actuators of the reference
+#: table, and M1 above corner pp) and the midpoints of the +x and +y edges (M2 and M3).
+SHAPE_NODES = {"phi_pp": (1.0, 1.0), "phi_mp": (-1.0, 1.0), "phi_mm": (-1.0, -1.0),
+               "phi_pm": (1.0, -1.0), "phi_x0": (1.0, 0.0), "phi_0y": (0.0, 1.0)}
+
+
+def twist_values(table) -> dict[str, float]:
+    """The node values of :func:`twist_shape` (a start, or an example)."""
+    a, b = _plate_spans(table)
+    shape = twist_shape(table)
+    return {k: float(shape(np.array([x * a, y * b, 0.0]))[2]) for k, (x, y) in SHAPE_NODES.items()}
+
+
+def plate_shape(table, values):
+    """The mode shape through the six node values (1/sqrt(kg), m per unit modal
+    coordinate): the quadratic w = p0 + p1 xi + p2 eta + p3 xi eta + p4 xi^2 + p5 eta^2
+    (xi = x / a, eta = y / b) that takes them, and the Kirchhoff in-plane motion of a
+    point at height z above the mid-plane (taken through G), u = -z grad w."""
+    a, b = _plate_spans(table)
+    pp, mp, mm, pm = (values[k] for k in ("phi_pp", "phi_mp", "phi_mm", "phi_pm"))
+    p1 = (pp - mp - mm + pm) / 4
+    p2 = (pp + mp - mm - pm) / 4
+    p3 = (pp - mp + mm - pm) / 4
+    corners = (pp + mp + mm + pm) / 4          # p0 + p4 + p5
+    ex, ey = values["phi_x0"] - p1, values["phi_0y"] - p2   # p0 + p4, p0 + p5
+    p0 = ex + ey - corners
+    p4, p5 = ex - p0, ey - p0
+
+    def shape(r):
+        xi, eta, z = r[0] / a, r[1] / b, r[2]
+        w = p0 + p1 * xi + p2 * eta + p3 * xi * eta + p4 * xi * xi + p5 * eta * eta
+        dw_dx = (p1 + p3 * eta + 2 * p4 * xi) / a
+        dw_dy = (p2 + p3 * xi + 2 * p5 * eta) / b
+        return np.array([-z * dw_dx, -z * dw_dy, w])
+    return shape
+
+
 @register_effect
 class PlateMode(Effect):
-    """First elastic mode of the upper plate.
+    """An elastic mode of the upper plate, of any shape, inside or above the band.
 
-    The paper's plate is rigid. A real plate has elastic modes; the first one of a
-    free rectangular plate is its twist (opposite corners up, the other two down),
-    which the vertical actuators at the corners drive and a sensor at a corner (M1)
-    sees, while sensors on the axes (M2, M3) sit on its nodal lines. Above the six
-    suspension modes it appears as an extra resonance and antiresonance.
+    The paper's plate is rigid. A real plate has elastic modes: for a free rectangular
+    plate the first ones are the twist (opposite corners up, the other two down) and
+    the bendings about x and about y. The actuators drive a mode through its shape at
+    their points, the springs couple it to the rigid body, the sensors see it through
+    its shape at theirs. Inside the band it is an extra resonance and antiresonance;
+    above the band its quasi-static share (shape^2 / w_p^2) bends the responses near the
+    top of the band.
 
-    Shape assumption: u_z = kappa x y over the plate (uniform rectangle spanning the
-    spring pattern, mass-normalised; see :func:`twist_shape`); no in-plane motion. The
-    modal coordinate has unit mass, stiffness (2 pi f_p)^2 and damping 2 zeta_p 2 pi f_p;
-    the springs and actuators couple to it through the shape at their points, so
-    ``f_p`` is the free plate's frequency (the suspension stiffens it slightly).
+    Shape: its values at six nodes of the spring pattern (a x b half-spans), the four
+    corners ``phi_pp`` (+a, +b), ``phi_mp``, ``phi_mm``, ``phi_pm`` and the edge
+    midpoints ``phi_x0`` (+a, 0) and ``phi_0y`` (0, +b) -- for the reference table the
+    corner actuators and springs, M1 (above corner pp), M2 and M3 -- fitted from the
+    data, not assumed. Between the nodes the shape is the quadratic through them (a
+    twist is xi eta, a bending about x is a function of eta^2), and a point at height z
+    above the mid-plane (taken through G) moves in-plane by -z grad w (Kirchhoff plate).
+    Units: 1/sqrt(kg), the displacement per unit modal coordinate of unit modal mass
+    (a value phi at a point means an effective mass 1/phi^2 there; the twist of this
+    uniform plate has 0.68 at the corners). The modal coordinate has unit mass,
+    stiffness (2 pi f_p)^2 and damping 2 zeta_p 2 pi f_p; ``f_p`` is the free plate's
+    frequency (the suspension stiffens it slightly). A second mode is a second entry.
     """
 
     id = "plate_mode"
-    title = "first elastic (twist) mode of the upper plate"
+    title = "an elastic mode of the upper plate (shape fitted)"
     explanation = __doc__
     stage = Stage.FLEXIBLE
     parameters = (
-        ParameterSpec("f_p", "Hz", 0.0, (20.0, 2000.0), "free-plate frequency of the twist "
-                      "mode (0: rigid plate)", typical=150.0),
-        ParameterSpec("zeta_p", "1", 0.02, (0.001, 0.2), "modal damping ratio", typical=0.02),
+        ParameterSpec("f_p", "Hz", 0.0, (20.0, 3000.0), "free-plate frequency of the mode "
+                      "(0: rigid plate)", typical=150.0),
+        ParameterSpec("zeta_p", "1", 0.02, (0.001, 0.3), "modal damping ratio", typical=0.02),
+        *(ParameterSpec(name, "1/sqrt(kg)", 0.0, (-4.0, 4.0),
+                        f"mode shape at the node ({x:+g} a, {y:+g} b)", typical=0.3)
+          for name, (x, y) in SHAPE_NODES.items()),
     )
+    claim_groups = (tuple(SHAPE_NODES),)
 
     def is_off(self, values):
-        return values["f_p"] == 0.0
+        return values["f_p"] == 0.0 or not any(values[k] for k in SHAPE_NODES)
+
+    def implausible(self, values, table):
+        # An effective mass 1 / phi^2 below 2 % of the plate's at a node is no plate mode
+        # of this plate (a loose part, a sensor's own resonance).
+        limit = 1.0 / np.sqrt(0.02 * table.inertia.m)
+        big = [k for k in SHAPE_NODES if abs(values[k]) > limit]
+        return ([f"mode shape {', '.join(big)} above {limit:.2g}/sqrt(kg): an effective mass "
+                 "below 2 % of the plate's"] if big else [])
 
     def apply(self, system, table, values):
         w = 2 * np.pi * values["f_p"]
-        shape = twist_shape(table)
-        s = system.with_coordinates(["plate_twist"], ["m kg^0.5"], np.array([[1.0]]))
+        shape = plate_shape(table, values)
+        k = sum(1 for c in system.coordinates if c.startswith("plate_mode"))
+        s = system.with_coordinates([f"plate_mode_{k + 1}"], ["m kg^0.5"], np.array([[1.0]]))
         m = s.n_coordinates - 1
         s = replace(s, flexible=s.flexible + (FlexibleShape(m, shape),))
         K, D, Kg = s.K.copy(), s.D.copy(), s.K_ground.copy()
@@ -110,7 +174,9 @@ class ReactionMass(Effect):
     """The full actuator of the paper's Fig. 2: a reaction mass on a spring and damper.
 
     The coil-wrapped reaction mass m_a moves along the actuator axis, held to the
-    plate by k_a and d_a; the electromagnetic force e v acts between plate and mass.
+    plate by k_a and d_a and, in a contact-type actuator whose housing stands on the
+    lower plate, to the lower plate by k_c and d_c; the electromagnetic force e v acts
+    between plate and mass.
     The paper drops the mass because its motion is constrained. If it is not, the
     force reaching the plate is e v m_a s^2 / (m_a s^2 + d_a s + k_a): it rolls off
     below the actuator's own resonance sqrt(k_a / m_a), and the plate carries m_a as a
@@ -118,9 +184,16 @@ class ReactionMass(Effect):
     floats); a very stiff k_a locks the mass to the plate, adding m_a along the axis at
     the actuator point, and the actuator then pushes only itself (no net force).
 
+    With k_c the mass also carries part of the plate's weight path: below the
+    actuator resonance the plate sees k_a k_c / (k_a + k_c) more stiffness along the
+    actuator's line at its point, and the force reaching it is shared with the lower
+    plate.
+
     Model change: one coordinate per actuator (absolute displacement of its reaction
     mass along n_r, two states); the actuator's reaction moves from the lower plate to
-    the mass (so ``back_emf`` then acts on the relative velocity plate - mass).
+    the mass (so ``back_emf`` then acts on the relative velocity plate - mass); k_c and
+    d_c tie the mass to the lower plate's point along n_r (a finite lower plate, with
+    ``base_compliance``, then takes their force).
     """
 
     id = "reaction_mass"
@@ -134,7 +207,15 @@ class ReactionMass(Effect):
                       typical=2000.0),
         ParameterSpec("d_a", "N s/m", 0.0, (0.0, 1e4), "damping between plate and reaction mass",
                       typical=5.0),
+        ParameterSpec("k_c", "N/m", 0.0, (0.0, 1e10), "stiffness between reaction mass and "
+                      "lower plate (contact-type actuator; 0: none)", typical=1000.0),
+        ParameterSpec("d_c", "N s/m", 0.0, (0.0, 1e4), "damping between reaction mass and "
+                      "lower plate", typical=2.0),
     )
+    # the mass, and a spring that holds it (to the plate or to the lower plate): a mass
+    # on a dashpot alone high-passes every drive at first order, which these tests cannot
+    # tell from a first-order sensor high-pass
+    claim_groups = (("m_a",), ("k_a", "k_c"))
     options = (OptionSpec("actuators", "all", "which actuators: all, vertical, horizontal "
                           "or names separated by commas"),)
 
@@ -147,9 +228,12 @@ class ReactionMass(Effect):
     def apply(self, system, table, values):
         idx = selected_actuators(table, values["actuators"])
         m_a, k_a, d_a = values["m_a"], values["k_a"], values["d_a"]
+        k_c, d_c = values["k_c"], values["d_c"]
         names = [f"reaction_{table.actuator_names[i]}" for i in idx]
         s = system.with_coordinates(names, ["m"] * len(idx), m_a * np.eye(len(idx)))
         K, D = s.K.copy(), s.D.copy()
+        Kg, Dg = s.K_ground.copy(), s.D_ground.copy()
+        Kgg, Dgg = s.K_ground_self.copy(), s.D_ground_self.copy()
         P, R = s.actuator_plate.copy(), s.actuator_ground.copy()
         nq0 = system.n_coordinates
         for j, i in enumerate(idx):
@@ -157,6 +241,15 @@ class ReactionMass(Effect):
             link[nq0 + j] = -1.0         # minus the reaction mass
             K += k_a * np.outer(link, link)
             D += d_a * np.outer(link, link)
+            g = -R[:, i]                 # the lower plate's point along n_r (6,)
+            mass = nq0 + j
+            K[mass, mass] += k_c
+            D[mass, mass] += d_c
+            Kg[mass] += k_c * g
+            Dg[mass] += d_c * g
+            Kgg += k_c * np.outer(g, g)
+            Dgg += d_c * np.outer(g, g)
             P[:, i] = link               # force e v on the plate, -e v on the mass
             R[:, i] = 0.0                # the lower plate no longer takes the reaction
-        return s.marked(self.id, K=K, D=D, actuator_plate=P, actuator_ground=R)
+        return s.marked(self.id, K=K, D=D, K_ground=Kg, D_ground=Dg, K_ground_self=Kgg,
+                        D_ground_self=Dgg, actuator_plate=P, actuator_ground=R)

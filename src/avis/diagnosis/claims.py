@@ -1,0 +1,125 @@
+"""When a fitted candidate may be claimed as the physics the model misses.
+
+A candidate that lowers the information criterion is not yet a finding: its fitted
+parameters must describe a physical instance of the effect. :func:`check_claim` lists
+the objections (none: the candidate may be claimed):
+
+* **not refitted**: only fits with every parameter free have standard errors;
+* **at a bound**: a fitted parameter the data determine (standard error below one unit
+  of the fit's scale: a factor e for a positive quantity) ended on a bound of its
+  search range, unless that bound is the parameter's own off value (a damping of
+  zero, a rigid floor): the fit wanted to go further than the physics allows, so the
+  effect is standing in for something else; a nominal parameter at its bound (a
+  factor 10 from the table) says the same;
+* **not significant**: each of the effect's claim groups (``Effect.claim_groups``:
+  the parameters whose off values mean the effect is absent, e.g. a reaction mass's
+  mass, and the spring that holds it) must lie, jointly, at least 3 standard errors
+  from its off values: a Wald statistic d^T C^-1 d above the chi-square quantile of
+  the two-sided 3-sigma tail (9 for one parameter, 11.8 for two, 14.2 for three);
+  a group the data do not determine at all is not significant either;
+* **implausible**: the effect's own physical checks (``Effect.implausible``: a centre
+  of mass outside the springs, a plate mode with an effective mass of a few grams, a
+  length off by more than it is known to).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.stats import chi2 as chi2_distribution
+
+from .effect_fit import FitOutcome
+
+__all__ = ["ClaimCheck", "check_claim", "SIGMA_TAIL"]
+
+#: Two-sided tail probability of 3 standard errors of a normal variable.
+SIGMA_TAIL = 2.0 * (1.0 - 0.9986501019683699)
+
+
+@dataclass(frozen=True)
+class ClaimCheck:
+    """``objections`` (empty: claimable) and ``evidence`` (how far each claim group is
+    from off, in words)."""
+
+    objections: tuple[str, ...] = ()
+    evidence: tuple[str, ...] = field(default=())
+    significance: tuple[float, ...] = ()  # per claim group: equivalent standard errors
+
+    @property
+    def claimable(self) -> bool:
+        return not self.objections
+
+    def to_dict(self) -> dict:
+        return {"claimable": self.claimable, "objections": list(self.objections),
+                "evidence": list(self.evidence)}
+
+
+def _equivalent_sigma(w: float, k: int) -> float:
+    """The one-parameter number of standard errors with the same tail as a Wald
+    statistic w with k degrees of freedom."""
+    from scipy.stats import norm
+
+    if not math.isfinite(w):
+        return math.inf
+    if k == 1:
+        return math.sqrt(max(w, 0.0))
+    tail = float(chi2_distribution.sf(w, k))
+    # far in the tail the probability underflows: the Wald distance itself is then
+    # a fair (slightly generous) number of standard errors
+    return float(norm.isf(tail / 2.0)) if tail > 1e-300 else math.sqrt(w)
+
+
+def check_claim(outcome: FitOutcome, n_residuals: int, table) -> ClaimCheck:
+    """The objections to claiming ``outcome``'s candidate (see the module docstring)."""
+    space = outcome.space
+    objections: list[str] = []
+    evidence: list[str] = []
+    sig: list[float] = []
+    if outcome.stage != "refit":
+        return ClaimCheck(("ranked from its screening fit only (no standard errors)",))
+    theta = outcome.theta
+    _, values = space.split(theta)
+    cov = outcome.covariance(n_residuals)
+    for k in space.at_bound(theta):
+        p = space.params[k]
+        if p.kind == "nominal":
+            objections.append(f"nominal parameter {p.name} = {space.value(k, theta[k]):.4g} ended "
+                              "on its bound (a factor 10 from the table)")
+        elif not space.bound_is_off(k, theta[k]) and np.sqrt(cov[k, k]) < 1.0:
+            # (a parameter the data leave undetermined -- a standard error above one unit
+            # of theta, a factor e for a positive one -- may rest on a bound: the fit
+            # does not push it there)
+            eff = space.candidate.entries[p.entry][0]
+            spec = eff.parameter(p.name)
+            objections.append(f"{eff.id}.{p.name} = {space.value(k, theta[k]):.4g} {spec.unit} "
+                              f"ended on a bound of its range [{spec.bounds[0]:g}, {spec.bounds[1]:g}]")
+    index = {(p.entry, p.name): k for k, p in enumerate(space.params) if p.kind == "effect"}
+    for i, (eff, opts) in enumerate(space.candidate.entries):
+        for group in eff.claim_parameter_groups(opts):
+            ks = [index[(i, n)] for n in group if (i, n) in index]
+            label = f"{eff.id}: {', '.join(group)}"
+            seen = [k for k in ks if math.isfinite(cov[k, k])]
+            if not seen:
+                objections.append(f"{label} not determined by the data")
+                sig.append(0.0)
+                continue
+            d = np.array([space.value(k, theta[k]) - eff.parameter(space.params[k].name).default
+                          for k in seen])
+            g = np.array([space.derivative(k, theta[k]) for k in seen])
+            c = cov[np.ix_(seen, seen)] * np.outer(g, g)
+            try:
+                w = float(d @ np.linalg.solve(c, d)) if np.all(np.isfinite(c)) else 0.0
+            except np.linalg.LinAlgError:
+                w = float(d @ np.linalg.pinv(c) @ d)
+            z = _equivalent_sigma(w, len(seen))
+            sig.append(z)
+            needed = float(chi2_distribution.isf(SIGMA_TAIL, len(seen)))
+            words = f"{label}: {z:.3g} standard errors from off"
+            evidence.append(words)
+            if not w >= needed:
+                objections.append(f"{label} not significantly away from off ({z:.2g} standard "
+                                  "errors, 3 needed)")
+        objections += [f"{eff.id}: {r}" for r in eff.implausible(values[i], space.table)]
+    return ClaimCheck(tuple(objections), tuple(evidence), tuple(sig))

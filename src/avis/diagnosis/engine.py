@@ -1,0 +1,415 @@
+"""The fits behind a diagnosis: the nominal refit, screening, full refits, start values.
+
+:class:`RefitEngine` holds the campaign data, the fit set (the nominal parameters and
+their ties) and the options, and performs the three kinds of fit :func:`.diagnose`
+and :func:`.refit.add_effects` need:
+
+* ``fit_nominal``: the nominal parameters alone (no effect);
+* ``screen``: a candidate's effect parameters only, against the residual projected
+  off the nominal fit's Jacobian (the misfit no small change of the nominal
+  parameters can remove: a linearised profile), from the best few of several starts
+  (each start is first evaluated once; only the most promising are fitted), then the
+  nominal parameters' linearised step;
+* ``refit``: every parameter free, from the screened point.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from ..physics import TableDescription
+from ..physics.effects import available_effects, resolve_effect
+from ..physics.effects.structure import SHAPE_NODES, plate_shape, twist_values
+from .effect_fit import Candidate, CampaignData, FitOutcome, ParameterSpace, fit_parameters
+from .parameters import parameter_candidates_for
+
+__all__ = ["RefitEngine", "candidate_starts", "default_candidates", "START_VALUES",
+           "plate_mode_starts", "misfit_peaks", "resonance_starts"]
+
+
+def _rm(m, f, zeta, contact):
+    k = m * (2 * math.pi * f) ** 2
+    d = 2 * zeta * math.sqrt(k * m)
+    # contact type: the mass is held half by the plate, half by the lower plate
+    return ({"m_a": m, "k_a": k / 2, "d_a": d / 2, "k_c": k / 2, "d_c": d / 2} if contact
+            else {"m_a": m, "k_a": k, "d_a": d, "k_c": 0.0, "d_c": 0.0})
+
+
+def _base(m, f_z, shear, rocking, torsion):
+    """A frame of mass m on a floor: bounce at f_z, sway at ``shear`` f_z, rocking and
+    torsion at ``rocking`` and ``torsion`` f_z (radii of gyration of a frame the size of
+    the reference springs' pattern)."""
+    w = 2 * math.pi * f_z
+    r = (0.1, 0.12, 0.15)
+    return {"m_b": m, "r_x": r[0], "r_y": r[1], "r_z": r[2], "depth": 0.02,
+            "k_h": m * (shear * w) ** 2, "k_z": m * w * w, "k_rx": m * (r[0] * rocking * w) ** 2,
+            "k_ry": m * (r[1] * rocking * w) ** 2, "k_rz": m * (r[2] * torsion * w) ** 2,
+            "h_e": 0.02, "beta_h": 0.1 / w, "beta_v": 0.1 / w}
+
+
+_SIGNS3 = [(a, b, c) for a in (1, -1) for b in (1, -1) for c in (1, -1)]
+
+#: Starts of the screening fits (SI values per start; parameters not listed start at
+#: their typical value). The likelihood of resonances, delays and signs is multimodal,
+#: so the grids are wide; each start costs one evaluation, and only the best
+#: DiagnoseOptions.screen_starts of them are fitted.
+START_VALUES: Mapping[str, tuple[Mapping[str, float], ...]] = {
+    "time_delay": tuple({"tau": t} for t in (1e-4, 2e-4, 4e-4, 8e-4, 1.5e-3, 3e-3, 6e-3)),
+    "actuator_lag": tuple({"tau": t} for t in (5e-5, 1e-4, 2e-4, 4e-4, 8e-4, 1.5e-3, 3e-3, 6e-3)),
+    "sensor_highpass": tuple({"f_hp": f, "zeta_hp": z} for f in (0.05, 0.1, 0.2, 0.4, 0.8, 1.5, 3.0)
+                             for z in (0.5, 0.707, 1.2)),
+    "reaction_mass": tuple(_rm(m, f, z, contact) for m in (0.05, 0.2, 0.6)
+                           for f in (2.0, 4.0, 8.0, 15.0, 30.0, 60.0, 120.0)
+                           for z in (0.05, 0.2) for contact in (False, True)),
+    "base_compliance": tuple(_base(m, f, sh, ro, to) for m in (5.0, 20.0, 60.0)
+                             for f in (20.0, 40.0, 80.0, 150.0) for sh in (0.4, 0.8)
+                             for ro in (1.0, 1.8) for to in (0.5, 1.0)),
+    "cm_offset": tuple({"dx": sx * a, "dy": sy * a, "dz": sz * a}
+                       for sx, sy, sz in _SIGNS3 for a in (4e-3, 12e-3)),
+    "misalignment": tuple({"tilt_a": a, "tilt_b": b, "tilt_c": c} for a in (-0.03, 0.0, 0.03)
+                          for b in (-0.03, 0.0, 0.03) for c in (-0.03, 0.0, 0.03)),
+    "friction": tuple({"F_c": fc, "F_m": fm} for fc in (0.0, 0.05, 0.2, 0.6)
+                      for fm in (0.0, 0.05, 0.2, 0.6) if fc or fm),
+    "back_emf": tuple({"kappa": k} for k in (0.3, 1.0, 3.0, 10.0, 30.0)),
+    "length_error": tuple({"delta": d} for d in (-3e-3, -1e-3, 1e-3, 3e-3)),
+    "mass_change": tuple({"relative": r} for r in (-0.1, -0.03, 0.03, 0.1)),
+}
+
+
+def plate_mode_starts(table: TableDescription,
+                      frequencies: Sequence[float] = (30.0, 45.0, 60.0, 80.0, 110.0, 160.0, 250.0,
+                                                      400.0),
+                      dampings: Sequence[float] = (0.01, 0.04)) -> list[dict[str, float]]:
+    """Textbook first shapes of a free plate spanning the springs (Rayleigh-Ritz with
+    quadratics: the twist xi eta and the bendings (eta^2 - 1/3), (xi^2 - 1/3), mass-
+    normalised for a uniform plate of the table's mass) at several frequencies, inside
+    and above the band. Starts only: the fit moves every node value."""
+    m = table.inertia.m
+    c = 1.0 / math.sqrt(m * 4.0 / 45.0)
+    bend_x = {k: c * (y * y - 1.0 / 3.0) for k, (x, y) in SHAPE_NODES.items()}
+    bend_y = {k: c * (x * x - 1.0 / 3.0) for k, (x, y) in SHAPE_NODES.items()}
+    shapes = (twist_values(table), bend_x, bend_y)
+    return [{"f_p": f, "zeta_p": z, **shape} for f in frequencies for z in dampings
+            for shape in shapes]
+
+
+def mount_damping_starts(table: TableDescription) -> list[dict[str, float]]:
+    """Dashpots that reproduce the table's translational damping (d1, d2 and d3 shared by
+    the mounts), and half of it."""
+    d = table.damping
+    n = len(table.suspension.spring_positions)
+    out = []
+    for share in (1.5, 1.0, 0.6, 0.3):
+        start = {}
+        for i in range(4):
+            start.update({f"c_x{i + 1}": share * d[0] / n, f"c_y{i + 1}": share * d[1] / n,
+                          f"c_z{i + 1}": share * d[2] / n})
+        out.append(start)
+    return out
+
+
+def default_candidates(table: TableDescription, effects: Sequence[Any] | None = None,
+                       fitted: Sequence[str] = (), uncertain: bool = True) -> list[Candidate]:
+    """The candidates of a diagnosis: every catalog effect (or ``effects``: ids, specs
+    ``path.py:Class`` or Effects); a first- and a second-order sensor high-pass; a
+    reaction mass on all actuators and on each one alone; a misalignment of the
+    external accelerometer (an actuator's or a built-in sensor's tilt is not seen by the
+    Table 1 tests, see docs/diagnosis.md: name it in ``effects`` as
+    ``("misalignment", {"target": "A3"})`` to try it); and with ``uncertain`` the known-
+    but-uncertain table parameters not in ``fitted`` (:mod:`.parameters`)."""
+    chosen = (list(available_effects().values()) if effects is None
+              else [e if isinstance(e, tuple) else resolve_effect(e) for e in effects])
+    out: list[Candidate] = []
+    for item in chosen:
+        if isinstance(item, tuple):
+            out.append(Candidate.of(item))
+            continue
+        eff = item
+        if eff.id == "misalignment":
+            out.append(Candidate(((eff, {"target": "external"}),)))
+        elif eff.id == "sensor_highpass":
+            out += [Candidate(((eff, {"order": "1"}),)), Candidate(((eff, {}),))]
+        elif eff.id == "reaction_mass":
+            out.append(Candidate(((eff, {}),)))
+            out += [Candidate(((eff, {"actuators": a}),)) for a in table.actuator_names]
+        else:
+            out.append(Candidate(((eff, {}),)))
+    if uncertain:
+        out += [Candidate(((e, o),)) for e, o in parameter_candidates_for(table, set(fitted))]
+    return out
+
+
+def misfit_peaks(misfit: Mapping[float, tuple[float, float, float]], n_tests: int,
+                 max_peaks: int = 3, separation: float = 0.08, above_hz: float = 1.0) -> list[float]:
+    """Frequencies (Hz) where a resonance the model lacks may sit: the largest peaks of
+    the measured-over-model log ratio (a measured response well above the model's:
+    its resonance), then of the misfit summed over the tests (above 25 per test: 5
+    standard deviations); each at least ``separation`` (relative) from the ones taken,
+    above ``above_hz``."""
+    def greedy(items, floor, found):
+        taken = []
+        for value, f in sorted(items, reverse=True):
+            if value < floor or len(taken) >= max_peaks:
+                break
+            if all(abs(f / p - 1.0) >= separation for p in found + taken):
+                taken.append(f)
+        return taken
+
+    ratio = greedy([(lr, f) for f, (_, _, lr) in misfit.items() if f >= above_hz], 0.05, [])
+    summed = greedy([(s2, f) for f, (_, s2, _) in misfit.items() if f >= above_hz],
+                    25.0 * n_tests, ratio)
+    return ratio + summed
+
+
+def resonance_starts(effect_id: str, peaks: Sequence[float], table: TableDescription | None):
+    """Starts that put an effect's resonance at a peak of the nominal misfit."""
+    out: list[dict[str, float]] = []
+    for f in peaks:
+        if effect_id == "plate_mode" and table is not None:
+            # a peak is the mode's frequency with the suspension: the free plate's is lower
+            # by the springs' share, k = sum over springs of psi^T diag(kt/n, kt/n, ks) psi
+            susp = table.suspension
+            n = len(susp.spring_positions)
+            local = np.array([susp.kt / n, susp.kt / n, susp.ks])
+            for start in plate_mode_starts(table, frequencies=(1.0,), dampings=(0.01,)):
+                shape = plate_shape(table, start)
+                k = sum(float(local @ shape(table.position(pos)) ** 2)
+                        for pos in susp.spring_positions)
+                wc2 = (2 * math.pi * f) ** 2
+                w2 = max(wc2 - k, 0.25 * wc2)
+                out.append({**start, "f_p": math.sqrt(w2) / (2 * math.pi)})
+        elif effect_id == "reaction_mass":
+            out += [_rm(m, f, 0.1, contact) for m in (0.05, 0.3) for contact in (False, True)]
+        elif effect_id == "base_compliance":
+            out += [_base(m, f, sh, ro, to) for m in (5.0, 20.0, 60.0) for sh in (0.4, 0.8)
+                    for ro in (1.0, 1.8) for to in (0.5, 1.0)]
+    return out
+
+
+#: Effects whose resonance can be so lightly damped that one evaluation at a start near
+#: it says nothing (a start a bandwidth off misses the peak): their starts at the
+#: misfit's peaks are each fitted briefly before the best is chosen.
+PROBED = ("plate_mode",)
+
+
+def candidate_starts(candidate: Candidate, table: TableDescription | None = None,
+                     cap: int = 160, peaks: Sequence[float] = (),
+                     probes: bool = False) -> list[list[dict[str, float]]]:
+    """Start values per entry: the effect's START_VALUES (plate modes and mount dampers
+    from the table) and starts at the nominal misfit's ``peaks`` for resonances, else
+    its typical values; for a pair the product, capped. ``probes``: only the peak starts
+    of a :data:`PROBED` single effect (empty otherwise)."""
+    if probes:
+        if len(candidate.entries) != 1 or candidate.entries[0][0].id not in PROBED:
+            return []
+        eff, opts = candidate.entries[0]
+        typical = {p.name: _typical(p) for p in eff.fitted_parameters(opts)}
+        return [[{**typical, **s}] for s in resonance_starts(eff.id, peaks, table)]
+    per_entry = []
+    for eff, opts in candidate.entries:
+        if eff.id == "plate_mode" and table is not None:
+            listed = plate_mode_starts(table)
+        elif eff.id == "mount_damping" and table is not None:
+            listed = mount_damping_starts(table)
+        else:
+            listed = START_VALUES.get(eff.id)
+        if listed is not None and eff.id not in PROBED:
+            listed = list(resonance_starts(eff.id, peaks, table)) + list(listed)
+        names = {p.name for p in eff.fitted_parameters(opts)}
+        typical = {p.name: _typical(p) for p in eff.fitted_parameters(opts)}
+        if listed:
+            per_entry.append([{**typical, **{k: v for k, v in s.items() if k in names}}
+                              for s in listed])
+        else:
+            per_entry.append([typical])
+    combos: list[list[dict[str, float]]] = [[]]
+    for starts in per_entry:
+        combos = [c + [s] for c in combos for s in starts]
+    return combos[:cap]
+
+
+def _typical(p) -> float:
+    if p.typical is not None:
+        return float(p.typical)
+    lo, hi = p.bounds
+    if lo <= p.default <= hi and p.default:
+        return float(p.default)
+    return math.sqrt(max(lo, 1e-12) * hi)
+
+
+class RefitEngine:
+    """Fits of one campaign for one fit set (see the module docstring)."""
+
+    def __init__(self, data: CampaignData, table: TableDescription, nominal: Sequence[str],
+                 options, ties: Mapping[str, str] | None = None):
+        self.data, self.table, self.nominal_names, self.options = data, table, tuple(nominal), options
+        self.ties = dict(ties or {})
+        self.log_n = math.log(data.n_residuals)
+
+    def score(self, chi2: float, k: int) -> float:
+        return chi2 + k * (self.log_n if self.options.criterion == "bic" else 2.0)
+
+    def space(self, candidate: Candidate, reference: Mapping[str, float]) -> ParameterSpace:
+        return ParameterSpace(self.table, self.nominal_names, candidate, reference,
+                              ties=self.ties)
+
+    def fit_nominal(self, start: Mapping[str, float], theta0: np.ndarray | None = None,
+                    max_nfev: int | None = None) -> FitOutcome:
+        """The nominal parameters alone, from the table's values (``start``) or from
+        ``theta0`` in that space (a fit continued on a changed subset)."""
+        space = self.space(Candidate(()), start)
+        return fit_parameters(self.data, space,
+                              np.zeros(len(space.params)) if theta0 is None else theta0,
+                              max_nfev=max_nfev or self.options.max_nfev_nominal)
+
+    def _projected_chi2(self, space, theta, projector) -> float:
+        try:
+            r = self.data.residuals(space.model(theta, self.data.drive_band), subset=True)
+        except (ValueError, np.linalg.LinAlgError):
+            return math.inf
+        if not np.all(np.isfinite(r)):
+            return math.inf
+        r = r - projector @ (projector.T @ r)
+        return float(r @ r)
+
+    def screen(self, candidate: Candidate, nominal: FitOutcome, projector: np.ndarray,
+               nominal_k: int, starts: Sequence[Sequence[Mapping[str, float]]] | None = None,
+               table_values: Mapping[str, float] | None = None,
+               n_fitted_starts: int | None = None, peaks: Sequence[float] = (),
+               free_from_entry: int = 0) -> FitOutcome | None:
+        """Fit the candidate's effect parameters with the nominal ones held (projected
+        residual): every start is evaluated once, the best ``n_fitted_starts`` are
+        fitted, from the nominal fit's values (which may have bent to mimic the effect)
+        and, for the best, once more from the table's own values (right when the
+        effect adds to them, e.g. back-EMF damping on top of the mounts' damping).
+
+        ``nominal`` is the fit the candidate builds on: the nominal fit, or for a second
+        effect the refit of the first (``free_from_entry=1``: only the second entry's
+        parameters are fitted, against the residual projected off that refit's Jacobian)."""
+        nominal_values, _ = nominal.space.split(nominal.theta)
+        space = self.space(candidate, nominal_values)
+        free = np.array([p.kind == "effect" and p.entry >= free_from_entry for p in space.params])
+        if not free.any():
+            return None
+        starts = list(starts or candidate_starts(candidate, self.table, peaks=peaks))
+        if free_from_entry:
+            # the first entries start at their fitted values in ``nominal``'s space
+            fitted = nominal.space.split(nominal.theta)[1]
+            starts = [list(fitted) + list(s[len(fitted):]) for s in starts]
+
+        keep = self.options.screen_starts if n_fitted_starts is None else n_fitted_starts
+        # Two nominal bases: the nominal fit's values (which may have bent to mimic the
+        # effect) and the table's own (right when the effect undoes that bending, or adds
+        # to them, e.g. back-EMF damping on top of the mounts' damping).
+        bases = [nominal_values] + ([dict(table_values)] if table_values else [])
+        pairs = [(b, st) for st in starts for b in range(len(bases))]
+        if len(pairs) > keep:
+            trial = [self._projected_chi2(space, space.start(bases[b], st), projector)
+                     for b, st in pairs]
+            pairs = [pairs[i] for i in np.argsort(trial)[:keep]]
+
+        def run(base, start, nfev=None):
+            theta0 = space.start(base, start)
+            try:
+                out = fit_parameters(self.data, space, theta0, free=free, projector=projector,
+                                     max_nfev=nfev or self.options.max_nfev_screen,
+                                     stage="screened")
+            except (ValueError, np.linalg.LinAlgError):
+                return None
+            # The projected fit ignores how the nominal parameters would move; take the
+            # linearised step of the nominal parameters too when it lowers the chi-square.
+            out = self._with_nominal_step(out, nominal)
+            out.n_parameters = nominal_k + int(free.sum())
+            return out
+
+        # lightly damped resonances: each start at a misfit peak fitted briefly from the
+        # table's values; the best one's end point joins the starts
+        probes = [] if free_from_entry else candidate_starts(candidate, self.table, peaks=peaks,
+                                                             probes=True)
+        best_probe = None
+        for start in probes:
+            out = run(bases[-1], start, nfev=self.options.probe_nfev)
+            if out is not None and (best_probe is None or out.chi2 < best_probe.chi2):
+                best_probe = out
+        if best_probe is not None:
+            base = space.split(best_probe.theta)[0]
+            pairs = [(len(bases), space.split(best_probe.theta)[1])] + pairs
+            bases.append(base)
+
+        best: FitOutcome | None = None
+        lowest_cost = math.inf
+        for b, start in pairs:
+            out = run(bases[b], start)
+            if out is not None:
+                lowest_cost = min(lowest_cost, out.fit_cost)
+            if out is not None and (best is None or out.chi2 < best.chi2):
+                best = out
+        if best is not None:
+            best.fit_cost = min(best.fit_cost, lowest_cost)
+        return best
+
+    def _with_nominal_step(self, out: FitOutcome, nominal: FitOutcome,
+                           iterations: int = 4) -> FitOutcome:
+        """Linearised least-squares steps of the parameters ``nominal`` fitted (its
+        Jacobian's columns: the nominal ones, and a first effect's for a second one),
+        repeated with the same Jacobian (a chord method: an effect that undoes the
+        nominal fit's bending moves them far), each kept only when it lowers the
+        chi-square."""
+        J = nominal.jacobian
+        n = J.shape[1]
+        # Column-scaled and truncated: directions the data barely see (dashpot combinations
+        # no test excites, parameters an effect replaces) must not take huge steps.
+        norms = np.linalg.norm(J, axis=0)
+        safe = np.where(norms > 0, norms, 1.0)
+        pinv = np.linalg.pinv(J / safe, rcond=1e-6)
+        try:
+            r = self.data.residuals(out.model, subset=True)
+        except (ValueError, np.linalg.LinAlgError):
+            return out
+        for _ in range(iterations):
+            step = np.clip(-(pinv @ r) / safe, -2.0, 2.0)
+            improved = False
+            # a line search: the step is exact only for a model linear in these parameters
+            for alpha in (1.0, 0.5, 0.2):
+                theta = out.theta.copy()
+                theta[:n] = np.clip(theta[:n] + alpha * step, out.space.lower[:n],
+                                    out.space.upper[:n])
+                try:
+                    model = out.space.model(theta, self.data.drive_band)
+                    rs = self.data.residuals(model, subset=True)
+                except (ValueError, np.linalg.LinAlgError):
+                    continue
+                if np.all(np.isfinite(rs)) and rs @ rs < r @ r:
+                    out.theta, out.model, r, improved = theta, model, rs, True
+                    break
+            if not improved:
+                break
+        rf = self.data.residuals(out.model)
+        out.chi2 = float(rf @ rf)
+        return out
+
+    def polish(self, screened: FitOutcome) -> FitOutcome:
+        """A few iterations with every parameter free from a screened fit: where the
+        effect changes how the responses depend on the nominal parameters (a resonance
+        in the band), the projection's linearisation misjudges what it explains."""
+        try:
+            out = fit_parameters(self.data, screened.space, screened.theta,
+                                 max_nfev=self.options.polish_nfev, stage="screened")
+        except (ValueError, np.linalg.LinAlgError):
+            return screened
+        if out.chi2 >= screened.chi2:
+            return screened
+        out.n_parameters = screened.n_parameters
+        out.fit_cost = screened.fit_cost
+        out.jacobian = None  # a screened fit: standard errors come from the refit
+        return out
+
+    def refit(self, screened: FitOutcome, max_nfev: int | None = None) -> FitOutcome:
+        out = fit_parameters(self.data, screened.space, screened.theta,
+                             max_nfev=max_nfev or self.options.max_nfev_refit)
+        if out.chi2 > screened.chi2:  # keep the better point, with the refit's Jacobian
+            out.theta, out.chi2, out.model = screened.theta, screened.chi2, screened.model
+        return out
