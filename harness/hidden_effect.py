@@ -70,11 +70,17 @@ def _reaction_mass(rng):
 
 
 def _base_compliance(rng):
+    # a frame on a floor: bounce at f (30-80 Hz), sway at 0.4-0.8 f, rocking at 1-1.8 f
     m = _u(rng, 20.0, 60.0)
     f = _u(rng, 30.0, 80.0)
     zeta = _u(rng, 0.05, 0.2)
-    k = m * (2 * math.pi * f) ** 2
-    return {"m_b": m, "k_f": k, "c_f": 2 * zeta * math.sqrt(k * m)}
+    w = 2 * math.pi * f
+    r = (0.1, 0.12, 0.15)
+    sway, rock = _u(rng, 0.4, 0.8), _u(rng, 1.0, 1.8)
+    return {"m_b": m, "r_x": r[0], "r_y": r[1], "r_z": r[2], "depth": 0.02,
+            "k_h": m * (sway * w) ** 2, "k_z": m * w * w, "k_rx": m * (r[0] * rock * w) ** 2,
+            "k_ry": m * (r[1] * rock * w) ** 2, "k_rz": m * (r[2] * w) ** 2, "h_e": 0.02,
+            "beta_h": 2 * zeta / w, "beta_v": 2 * zeta / w}
 
 
 def _misalignment(rng):
@@ -87,9 +93,19 @@ def _misalignment(rng):
 
 
 def _mount_damping(rng):
-    # Dashpots at the springs carrying 40-100 % of the reference damping.
-    share = _u(rng, 0.4, 1.0)
-    return {"c_s": share * 275.0 / 4, "c_t": share * 279.0, "c_r": share * 9.32}
+    # 3-D dashpots at the four mounts, each 40-100 % of its share of the reference
+    # translational damping (d1, d2, d3 over four mounts)
+    return {f"c_{axis}{i}": _u(rng, 0.4, 1.0) * {"x": 279.0, "y": 279.0, "z": 275.0}[axis] / 4
+            for i in range(1, 5) for axis in "xyz"}
+
+
+def _plate_mode(rng):
+    # the twist of a uniform plate of this size (mass-normalised), 45-90 Hz
+    from avis.physics import reference_table
+    from avis.physics.effects import twist_values
+
+    return {"f_p": _u(rng, 45.0, 90.0), "zeta_p": _u(rng, 0.01, 0.05),
+            **twist_values(reference_table())}
 
 
 #: Realistic ranges per catalog effect (see the module docstring).
@@ -104,18 +120,18 @@ REALISTIC_RANGES: Mapping[str, EffectRange] = {r.effect: r for r in (
     EffectRange("cm_offset", "dx, dy 3-15 mm each, random signs",
                 lambda rng: {"dx": _sign(rng) * _u(rng, 3e-3, 15e-3),
                              "dy": _sign(rng) * _u(rng, 3e-3, 15e-3)}),
-    EffectRange("mount_damping", "dashpots carrying 40-100 % of the reference damping",
-                _mount_damping),
-    EffectRange("friction", "F_c 0.2-1 N at each vertical actuator's contact",
+    EffectRange("mount_damping", "3-D dashpots at the mounts, each 40-100 % of its share of "
+                "the reference damping", _mount_damping),
+    EffectRange("friction", "F_c 0.2-1 N at each actuator contact",
                 lambda rng: {"F_c": _u(rng, 0.2, 1.0)}),
-    EffectRange("base_compliance", "m_b 20-60 kg, floor mode 30-80 Hz, 5-20 % damping",
+    EffectRange("base_compliance", "m_b 20-60 kg, bounce on the floor 30-80 Hz, 5-20 % damping",
                 _base_compliance),
-    EffectRange("plate_mode", "f_p 45-90 Hz (inside the band, see above), zeta 1-5 %",
-                lambda rng: {"f_p": _u(rng, 45.0, 90.0), "zeta_p": _u(rng, 0.01, 0.05)}),
+    EffectRange("plate_mode", "the twist, f_p 45-90 Hz (inside the band, see above), zeta 1-5 %",
+                _plate_mode),
     EffectRange("misalignment", "the external accelerometer tilted 1-3.5 deg",
                 _misalignment),
-    EffectRange("back_emf", "coil resistance 1-4 ohm on every actuator",
-                lambda rng: {"resistance": _u(rng, 1.0, 4.0)}),
+    EffectRange("back_emf", "back-EMF constant 2-8 V s/m on every actuator (dashpots e kappa)",
+                lambda rng: {"kappa": _u(rng, 2.0, 8.0)}),
 )}
 
 

@@ -17,7 +17,7 @@ from avis.diagnosis.diagnose import diagnose
 from avis.diagnosis.effect_fit import FrfModel
 from avis.diagnosis.refit import add_effects, parse_effect_spec
 from avis.identification.campaign import Campaign, FrfTest
-from avis.identification.table1 import TABLE1_TESTS
+from avis.identification.table1 import IDENTIFIED_PARAMETERS, TABLE1_TESTS
 from avis.physics import Response, load_table, reference_table
 from avis.physics import TableModel
 
@@ -65,6 +65,90 @@ def test_no_effect_gives_no_missing_effect():
     d = diagnose(analytic_campaign(seed=3), effects=FEW)
     assert d.verdict.kind == "no_missing_effect", d.summary()
     assert d.best is None and 0.8 < d.nominal.chi2_per_point < 1.2
+
+
+def _table_off(**relative):
+    """The reference table with parameters scaled by (1 + relative), d2 following d1."""
+    t = reference_table()
+    values = {k: t.parameters()[k] * (1 + r) for k, r in relative.items()}
+    if "d1" in values:
+        values["d2"] = values["d1"]
+    return t.with_parameters(values)
+
+
+def test_the_nominal_refit_ties_d2_to_d1_and_says_what_it_held():
+    """A table whose d1 = d2 is 3 % above the paper's: with the tie the nominal refit
+    reaches the noise and nothing is claimed; with d2 held at the table's 279 N s/m
+    (ties={}) it cannot, which is how a held parameter that is off was misread as a
+    physical effect (issue 8)."""
+    signs = dict(zip(IDENTIFIED_PARAMETERS, [1, -1, -1, 1, 1, -1, 1, -1, 1, 1, -1, 1, -1, 1, -1,
+                                             1, 1, -1, 1, -1]))
+    truth = _table_off(**{k: 0.03 * v for k, v in signs.items()})
+    campaign = analytic_campaign(table=truth, seed=4)
+    campaign = Campaign(campaign.name, "", reference_table(), campaign.tests, None,
+                        campaign.extra)
+    d = diagnose(campaign, effects=["time_delay"], pairs=False, uncertain=False)
+    assert d.fit_set.ties == {"d2": "d1"} and "d2" not in d.fit_set.fitted
+    assert set(d.fit_set.fixed) == {"m", "L1", "L2", "L3", "L4", "L5"}
+    assert d.verdict.kind == "no_missing_effect", d.summary()
+    assert d.nominal.chi2_per_point < 1.2
+    assert d.nominal.nominal_values["d2"] == d.nominal.nominal_values["d1"]
+    assert d.nominal.nominal_values["d1"] == pytest.approx(279.0 * 1.03, rel=0.01)
+    assert d.nominal.nominal_values["e5"] == pytest.approx(7.50 * (1 + 0.03 * signs["e5"]), rel=0.005)
+    out = json.loads(d.to_json())
+    assert out["fit_set"]["ties"] == {"d2": "d1"} and out["fit_set"]["fixed"]["m"] == 19.3
+    held = diagnose(campaign, effects=["time_delay"], pairs=False, uncertain=False, ties={})
+    assert held.fit_set.fixed["d2"] == 279.0
+    assert held.nominal.chi2_per_point > 1.3 * d.nominal.chi2_per_point
+
+
+def test_free_and_fix_change_the_fit_set_and_the_candidates():
+    campaign = analytic_campaign(seed=6)
+    d = diagnose(campaign, effects=["time_delay"], pairs=False, free=["m"], fix=["e1"])
+    assert "m" in d.fit_set.fitted and "e1" in d.fit_set.fixed
+    labels = {c.label for c in d.ranking}
+    # m is fitted, so it is no candidate; the held lengths are
+    assert "mass_change" not in labels and "length_error[target=L3]" in labels
+    assert d.verdict.kind == "no_missing_effect", d.summary()
+
+
+def test_a_first_order_highpass_is_named_and_a_springless_reaction_mass_is_not():
+    """A one-stage conditioner s / (s + w) at 0.7 Hz: in these tests a reaction mass
+    floating on a dashpot gives nearly the same FRFs (the independent truth's baseline
+    named it, with k_a = 0.033 +- 0.039 N/m). Without a significant spring it may not
+    be claimed; with one it pays five parameters for what one corner frequency does."""
+    campaign = analytic_campaign([("sensor_highpass", {"f_hp": 0.7, "order": "1"})], seed=2)
+    d = diagnose(campaign, effects=["sensor_highpass", "reaction_mass"], pairs=False,
+                 uncertain=False)
+    assert d.verdict.kind == "missing_effect", d.summary()
+    assert d.best.label == "sensor_highpass[order=1]"
+    assert d.best.parameters[0].value == pytest.approx(0.7, rel=0.01)
+    # a reaction mass is either not claimable or clearly worse by the criterion (its
+    # five parameters for what one corner frequency does)
+    for c in d.ranking:
+        if c.label == "reaction_mass" and c.claim is not None and c.claim.claimable:
+            assert c.score - d.best.score > 10.0, (c.label, c.score - d.best.score)
+    assert "reaction_mass" not in d.near_equivalent
+
+
+def test_a_mass_off_is_named_when_the_gains_are_held_and_said_unidentifiable_when_not():
+    """With every stiffness, damping and force constant fitted a change of the mass is
+    a common scale of the model (no test can see it); with the force constants held at
+    a calibration it is an answer: the mass 4 % high."""
+    truth = reference_table().with_parameters(m=19.3 * 1.04)
+    campaign = analytic_campaign(table=truth, seed=7)
+    campaign = Campaign(campaign.name, "", reference_table(), campaign.tests, None,
+                        campaign.extra)
+    gains = [f"e{i}" for i in range(1, 9)]
+    held = diagnose(campaign, effects=["time_delay"], pairs=False, fix=gains)
+    assert held.verdict.kind == "parameter_off", held.summary()
+    assert held.best.label == "mass_change"
+    assert held.best.parameters[0].value == pytest.approx(0.04, abs=0.003)
+    assert "the mass m is 4" in held.verdict.text
+    free = diagnose(campaign, effects=["time_delay"], pairs=False)
+    assert free.verdict.kind == "no_missing_effect", free.summary()
+    mass = [c for c in free.ranking if c.label == "mass_change"]
+    assert mass and (mass[0].claim is None or not mass[0].claim.claimable)
 
 
 def test_friction_needs_levels_and_is_found_with_them():
@@ -118,8 +202,9 @@ def test_json_has_ranking_verdict_and_errors():
 
 def test_random_drive_linearisation_of_friction_is_its_fixed_point():
     """c = F_c E[|v| tanh(|v|/v_s)] / E|v|^2 at the solution: recompute it from the
-    sliding velocity of the solved model by brute-force sampling of the Gaussian."""
-    model = TableModel(reference_table(), [("friction", {"F_c": 0.5, "v_s": 1e-4})])
+    sliding velocity of the solved model by brute-force sampling of the Gaussian, for
+    contacts sliding in a plane (the actuators') and in 3-D (the mounts')."""
+    model = TableModel(reference_table(), [("friction", {"F_c": 0.5, "F_m": 0.3, "v_s": 1e-4})])
     band, level = (0.5, 100.0), 1.0
     f = np.geomspace(*band, 2000)
     model.frequency_response([10.0], {"A5": 1}, Response("M1", "x"), level=level,
@@ -133,9 +218,12 @@ def test_random_drive_linearisation_of_friction_is_its_fixed_point():
     for k, (contact, J, _) in enumerate(model._contacts):
         V = X[:, nq:2 * nq] @ J.T
         cov = psd * np.trapezoid(np.einsum("fi,fj->fij", V, V.conj()).real, f, axis=0)
-        v = rng.multivariate_normal(np.zeros(2), cov, size=200_000)
-        speed = np.hypot(v[:, 0], v[:, 1])
-        target = 0.5 * np.mean(speed * np.tanh(speed / 1e-4)) / np.mean(speed ** 2)
+        if np.trace(cov) <= 1e-30:  # a contact this drive does not move: stuck, F_c / v_s
+            assert c[k] == pytest.approx(contact.force / 1e-4)
+            continue
+        v = rng.multivariate_normal(np.zeros(J.shape[0]), cov, size=200_000)
+        speed = np.linalg.norm(v, axis=1)
+        target = contact.force * np.mean(speed * np.tanh(speed / 1e-4)) / np.mean(speed ** 2)
         assert target == pytest.approx(c[k], rel=0.03)
 
 

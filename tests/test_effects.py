@@ -39,8 +39,9 @@ ON_VALUES = {
                       "c_y4": 75.0, "c_z4": 65.0},
     "back_emf": {"kappa": 4.0},
     "friction": {"F_c": 0.5, "actuators": "vertical"},
-    "base_compliance": {"m_b": 40.0, "inertia_scale": 1.2, "k_h": 6e5, "k_z": 1e6, "k_rx": 2e4,
-                        "k_ry": 3e4, "k_rz": 4e4, "beta_f": 5e-4},
+    "base_compliance": {"m_b": 40.0, "r_x": 0.11, "r_y": 0.13, "r_z": 0.16, "depth": 0.02,
+                        "k_h": 6e5, "k_z": 1e6, "k_rx": 2e4, "k_ry": 3e4, "k_rz": 4e4,
+                        "h_e": 0.03, "beta_h": 5e-4, "beta_v": 3e-4},
 }
 
 
@@ -443,7 +444,8 @@ def test_reaction_mass_free_and_rigid_limits(table, nominal):
 
 
 def _floor(k_h, k_z, k_r, beta=0.0):
-    return {"k_h": k_h, "k_z": k_z, "k_rx": k_r, "k_ry": k_r, "k_rz": k_r, "beta_f": beta}
+    return {"k_h": k_h, "k_z": k_z, "k_rx": k_r, "k_ry": k_r, "k_rz": k_r, "beta_h": beta,
+            "beta_v": beta}
 
 
 def test_base_compliance_with_a_stiff_floor_is_nominal(table, nominal):
@@ -465,11 +467,11 @@ def test_base_compliance_floating_base_two_body_formulas():
     (m_b) apart; on a floor much softer than the springs momentum is conserved, so the
     relative motion r obeys mu r'' + d3 r' + 4 ks r = 4 e v (mu = m m_b / (m + m_b)) and
     the plate moves z = r m_b / (m + m_b). In rocking about x the same with the
-    inertias: the plate's Ixx and the frame's I_b = scale m_b b^2 / 3 (a uniform frame
-    of half-span b), d4 and 4 ks b^2, torque 4 e b."""
+    inertias: the plate's Ixx and the frame's I_b = m_b r_x^2 about its centre of mass,
+    which lies in the springs' plane (depth 0), d4 and 4 ks b^2, torque 4 e b."""
     t = symmetric_table(horizontal_at_g=False)
-    m, m_b, ks, d3, d4, e, b, Ixx, scale = 20.0, 60.0, 10000.0, 200.0, 5.0, 5.0, 0.15, 0.3, 1.4
-    model = TableModel(t, [("base_compliance", {"m_b": m_b, "inertia_scale": scale,
+    m, m_b, ks, d3, d4, e, b, Ixx, r_x = 20.0, 60.0, 10000.0, 200.0, 5.0, 5.0, 0.15, 0.3, 0.1
+    model = TableModel(t, [("base_compliance", {"m_b": m_b, "r_x": r_x, "depth": 0.0,
                                                  **_floor(1e3, 1e3, 10.0)})])
     # The floor modes lie near 0.6 Hz; at 10 Hz and above its stiffness changes the
     # answer by k / (m_b w^2) < 0.5 %.
@@ -480,7 +482,7 @@ def test_base_compliance_floating_base_two_body_formulas():
     four = {"A1": 1, "A2": 1, "A3": 1, "A4": 1}
     np.testing.assert_allclose(model.frequency_response(f, four, Response("G", "z")), z_plate,
                                rtol=0.01)
-    Ib = scale * m_b * b * b / 3
+    Ib = m_b * r_x ** 2
     mu_r = Ixx * Ib / (Ixx + Ib)
     phi = 4 * e * b / (mu_r * s ** 2 + d4 * s + 4 * ks * b * b) * Ib / (Ixx + Ib)
     rock = {"A1": 1, "A2": 1, "A3": -1, "A4": -1}

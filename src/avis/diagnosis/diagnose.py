@@ -517,8 +517,11 @@ def _diagnose(campaign, table, effects, candidates, pairs, band, criterion, para
         if dropped:
             notes.append(f"{', '.join(dropped)} not tried: the tests carry no drive level")
     elif data.n_levels < 2 and any(c.amplitude_dependent for c in cands):
-        notes.append("every test was driven at one level: an amplitude-dependent effect "
-                     "(friction) cannot be told from a linear damping")
+        dropped = [c.label for c in cands if c.amplitude_dependent]
+        cands = [c for c in cands if not c.amplitude_dependent]
+        notes.append(f"every test was driven at one level: {', '.join(dropped)} (amplitude "
+                     "dependent) cannot be told from a linear damping, so it was not tried; "
+                     "repeat some tests at another drive level")
     screened: dict[str, FitOutcome] = {}
     by_label: dict[str, Candidate] = {}
     for cand in cands:
@@ -593,7 +596,7 @@ def _diagnose(campaign, table, effects, candidates, pairs, band, criterion, para
             repeated = set(cand.ids) & set(lead_cand.ids)
             # a second plate mode is physics (any plate has many); two variants of
             # another effect are not
-            if (repeated - REPEATABLE) or cand.label != cand.ids[0] and repeated or all(
+            if (repeated and not repeated <= REPEATABLE) or all(
                     is_parameter_effect(e) for e, _ in cand.entries):
                 continue
             combo = lead_cand.combined(cand)

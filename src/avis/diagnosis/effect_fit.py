@@ -24,7 +24,7 @@ the sigma floor dominates) for a model that explains the data.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -37,6 +37,34 @@ from ..physics.effects import Effect, resolve_effect
 
 __all__ = ["CampaignData", "Candidate", "ParameterSpace", "FrfModel", "FitOutcome",
            "fit_parameters", "candidate_label"]
+
+
+# ----------------------------------------------------------------------------- the table
+class PositionCachedTable(TableDescription):
+    """A table description whose positions (expressions of its lengths) are evaluated once
+    per set of length values: a fit builds thousands of models of one table whose lengths
+    rarely change, and the expression parser was a third of each evaluation. Behaves as
+    the table it wraps (``with_parameters`` and ``dataclasses.replace`` keep the class)."""
+
+    _cache: dict = {}
+
+    def position(self, coords):
+        key = (tuple(coords), tuple(sorted(self.lengths.items())))
+        hit = self._cache.get(key)
+        if hit is None:
+            if len(self._cache) > 50_000:
+                self._cache.clear()
+            hit = super().position(coords)
+            hit.setflags(write=False)
+            self._cache[key] = hit
+        return hit
+
+
+def position_cached(table: TableDescription) -> TableDescription:
+    """``table`` as a :class:`PositionCachedTable` (the same data)."""
+    if isinstance(table, PositionCachedTable):
+        return table
+    return PositionCachedTable(**{f.name: getattr(table, f.name) for f in fields(table)})
 
 
 # ----------------------------------------------------------------------------- the data
@@ -243,14 +271,19 @@ class ParameterSpace:
     def __init__(self, table: TableDescription, nominal: Sequence[str], candidate: Candidate,
                  nominal_reference: Mapping[str, float], nominal_bound_factor: float = 10.0,
                  ties: Mapping[str, str] | None = None):
-        self.table = table
+        self.table = position_cached(table)
         self.candidate = candidate
         self.ties = dict(ties or {})
         params: list[_Param] = []
+        values = table.parameters()
         for n in nominal:
             ref = float(nominal_reference[n])
+            # the bounds are a factor either way of the TABLE's value, whatever the
+            # reference (a fit continued from another fit's values)
             b = math.log(nominal_bound_factor)
-            params.append(_Param("nominal", -1, n, table.parameter_unit(n), True, ref, 1.0, -b, b))
+            c = math.log(float(values[n]) / ref) if values[n] > 0 and ref > 0 else 0.0
+            params.append(_Param("nominal", -1, n, table.parameter_unit(n), True, ref, 1.0,
+                                 c - b, c + b))
         for i, (eff, opts) in enumerate(candidate.entries):
             for spec in eff.fitted_parameters(opts):
                 params.append(_effect_param(i, spec))

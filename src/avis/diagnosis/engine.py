@@ -71,8 +71,8 @@ START_VALUES: Mapping[str, tuple[Mapping[str, float], ...]] = {
                        for sx, sy, sz in _SIGNS3 for a in (4e-3, 12e-3)),
     "misalignment": tuple({"tilt_a": a, "tilt_b": b, "tilt_c": c} for a in (-0.03, 0.0, 0.03)
                           for b in (-0.03, 0.0, 0.03) for c in (-0.03, 0.0, 0.03)),
-    "friction": tuple({"F_c": fc, "F_m": fm} for fc in (0.0, 0.05, 0.2, 0.6)
-                      for fm in (0.0, 0.05, 0.2, 0.6) if fc or fm),
+    "friction": ({"F_c": 0.1, "F_m": 0.0}, {"F_c": 0.0, "F_m": 0.1}, {"F_c": 0.05, "F_m": 0.05},
+                 {"F_c": 0.3, "F_m": 0.3}, {"F_c": 0.6, "F_m": 0.0}, {"F_c": 0.0, "F_m": 0.6}),
     "back_emf": tuple({"kappa": k} for k in (0.3, 1.0, 3.0, 10.0, 30.0)),
     "length_error": tuple({"delta": d} for d in (-3e-3, -1e-3, 1e-3, 3e-3)),
     "mass_change": tuple({"relative": r} for r in (-0.1, -0.03, 0.03, 0.1)),
@@ -301,6 +301,8 @@ class RefitEngine:
             starts = [list(fitted) + list(s[len(fitted):]) for s in starts]
 
         keep = self.options.screen_starts if n_fitted_starts is None else n_fitted_starts
+        if candidate.amplitude_dependent:  # one evaluation solves a linearisation per test
+            keep = min(keep, 2)
         # Two nominal bases: the nominal fit's values (which may have bent to mimic the
         # effect) and the table's own (right when the effect undoes that bending, or adds
         # to them, e.g. back-EMF damping on top of the mounts' damping).

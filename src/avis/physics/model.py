@@ -17,6 +17,7 @@ steps is :meth:`TableModel.descriptor` (see :mod:`.descriptor` and :mod:`.steppe
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -54,6 +55,7 @@ def _ellipse_mean_speed(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return 2.0 * a / np.pi * ellipe(np.clip(m, 0.0, 1.0)), gpp + gqq
 
 
+@functools.lru_cache(maxsize=4)
 def _gaussian_norm_rule(d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Quadrature of E[g(|v|)] for v = sum_i sqrt(l_i) z_i e_i, z standard normal in d
     (2 or 3) dimensions: |z| = sqrt(2 t) with t Gamma(d/2) (generalised Gauss-Laguerre)
@@ -63,15 +65,15 @@ def _gaussian_norm_rule(d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     from scipy.special import gamma, roots_genlaguerre  # lazily, as ellipe above
 
     alpha = d / 2.0 - 1.0
-    t, wt = roots_genlaguerre(24, alpha)
+    t, wt = roots_genlaguerre(20, alpha)
     wt = wt / gamma(alpha + 1.0)
     radius = np.sqrt(2.0 * t)
     if d == 2:
-        phi = (np.arange(32) + 0.5) * (0.5 * np.pi / 32)
+        phi = (np.arange(16) + 0.5) * (0.5 * np.pi / 16)
         dirs = np.column_stack([np.cos(phi), np.sin(phi)])
         wd = np.full(len(phi), 1.0 / len(phi))
     elif d == 3:
-        n = 16
+        n = 8
         theta = (np.arange(n) + 0.5) * (0.5 * np.pi / n)
         phi = (np.arange(n) + 0.5) * (0.5 * np.pi / n)
         T, P = np.meshgrid(theta, phi, indexing="ij")
@@ -370,7 +372,8 @@ class TableModel:
             if drive_band_hz is None:
                 raise ValueError("excitation='random' needs the drive's band as drive_band_hz=(f_lo, f_hi)")
             X = self._random_describing_solve(s, self.B_voltage @ w, self._need_level(level),
-                                              drive_band_hz, start=contact_damping_start)
+                                              drive_band_hz, start=contact_damping_start,
+                                              drive=w)
         elif self._contacts:
             amp = np.sqrt(2.0) * self._need_level(level)
             X = self._describing_solve(s, self.B_voltage @ w * amp, np.zeros((len(f), 6))) / amp
@@ -446,7 +449,8 @@ class TableModel:
     def _random_describing_solve(self, s: np.ndarray, b: np.ndarray, level: float,
                                  band: tuple[float, float], start: np.ndarray | None = None,
                                  n_grid: int = 240, tol: float = 1e-9,
-                                 max_iter: int = 50) -> np.ndarray:
+                                 max_iter: int = 50,
+                                 drive: np.ndarray | None = None) -> np.ndarray:
         """States (n_f, n) per volt for a Gaussian random drive of rms ``level`` (V per
         unit weight) flat over ``band`` (Hz), each contact replaced by its equivalent
         linearisation c = E[F . v] / E|v|^2 (equal mean dissipated power, constant
@@ -463,7 +467,9 @@ class TableModel:
         The fixed point is solved by Newton's method on ln c (finite-difference
         Jacobian, one solve per contact): plain iteration crawls where the contacts
         nearly stick (c proportional to its own target). ``start``: initial c per
-        contact (e.g. the previous fit evaluation's ``last_contact_damping[0]``)."""
+        contact (e.g. the previous fit evaluation's ``last_contact_damping[0]``).
+        ``drive``: the voltage weights behind ``b`` (``b = B_voltage @ drive``); with it
+        the solves use the second-order form (systems of nq unknowns, not 2 nq + nz)."""
         f_lo, f_hi = float(band[0]), float(band[1])
         if not (0 < f_lo < f_hi):
             raise ValueError(f"drive_band_hz must be (f_lo, f_hi) with 0 < f_lo < f_hi, got {band!r}")
@@ -481,26 +487,65 @@ class TableModel:
         nc = len(Q)
         rules = {J.shape[0]: _gaussian_norm_rule(J.shape[0]) for _, J, _ in self._contacts}
 
-        def solve(Z0, c, rhs_len):
-            Z = Z0.copy()
-            for k, q in enumerate(Q):
-                Z[:, nq:2 * nq, nq:2 * nq] += c[k] * q[None]
-            return np.linalg.solve(Z, np.broadcast_to(b, (rhs_len, n))[..., None])[..., 0]
+        if drive is not None:
+            sys_ = self.system
+            nz = sys_.n_drive_states
+            F = sys_.actuator_plate * sys_.actuator_gain
+            JJ = [J.T @ J for _, J, _ in self._contacts]
+
+            def prepare(sv):
+                if nz:
+                    Zc = sv[:, None, None] * np.eye(nz)[None] - sys_.drive_A[None]
+                    xz = np.linalg.solve(Zc, np.broadcast_to(sys_.drive_B @ drive, (len(sv), nz))
+                                         [..., None])[..., 0]
+                    u = xz @ sys_.drive_C.T + sys_.drive_D @ drive
+                else:
+                    xz = np.zeros((len(sv), 0), dtype=complex)
+                    u = np.broadcast_to((sys_.drive_D @ drive).astype(complex), (len(sv), len(drive)))
+                Zm = sv[:, None, None] ** 2 * sys_.M[None] + sv[:, None, None] * sys_.D[None] + sys_.K[None]
+                return sv, Zm, u @ F.T, xz
+
+            grids = {"grid": prepare(2j * np.pi * fg), "out": prepare(s)}
+
+            def solve(which, c):
+                sv, Zm, rhs, xz = grids[which]
+                extra = sum(ck * jj for ck, jj in zip(c, JJ))
+                q = np.linalg.solve(Zm + sv[:, None, None] * extra[None], rhs[..., None])[..., 0]
+                return np.concatenate([q, sv[:, None] * q, xz], axis=1)
+        else:
+            Zs = s[:, None, None] * np.eye(n)[None] - self.A[None]
+
+            def solve(which, c):
+                Z = (Zg if which == "grid" else Zs).copy()
+                for k, q in enumerate(Q):
+                    Z[:, nq:2 * nq, nq:2 * nq] += c[k] * q[None]
+                return np.linalg.solve(Z, np.broadcast_to(b, (len(Z), n))[..., None])[..., 0]
+
+        # the contacts' sliding rows stacked, and per dimension the contacts that have it
+        J_all = np.vstack([J for _, J, _ in self._contacts])
+        starts_at = np.cumsum([0] + [J.shape[0] for _, J, _ in self._contacts])
+        groups = {}
+        for k, (_, J, _) in enumerate(self._contacts):
+            groups.setdefault(J.shape[0], []).append(k)
 
         def log_target(u):
-            X = solve(Zg, np.exp(u), n_grid)
+            X = solve("grid", np.exp(u))
+            V = X[:, nq:2 * nq] @ J_all.T  # (n_grid, rows) sliding velocity per volt
+            cov = psd * ((V.T * wg) @ V.conj()).real
             out = np.empty(nc)
-            for k, (_, J, _) in enumerate(self._contacts):
-                V = X[:, nq:2 * nq] @ J.T  # (n_grid, d) sliding velocity per volt
-                cov = psd * np.einsum("f,fi,fj->ij", wg, V, V.conj()).real
-                lam = np.clip(np.linalg.eigvalsh(cov), 0.0, None)
-                if lam.max() <= 0.0:
-                    out[k] = math.log(min(forces[k] / scales[k], _MAX_CONTACT_DAMPING))
-                    continue
-                radius, dirs2, weights = rules[J.shape[0]]
-                speed = radius[:, None] * np.sqrt(dirs2 @ lam)[None, :]
-                power = forces[k] * float(np.sum(weights * speed * np.tanh(speed / scales[k])))
-                out[k] = math.log(min(max(power / lam.sum(), 1e-12), _MAX_CONTACT_DAMPING))
+            for dim, ks in groups.items():
+                blocks = np.array([cov[starts_at[k]:starts_at[k] + dim, starts_at[k]:starts_at[k] + dim]
+                                   for k in ks])
+                lam = np.clip(np.linalg.eigvalsh(blocks), 0.0, None)   # (n_k, dim)
+                radius, dirs2, weights = rules[dim]
+                speed = radius[None, :, None] * np.sqrt(lam @ dirs2.T)[:, None, :]  # (n_k, r, dir)
+                sc = scales[ks][:, None, None]
+                power = forces[ks] * np.sum(weights[None] * speed * np.tanh(speed / sc), axis=(1, 2))
+                total = lam.sum(axis=1)
+                stuck = total <= 0.0
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    c = np.where(stuck, forces[ks] / scales[ks], power / np.where(stuck, 1.0, total))
+                out[ks] = np.log(np.clip(c, 1e-12, _MAX_CONTACT_DAMPING))
             return out
 
         Jg = None
@@ -551,8 +596,7 @@ class TableModel:
         #: (c, Jacobian of the fixed-point equations): pass as ``contact_damping_start``
         #: to start a nearby model's solve here
         self.last_contact_state = (c.copy(), None if Jg is None else Jg.copy())
-        Zs = s[:, None, None] * np.eye(n)[None] - self.A[None]
-        return solve(Zs, c, len(s))
+        return solve("out", c)
 
     # -- time domain -----------------------------------------------------------------------
     def descriptor(self, outputs: Sequence[Response | int],
