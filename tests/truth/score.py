@@ -83,6 +83,10 @@ def named_labels(result: dict) -> tuple[str, set[str]]:
             target = (opts or {}).get("target")
             labels.add(f"{eid}[target={target}]" if target else eid)
         return kind, labels
+    if kind != "unexplained" and not kind.startswith("missing"):
+        # a verdict this table does not know (e.g. "parameter_off") is its own answer,
+        # never credited as "unexplained"
+        return kind, {f"<{kind}>"}
     return kind, {"<unexplained>"}
 
 
