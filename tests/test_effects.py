@@ -25,7 +25,7 @@ RESPONSES = [Response("M1", "z"), Response("M3", "x", "velocity"),
 DRIVES = [{"A1": 1.0}, {"A5": 1.0, "A7": 1.0}, {"A1": 1, "A4": 1, "A2": -1, "A3": -1}]
 # Realistic "on" values per effect, used by several tests and for the FMUs.
 TWIST = {"phi_pp": 0.68, "phi_mp": -0.68, "phi_mm": 0.68, "phi_pm": -0.68, "phi_x0": 0.0,
-         "phi_0y": 0.0}  # the twist of the reference plate (1/sqrt(kg) at the nodes)
+         "phi_0y": 0.0}  # the twist of the reference plate (at the nodes, modal mass 1 kg)
 ON_VALUES = {
     "sensor_highpass": {"f_hp": 2.0, "zeta_hp": 0.7},
     "actuator_lag": {"tau": 2e-3},

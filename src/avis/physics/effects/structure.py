@@ -21,8 +21,8 @@ def _plate_spans(table) -> tuple[float, float]:
 
 def twist_shape(table):
     """The twist shape u_z(r) = kappa r_x r_y of a uniform rectangular plate spanning the
-    spring pattern (a x b), mass-normalised: kappa = 12 / (a b sqrt(m)), so the modal
-    mass is 1 (coordinate unit: m sqrt(kg)). Orthogonal to z, phi_x and phi_y for any
+    spring pattern (a x b), normalised to a modal mass of 1 kg: kappa = 12 / (a b
+    sqrt(m / 1 kg)) per m^2 (the modal coordinate in m). Orthogonal to z, phi_x and phi_y for any
     mass distribution symmetric about the x and y axes."""
     a, b = _plate_spans(table)
     kappa = 12.0 / (4 * a * b * np.sqrt(table.inertia.m))
@@ -47,8 +47,8 @@ def twist_values(table) -> dict[str, float]:
 
 
 def plate_shape(table, values):
-    """The mode shape through the six node values (1/sqrt(kg), m per unit modal
-    coordinate): the quadratic w = p0 + p1 xi + p2 eta + p3 xi eta + p4 xi^2 + p5 eta^2
+    """The mode shape through the six node values (m per m of the modal coordinate, the
+    mode normalised to a modal mass of 1 kg): the quadratic w = p0 + p1 xi + p2 eta + p3 xi eta + p4 xi^2 + p5 eta^2
     (xi = x / a, eta = y / b) that takes them, and the Kirchhoff in-plane motion of a
     point at height z above the mid-plane (taken through G), u = -z grad w."""
     a, b = _plate_spans(table)
@@ -89,10 +89,10 @@ class PlateMode(Effect):
     data, not assumed. Between the nodes the shape is the quadratic through them (a
     twist is xi eta, a bending about x is a function of eta^2), and a point at height z
     above the mid-plane (taken through G) moves in-plane by -z grad w (Kirchhoff plate).
-    Units: 1/sqrt(kg), the displacement per unit modal coordinate of unit modal mass
-    (a value phi at a point means an effective mass 1/phi^2 there; the twist of this
-    uniform plate has 0.68 at the corners). The modal coordinate has unit mass,
-    stiffness (2 pi f_p)^2 and damping 2 zeta_p 2 pi f_p; ``f_p`` is the free plate's
+    Units: the displacement (m) per metre of the modal coordinate, the mode normalised
+    to a modal mass of 1 kg (a value phi at a point means an effective mass 1 kg/phi^2
+    there; the twist of this uniform plate has 0.68 at the corners). The modal
+    coordinate has mass 1 kg, stiffness (2 pi f_p)^2 kg and damping 2 zeta_p 2 pi f_p kg; ``f_p`` is the free plate's
     frequency (the suspension stiffens it slightly). A second mode is a second entry.
     """
 
@@ -104,7 +104,7 @@ class PlateMode(Effect):
         ParameterSpec("f_p", "Hz", 0.0, (20.0, 3000.0), "free-plate frequency of the mode "
                       "(0: rigid plate)", typical=150.0),
         ParameterSpec("zeta_p", "1", 0.02, (0.001, 0.3), "modal damping ratio", typical=0.02),
-        *(ParameterSpec(name, "1/sqrt(kg)", 0.0, (-4.0, 4.0),
+        *(ParameterSpec(name, "1", 0.0, (-4.0, 4.0),
                         f"mode shape at the node ({x:+g} a, {y:+g} b)", typical=0.3)
           for name, (x, y) in SHAPE_NODES.items()),
     )
@@ -114,18 +114,18 @@ class PlateMode(Effect):
         return values["f_p"] == 0.0 or not any(values[k] for k in SHAPE_NODES)
 
     def implausible(self, values, table):
-        # An effective mass 1 / phi^2 below 2 % of the plate's at a node is no plate mode
+        # An effective mass 1 kg / phi^2 below 2 % of the plate's at a node is no plate mode
         # of this plate (a loose part, a sensor's own resonance).
         limit = 1.0 / np.sqrt(0.02 * table.inertia.m)
         big = [k for k in SHAPE_NODES if abs(values[k]) > limit]
-        return ([f"mode shape {', '.join(big)} above {limit:.2g}/sqrt(kg): an effective mass "
+        return ([f"mode shape {', '.join(big)} above {limit:.2g} (1 kg modal mass): an effective mass "
                  "below 2 % of the plate's"] if big else [])
 
     def apply(self, system, table, values):
         w = 2 * np.pi * values["f_p"]
         shape = plate_shape(table, values)
         k = sum(1 for c in system.coordinates if c.startswith("plate_mode"))
-        s = system.with_coordinates([f"plate_mode_{k + 1}"], ["m kg^0.5"], np.array([[1.0]]))
+        s = system.with_coordinates([f"plate_mode_{k + 1}"], ["m"], np.array([[1.0]]))
         m = s.n_coordinates - 1
         s = replace(s, flexible=s.flexible + (FlexibleShape(m, shape),))
         K, D, Kg = s.K.copy(), s.D.copy(), s.K_ground.copy()
