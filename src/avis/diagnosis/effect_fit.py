@@ -290,6 +290,7 @@ class ParameterSpace:
         self.params = tuple(params)
         self.n_nominal = len(nominal)
         self._warm: dict = {}
+        self._tables: dict = {}
 
     @property
     def names(self) -> list[str]:
@@ -364,9 +365,23 @@ class ParameterSpace:
             return spec.default <= lo or (p.log and lo <= 0.0)
         return spec.default >= hi
 
+    def _table_with(self, nominal: Mapping[str, float]) -> TableDescription:
+        """The table with these nominal values, kept for the next calls: a screening fit
+        holds them while its effect parameters move (and the rigid system of the same
+        table object is reused, see :func:`avis.physics.effects.system.nominal_system`)."""
+        if not nominal:
+            return self.table
+        key = tuple(sorted(nominal.items()))
+        table = self._tables.get(key)
+        if table is None:
+            if len(self._tables) >= 32:
+                self._tables.pop(next(iter(self._tables)))
+            table = self._tables[key] = self.table.with_parameters(nominal)
+        return table
+
     def model(self, theta: np.ndarray, drive_band: tuple[float, float]) -> FrfModel:
         nominal, effects = self.split(theta)
-        table = self.table.with_parameters(nominal) if nominal else self.table
+        table = self._table_with(nominal)
         entries = [(eff, values) for (eff, _), values in zip(self.candidate.entries, effects)]
         return FrfModel(TableModel(table, entries), drive_band, self._warm)
 

@@ -55,6 +55,27 @@ def _ellipse_mean_speed(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return 2.0 * a / np.pi * ellipe(np.clip(m, 0.0, 1.0)), gpp + gqq
 
 
+#: voltage weights by (actuator names, drive): pure, shared by every model
+_DRIVES: dict[Any, np.ndarray] = {}
+
+
+def _memo(cache: dict, key, compute, size: int = 64):
+    """``compute(key)``, kept in ``cache`` (read-only arrays; at most ``size`` entries;
+    an unhashable key is computed every time)."""
+    try:
+        hit = cache.get(key)
+    except TypeError:
+        return compute(key)
+    if hit is None:
+        if len(cache) >= size:
+            cache.pop(next(iter(cache)))
+        hit = compute(key)
+        for a in (hit if isinstance(hit, tuple) else (hit,)):
+            a.setflags(write=False)
+        cache[key] = hit
+    return hit
+
+
 @functools.lru_cache(maxsize=4)
 def _gaussian_norm_rule(d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Quadrature of E[g(|v|)] for v = sum_i sqrt(l_i) z_i e_i, z standard normal in d
@@ -133,6 +154,10 @@ class TableModel:
         self.n_actuators = system.n_actuators
         self._first_order()
         self._cache: dict[bytes, np.ndarray] = {}
+        # per model: a fit evaluates twelve tests of a few drives and sensors on one grid
+        self._actuator_names = tuple(table.actuator_names)
+        self._rows: dict[Any, tuple[np.ndarray, np.ndarray]] = {}
+        self._factors: dict[Any, np.ndarray] = {}
 
     @classmethod
     def from_table(cls, table: TableDescription) -> "TableModel":
@@ -257,6 +282,9 @@ class TableModel:
     def response_row(self, response: Response) -> tuple[np.ndarray, np.ndarray]:
         """(C over the states, D over [v, wd, wd']) of the sensor's motion before any
         output filter (see :meth:`output_filters`)."""
+        return _memo(self._rows, response, self._response_row)
+
+    def _response_row(self, response: Response) -> tuple[np.ndarray, np.ndarray]:
         r, n = self._point_and_direction(response)
         p = n @ self.system.point_jacobian(r)
         nq, n_states, n_in = self._nq, self.A.shape[0], self.B.shape[1]
@@ -285,10 +313,17 @@ class TableModel:
 
     def drive_vector(self, drive: Mapping[str, float] | Sequence[float]) -> np.ndarray:
         """Voltage weights per actuator from ``{"A1": 1, "A3": -1}`` or a full vector."""
-        return drive_weights(self.table.actuator_names, drive)
+        names = self._actuator_names
+        key = (names, tuple(sorted(drive.items())) if hasattr(drive, "items")
+               else tuple(np.ravel(drive).tolist()))
+        return _memo(_DRIVES, key, lambda _: drive_weights(names, drive), size=256)
 
     # -- frequency responses ---------------------------------------------------------------
     def _signal_factor(self, s: np.ndarray, response: Response, delayed: bool) -> np.ndarray:
+        return _memo(self._factors, (s.tobytes(), response, delayed),
+                     lambda _: self._signal_factor_of(s, response, delayed))
+
+    def _signal_factor_of(self, s: np.ndarray, response: Response, delayed: bool) -> np.ndarray:
         factor = np.ones(s.shape, dtype=complex)
         if delayed and self.system.voltage_delay:
             factor = factor * np.exp(-s * self.system.voltage_delay)
@@ -313,7 +348,7 @@ class TableModel:
         and q' = s q. The same numbers as the first-order solve, from systems of nq (not
         2 nq + nz) unknowns."""
         sys_ = self.system
-        nq, nz, nv = sys_.n_coordinates, sys_.n_drive_states, sys_.n_actuators
+        nz, nv = sys_.n_drive_states, sys_.n_actuators
         nf = len(s)
         F = sys_.actuator_plate * sys_.actuator_gain
         if nz:
@@ -618,7 +653,6 @@ class TableModel:
         n_sig = sum(len(chain) for chain in chains)
         m = nq + nv + n_sig
         p = nv + 12
-        nc = len(self._contacts)
         dims = tuple(int(J.shape[0]) for _, J, _ in self._contacts)
         k = int(sum(dims))
         q_out = len(outputs)

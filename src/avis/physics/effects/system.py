@@ -32,12 +32,14 @@ the frequency domain, a smoothed Coulomb force in the FMU.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field, replace
 from typing import Callable, Sequence
 
 import numpy as np
 
-from ..rigid_body import damping_matrix, mass_matrix, point_jacobian, stiffness_matrix
+from ..rigid_body import (COORDINATE_UNITS, COORDINATES, damping_matrix, mass_matrix,
+                          point_jacobian, stiffness_matrix)
 from ..table import TableDescription
 
 __all__ = ["ExtendedSystem", "OutputFilter", "FrictionContact", "FlexibleShape",
@@ -226,8 +228,28 @@ class ExtendedSystem:
         return not self.applied
 
 
+#: nominal systems of the last tables seen, by id (with a weak reference to check that
+#: the id still names that table): a fit builds many models of one table object
+_NOMINAL: dict[int, tuple[weakref.ref, ExtendedSystem]] = {}
+
+
 def nominal_system(table: TableDescription) -> ExtendedSystem:
-    """The paper's rigid-body model (Eq. 3) as an :class:`ExtendedSystem`."""
+    """The paper's rigid-body model (Eq. 3) as an :class:`ExtendedSystem` (the same
+    object again for the same table object: systems are never changed in place)."""
+    hit = _NOMINAL.get(id(table))
+    if hit is not None and hit[0]() is table:
+        return hit[1]
+    system = _nominal_system(table)
+    for value in vars(system).values():
+        if isinstance(value, np.ndarray):
+            value.setflags(write=False)  # shared: an effect must copy, never change in place
+    if len(_NOMINAL) >= 64:
+        _NOMINAL.pop(next(iter(_NOMINAL)))
+    _NOMINAL[id(table)] = (weakref.ref(table), system)
+    return system
+
+
+def _nominal_system(table: TableDescription) -> ExtendedSystem:
     M = mass_matrix(table)
     K = stiffness_matrix(table)
     D = damping_matrix(table)
@@ -235,7 +257,6 @@ def nominal_system(table: TableDescription) -> ExtendedSystem:
     # generalised force per newton of each actuator: T(p_r)^T n_r (E = P diag(e))
     P = np.column_stack([point_jacobian(table.position(a.position)).T
                          @ np.asarray(a.direction, float) for a in table.actuators])
-    from ..rigid_body import COORDINATE_UNITS, COORDINATES
     return ExtendedSystem(
         table=table, coordinates=tuple(COORDINATES), coordinate_units=tuple(COORDINATE_UNITS),
         M=M, D=D, K=K, K_ground=K.copy(), D_ground=D.copy(), K_ground_self=K.copy(),
