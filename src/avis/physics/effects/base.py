@@ -99,7 +99,7 @@ class Effect:
         One line.
     explanation : str
         The physics in a few sentences (what the mechanism is, what it looks like in a
-        frequency response).
+        frequency response); the class docstring unless set.
     stage : int
         A :class:`Stage` value: when the effect is applied relative to others.
     parameters : tuple of ParameterSpec
@@ -118,6 +118,11 @@ class Effect:
     options: ClassVar[tuple[OptionSpec, ...]] = ()
     amplitude_dependent: ClassVar[bool] = False
     time_domain: ClassVar[str] = "linear: through the extended state-space matrices"
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "explanation" not in cls.__dict__:  # the class docstring is the physics
+            cls.explanation = cls.__doc__ or ""
 
     # -- values ----------------------------------------------------------------------------
     def parameter(self, name: str) -> ParameterSpec:

@@ -46,28 +46,21 @@ class BaseCompliance(Effect):
 
     id = "base_compliance"
     title = "lower plate as a rigid body on a compliant floor"
-    explanation = __doc__
     stage = Stage.BASE
     parameters = (
         ParameterSpec("m_b", "kg", 0.0, (0.5, 2000.0), "mass of the base frame (0: given motion)",
                       typical=20.0),
-        ParameterSpec("r_x", "m", 0.1, (0.01, 1.0), "radius of gyration of the frame about x",
-                      typical=0.1),
-        ParameterSpec("r_y", "m", 0.12, (0.01, 1.0), "radius of gyration of the frame about y",
-                      typical=0.12),
-        ParameterSpec("r_z", "m", 0.15, (0.01, 1.0), "radius of gyration of the frame about z",
-                      typical=0.15),
+        *(ParameterSpec(f"r_{axis}", "m", r, (0.01, 1.0),
+                        f"radius of gyration of the frame about {axis}", typical=r)
+          for axis, r in (("x", 0.1), ("y", 0.12), ("z", 0.15))),
         ParameterSpec("depth", "m", 0.0, (-0.3, 0.3), "height of the springs above the frame's "
                       "centre of mass", typical=0.02),
         ParameterSpec("k_h", "N/m", 1e9, (1e3, 1e11), "floor stiffness in x and in y (each)",
                       typical=1e6),
         ParameterSpec("k_z", "N/m", 1e9, (1e3, 1e11), "floor stiffness in z", typical=1e6),
-        ParameterSpec("k_rx", "N m/rad", 1e8, (10.0, 1e10), "floor stiffness in rotation about x",
-                      typical=3e4),
-        ParameterSpec("k_ry", "N m/rad", 1e8, (10.0, 1e10), "floor stiffness in rotation about y",
-                      typical=3e4),
-        ParameterSpec("k_rz", "N m/rad", 1e8, (10.0, 1e10), "floor stiffness in rotation about z",
-                      typical=3e4),
+        *(ParameterSpec(f"k_r{axis}", "N m/rad", 1e8, (10.0, 1e10),
+                        f"floor stiffness in rotation about {axis}", typical=3e4)
+          for axis in "xyz"),
         ParameterSpec("h_e", "m", 0.0, (-0.3, 0.3), "depth of the floor's elastic centre below "
                       "the frame's centre of mass", typical=0.02),
         ParameterSpec("beta_h", "s", 0.0, (0.0, 0.02), "floor damping over stiffness in shear "

@@ -58,7 +58,6 @@ class MountDamping(Effect):
 
     id = "mount_damping"
     title = "3-D dashpots at the mounts instead of the diagonal damping matrix"
-    explanation = __doc__
     stage = Stage.DAMPING
     parameters = tuple(
         ParameterSpec(name, "N s/m", 0.0, (0.0, 1e4),
@@ -113,7 +112,6 @@ class BackEmf(Effect):
 
     id = "back_emf"
     title = "back-EMF damping of voltage-driven actuators"
-    explanation = __doc__
     stage = Stage.DAMPING
     parameters = (ParameterSpec("kappa", "V s/m", 0.0, (0.01, 100.0),
                                 "back-EMF constant of each coil (= its force per ampere, N/A): "
@@ -169,7 +167,6 @@ class Friction(Effect):
 
     id = "friction"
     title = "Coulomb friction at the mounts and the actuators' contacts"
-    explanation = __doc__
     stage = Stage.CONTACT
     amplitude_dependent = True
     parameters = (

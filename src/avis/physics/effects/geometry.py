@@ -50,12 +50,10 @@ class CmOffset(Effect):
 
     id = "cm_offset"
     title = "centre of mass off centre (x, y, z)"
-    explanation = __doc__
     stage = Stage.TABLE
     parameters = (
-        ParameterSpec("dx", "m", 0.0, (-0.05, 0.05), "offset of G along x", typical=0.005),
-        ParameterSpec("dy", "m", 0.0, (-0.05, 0.05), "offset of G along y", typical=0.005),
-        ParameterSpec("dz", "m", 0.0, (-0.05, 0.05), "offset of G along z (up)", typical=0.005),
+        *(ParameterSpec(f"d{axis}", "m", 0.0, (-0.05, 0.05), f"offset of G along {axis}{note}",
+                        typical=0.005) for axis, note in (("x", ""), ("y", ""), ("z", " (up)"))),
     )
     claim_groups = (("dx", "dy", "dz"),)
 
@@ -117,7 +115,6 @@ class Misalignment(Effect):
 
     id = "misalignment"
     title = "an actuator or sensor tilted"
-    explanation = __doc__
     stage = Stage.TABLE
     parameters = (
         ParameterSpec("tilt_a", "rad", 0.0, (-0.2, 0.2), "tilt about e_a = z x n", typical=0.02),

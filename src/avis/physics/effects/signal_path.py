@@ -57,7 +57,6 @@ class SensorHighpass(Effect):
 
     id = "sensor_highpass"
     title = "accelerometer and signal-conditioner low-frequency roll-off"
-    explanation = __doc__
     stage = Stage.SIGNAL
     parameters = (
         ParameterSpec("f_hp", "Hz", 0.0, (0.02, 20.0), "corner frequency of the high-pass "
@@ -106,7 +105,6 @@ class ActuatorLag(Effect):
 
     id = "actuator_lag"
     title = "coil inductance / amplifier bandwidth (first-order lag)"
-    explanation = __doc__
     stage = Stage.DRIVE
     parameters = (ParameterSpec("tau", "s", 0.0, (1e-5, 0.05), "time constant of the lag "
                                 "(0: none)", typical=1e-3),)
@@ -143,7 +141,6 @@ class TimeDelay(Effect):
 
     id = "time_delay"
     title = "pure delay on the drive"
-    explanation = __doc__
     stage = Stage.SIGNAL
     parameters = (ParameterSpec("tau", "s", 0.0, (1e-5, 0.02), "delay (0: none)",
                                 typical=5e-4),)

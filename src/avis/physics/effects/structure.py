@@ -98,7 +98,6 @@ class PlateMode(Effect):
 
     id = "plate_mode"
     title = "an elastic mode of the upper plate (shape fitted)"
-    explanation = __doc__
     stage = Stage.FLEXIBLE
     parameters = (
         ParameterSpec("f_p", "Hz", 0.0, (20.0, 3000.0), "free-plate frequency of the mode "
@@ -198,7 +197,6 @@ class ReactionMass(Effect):
 
     id = "reaction_mass"
     title = "actuator reaction mass on a spring and damper (paper Fig. 2)"
-    explanation = __doc__
     stage = Stage.STRUCTURE
     parameters = (
         ParameterSpec("m_a", "kg", 0.0, (0.005, 5.0), "reaction mass of each actuator (0: none)",
