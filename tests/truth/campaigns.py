@@ -413,6 +413,15 @@ def generate(out: Path, classes, per_class: int, seed: int = 1, log=print) -> li
     return folders
 
 
+def named_classes(text: str) -> list[str]:
+    """The classes of a comma-separated list; ValueError naming the unknown ones."""
+    classes = [c for c in text.split(",") if c]
+    bad = [c for c in classes if c not in CLASSES]
+    if bad:
+        raise ValueError(f"unknown class(es): {', '.join(bad)} (known: {', '.join(CLASSES)})")
+    return classes
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tests.truth.campaigns", description=__doc__.split("\n")[0])
     ap.add_argument("out", type=Path)
@@ -420,10 +429,10 @@ def main(argv=None) -> int:
     ap.add_argument("--per-class", type=int, default=1)
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args(argv)
-    classes = [c for c in args.classes.split(",") if c]
-    bad = [c for c in classes if c not in CLASSES]
-    if bad:
-        print(f"unknown class(es): {', '.join(bad)} (known: {', '.join(CLASSES)})", file=sys.stderr)
+    try:
+        classes = named_classes(args.classes)
+    except ValueError as exc:
+        print(exc, file=sys.stderr)
         return 2
     generate(args.out, classes, args.per_class, args.seed, log=lambda s: print(s, flush=True))
     return 0

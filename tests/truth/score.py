@@ -21,7 +21,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from datetime import date
 from pathlib import Path
 
-from .campaigns import CLASSES, draw_truth, measure, write_campaign
+from .campaigns import CLASSES, draw_truth, measure, named_classes, write_campaign
 
 __all__ = ["RIGHT_ANSWERS", "judge", "main"]
 
@@ -195,10 +195,10 @@ def main(argv=None) -> int:
     ap.add_argument("--rejudge", action="store_true",
                     help="judge the diagnoses already in --out again; run nothing")
     args = ap.parse_args(argv)
-    classes = [c for c in args.classes.split(",") if c]
-    bad = [c for c in classes if c not in CLASSES]
-    if bad:
-        print(f"unknown class(es): {', '.join(bad)} (known: {', '.join(CLASSES)})", file=sys.stderr)
+    try:
+        classes = named_classes(args.classes)
+    except ValueError as exc:
+        print(exc, file=sys.stderr)
         return 2
     if args.rejudge:
         if not (args.out / "score.json").exists():

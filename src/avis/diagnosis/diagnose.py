@@ -413,10 +413,6 @@ def _vanished(before: Comparison, after: Comparison) -> tuple[list[str], list[st
     return gone, [r.sentence() for r in after.regions]
 
 
-#: Effects a model may carry twice (a second elastic mode of the plate).
-REPEATABLE = frozenset({"plate_mode"})
-
-
 def _support_words(delta: float) -> str:
     """Kass and Raftery's scale for a BIC difference."""
     if delta > 10:
@@ -480,116 +476,174 @@ def _diagnose(campaign, table, effects, candidates, pairs, band, criterion, para
     engine = RefitEngine(data, table, fitset.fitted, options, ties=fitset.ties)
     notes: list[str] = []
 
-    # 1. nominal
     start = {n: table.parameters()[n] for n in fitset.fitted}
-    nominal_fit = engine.fit_nominal(start)
-    nominal = candidate_result(engine, nominal_fit, None)
-    nominal_k = nominal_fit.n_parameters
-    Jn = nominal_fit.jacobian[:, : nominal_fit.space.n_nominal]
-    live = np.linalg.norm(Jn, axis=0) > 0
-    projector, _ = np.linalg.qr(Jn[:, live])
-    if nominal_fit.notes:
-        notes += [f"nominal fit: {n}" for n in nominal_fit.notes]
-    # where the nominal model misses most: those points join the fit subset, and the
-    # misfit's peaks start the resonances of the candidates
-    misfit = data.misfit_by_frequency(nominal_fit.model)
+    nominal_fit, projector, peaks = _fit_nominal(engine, start, notes)
+    search = _Search(engine, candidate_result(engine, nominal_fit, None))
+    cands = _usable(candidates if candidates is not None else
+                    default_candidates(table, effects, fitted=fitset.fitted, uncertain=uncertain),
+                    data, notes)
+    search.screen(cands, nominal_fit, projector, start, peaks, notes)
+    search.refit_best()
+    pair_labels = search.pairs(cands, peaks) if pairs else []
+    ranking = search.ranking()
+    finding_label, pair_support = search.finding(notes)
+    best = search.results.get(finding_label) if finding_label else None
+    not_claimed = _not_claimed(ranking, best, options)
+
+    before = compare_campaign(campaign, nominal_fit.model, band=band,
+                              coherence_floor=options.coherence_floor, weights=weights)
+    data_quality = [f"test {t}: coherence below {options.coherence_floor:g} in {a:.3g}-{b:.3g} Hz "
+                    f"(down to {c:.2f})" for t, a, b, c in before.unreliable]
+    after, explained, remaining, near = None, [], _regions_text(before), []
+    if best is not None:
+        after = compare_campaign(campaign, best.model, band=band,
+                                 coherence_floor=options.coherence_floor, weights=weights)
+        explained, remaining = _vanished(before, after)
+        near = _near_equivalent(data, ranking, best, options)
+    tried = (f"{len(cands)} candidates tried ({len(search.results)} refitted with every "
+             f"parameter{', and pairs' if pair_labels else ''})")
+    verdict = _verdict(search.nominal, best, ranking, not_claimed, tried, bool(data_quality),
+                       data.n_residuals, table, options)
+    return Diagnosis(campaign.name, (float(band[0]), float(band[1])), options.criterion,
+                     data.n_points, data.n_residuals, search.nominal, ranking, best, verdict,
+                     near, explained, remaining, data_quality, list(dict.fromkeys(notes)),
+                     time.perf_counter() - t0, before, after, fitset, not_claimed, pair_support)
+
+
+# ----------------------------------------------------------------------------- phases
+def _nominal_projector(fit: FitOutcome) -> np.ndarray:
+    """An orthonormal basis of the nominal fit's (live) Jacobian columns."""
+    Jn = fit.jacobian[:, : fit.space.n_nominal]
+    return np.linalg.qr(Jn[:, np.linalg.norm(Jn, axis=0) > 0])[0]
+
+
+def _fit_nominal(engine: RefitEngine, start: Mapping[str, float],
+                 notes: list[str]) -> tuple[FitOutcome, np.ndarray, list[float]]:
+    """Phase 1: the nominal parameters alone. Where the nominal model misses most, those
+    points join the fit subset (and the fit continues on it); the misfit's peaks start
+    the candidates' resonances. Returns the fit, its projector and the peaks."""
+    data, options = engine.data, engine.options
+    fit = engine.fit_nominal(start)
+    notes += [f"nominal fit: {n}" for n in fit.notes]
+    misfit = data.misfit_by_frequency(fit.model)
     subset = {float(f) for t, idx in zip(data.tests, data.fit_index)
               for f in np.round(t.frequency_hz[idx], 9)}
     hot = sorted(((m, f) for f, (m, _, _) in misfit.items()
                   if m > options.hot_sigma and f not in subset), reverse=True)
     hot = [f for _, f in hot[: int(options.hot_share * len(subset))]]
     if hot and data.augment(hot):
-        nominal_fit = engine.fit_nominal(start, theta0=nominal_fit.theta,
-                                         max_nfev=max(3, options.max_nfev_nominal // 4))
-        nominal = candidate_result(engine, nominal_fit, None)
-        nominal_k = nominal_fit.n_parameters
-        Jn = nominal_fit.jacobian[:, : nominal_fit.space.n_nominal]
-        live = np.linalg.norm(Jn, axis=0) > 0
-        projector, _ = np.linalg.qr(Jn[:, live])
-    peaks = misfit_peaks(misfit, len(data.tests))
+        fit = engine.fit_nominal(start, theta0=fit.theta,
+                                 max_nfev=max(3, options.max_nfev_nominal // 4))
+    return fit, _nominal_projector(fit), misfit_peaks(misfit, len(data.tests))
 
-    # 2. screen
-    cands = (list(candidates) if candidates is not None else
-             default_candidates(table, effects, fitted=fitset.fitted, uncertain=uncertain))
+
+def _usable(cands: Sequence[Candidate], data: CampaignData, notes: list[str]) -> list[Candidate]:
+    """The candidates the campaign can test: amplitude-dependent ones need tests at two
+    drive levels or more (else they cannot be told from a linear damping)."""
+    cands = list(cands)
+    dropped = [c.label for c in cands if c.amplitude_dependent]
+    if not dropped or (data.has_levels and data.n_levels >= 2):
+        return cands
     if not data.has_levels:
-        dropped = [c.label for c in cands if c.amplitude_dependent]
-        cands = [c for c in cands if not c.amplitude_dependent]
-        if dropped:
-            notes.append(f"{', '.join(dropped)} not tried: the tests carry no drive level")
-    elif data.n_levels < 2 and any(c.amplitude_dependent for c in cands):
-        dropped = [c.label for c in cands if c.amplitude_dependent]
-        cands = [c for c in cands if not c.amplitude_dependent]
+        notes.append(f"{', '.join(dropped)} not tried: the tests carry no drive level")
+    else:
         notes.append(f"every test was driven at one level: {', '.join(dropped)} (amplitude "
                      "dependent) cannot be told from a linear damping, so it was not tried; "
                      "repeat some tests at another drive level")
-    screened: dict[str, FitOutcome] = {}
-    by_label: dict[str, Candidate] = {}
-    for cand in cands:
-        out = engine.screen(cand, nominal_fit, projector, nominal_k, table_values=start,
-                            peaks=peaks)
-        by_label[cand.label] = cand
-        if out is not None:
-            screened[cand.label] = out
-        else:
-            notes.append(f"{cand.label}: every fit failed")
+    return [c for c in cands if not c.amplitude_dependent]
 
-    # the projected chi-square ranks what each candidate explains beyond the nominal
-    # parameters; the most promising get a few free iterations (engine.polish)
-    scale = data.n_residuals / data.n_fit_residuals
-    by_projection = sorted(screened, key=lambda k: engine.score(scale * screened[k].fit_cost,
-                                                                screened[k].n_parameters))
-    for label in by_projection[: options.polish_top]:
-        screened[label] = engine.polish(screened[label])
-    final: dict[str, FitOutcome] = dict(screened)
 
-    def ranked(pool=None):
-        pool = final if pool is None else pool
-        return sorted(pool, key=lambda k: engine.score(pool[k].chi2, pool[k].n_parameters))
+#: Effects a model may carry twice (a second elastic mode of the plate).
+REPEATABLE = frozenset({"plate_mode"})
 
-    nominal_score = nominal.score
 
-    def significant(out: FitOutcome) -> bool:
-        return (engine.score(out.chi2, out.n_parameters) - nominal_score <= -options.significance
-                and nominal.chi2 - out.chi2 >= options.min_improvement * nominal.chi2)
+class _Search:
+    """The candidates of one diagnosis through its phases: ``final`` holds each label's
+    latest fit, ``results`` the refitted ones as :class:`CandidateResult`."""
 
-    # 3. refit the best, and further ones while none of the refitted may be claimed
-    results: dict[str, CandidateResult] = {}
+    def __init__(self, engine: RefitEngine, nominal: CandidateResult):
+        self.engine, self.options, self.nominal = engine, engine.options, nominal
+        self.final: dict[str, FitOutcome] = {}
+        self.results: dict[str, CandidateResult] = {}
+        self.by_label: dict[str, Candidate] = {}
 
-    def refit(label: str) -> CandidateResult:
-        final[label] = engine.refit(final[label])
-        results[label] = candidate_result(engine, final[label], nominal_score)
-        return results[label]
+    def score(self, out: FitOutcome) -> float:
+        return self.engine.score(out.chi2, out.n_parameters)
 
-    order = ranked(screened)
-    refitted = 0
-    for label in order:
-        if refitted >= options.refit_max:
-            break
-        if refitted >= options.refit_top and (
-                any(significant(final[lbl]) and r.claim is not None and r.claim.claimable
-                    for lbl, r in results.items()) or not significant(screened[label])):
-            break
-        refit(label)
-        refitted += 1
+    def ranked(self, pool: Mapping[str, FitOutcome] | None = None) -> list[str]:
+        pool = self.final if pool is None else pool
+        return sorted(pool, key=lambda k: self.score(pool[k]))
 
-    def best_claimable(pool_labels) -> str | None:
-        for lbl in sorted(pool_labels, key=lambda k: engine.score(final[k].chi2, final[k].n_parameters)):
-            r = results.get(lbl)
-            if r is not None and significant(final[lbl]) and r.claim is not None and r.claim.claimable:
-                return lbl
-        return None
+    def significant(self, out: FitOutcome) -> bool:
+        """Lowers the criterion by ``significance`` and the chi-square by ``min_improvement``."""
+        o = self.options
+        return (self.score(out) - self.nominal.score <= -o.significance
+                and self.nominal.chi2 - out.chi2 >= o.min_improvement * self.nominal.chi2)
 
-    # 4. pairs: a second effect on top of the best single one (forward selection: each
-    # candidate fitted against the misfit the first one's refit leaves)
-    lead = best_claimable(results) or next((lbl for lbl in ranked() if lbl in results
-                                            and significant(final[lbl])), None)
-    pair_labels: list[str] = []
-    if (pairs and lead is not None and " + " not in lead
-            and final[lead].chi2 / data.n_residuals > options.explained_chi2
-            and final[lead].jacobian is not None):
-        lead_fit, lead_cand = final[lead], by_label[lead]
+    def claimable(self, label: str) -> bool:
+        r = self.results.get(label)
+        return (r is not None and self.significant(self.final[label]) and r.claim is not None
+                and r.claim.claimable)
+
+    def best_claimable(self, labels) -> str | None:
+        return next((lbl for lbl in sorted(labels, key=lambda k: self.score(self.final[k]))
+                     if self.claimable(lbl)), None)
+
+    def refit(self, label: str) -> CandidateResult:
+        self.final[label] = self.engine.refit(self.final[label])
+        self.results[label] = candidate_result(self.engine, self.final[label], self.nominal.score)
+        return self.results[label]
+
+    def screen(self, cands, nominal_fit: FitOutcome, projector, start, peaks, notes) -> None:
+        """Phase 2: every candidate's effect parameters against the projected misfit; the
+        most promising by what they explain beyond the nominal parameters (the projected
+        chi-square) get a few free iterations (engine.polish)."""
+        engine = self.engine
+        screened: dict[str, FitOutcome] = {}
+        for cand in cands:
+            out = engine.screen(cand, nominal_fit, projector, nominal_fit.n_parameters,
+                                table_values=start, peaks=peaks)
+            self.by_label[cand.label] = cand
+            if out is not None:
+                screened[cand.label] = out
+            else:
+                notes.append(f"{cand.label}: every fit failed")
+        scale = engine.data.n_residuals / engine.data.n_fit_residuals
+        by_projection = sorted(screened, key=lambda k: engine.score(scale * screened[k].fit_cost,
+                                                                    screened[k].n_parameters))
+        for label in by_projection[: self.options.polish_top]:
+            screened[label] = engine.polish(screened[label])
+        self.final = dict(screened)
+
+    def refit_best(self) -> None:
+        """Phase 3: the ``refit_top`` best refitted with every parameter free, and further
+        ones (up to ``refit_max``) while none of the refitted may be claimed and the next
+        is significant."""
+        o = self.options
+        screened = dict(self.final)
+        for n, label in enumerate(self.ranked(screened)):
+            if n >= o.refit_max:
+                break
+            if n >= o.refit_top and (any(self.claimable(lbl) for lbl in self.results)
+                                     or not self.significant(screened[label])):
+                break
+            self.refit(label)
+
+    def pairs(self, cands, peaks) -> list[str]:
+        """Phase 4: when the best single (claimable, else significant) leaves the
+        chi-square above ``explained_chi2``, a second effect on top of it (forward
+        selection: each candidate fitted against the misfit the first one's refit
+        leaves); the best two pairs are refitted, and each one's second member alone."""
+        engine, o = self.engine, self.options
+        lead = self.best_claimable(self.results) or next(
+            (lbl for lbl in self.ranked() if lbl in self.results
+             and self.significant(self.final[lbl])), None)
+        if (lead is None or " + " in lead or self.final[lead].jacobian is None
+                or self.final[lead].chi2 / engine.data.n_residuals <= o.explained_chi2):
+            return []
+        lead_fit, lead_cand = self.final[lead], self.by_label[lead]
         Jl = lead_fit.jacobian
-        projector_l, _ = np.linalg.qr(Jl[:, np.linalg.norm(Jl, axis=0) > 0])
+        projector, _ = np.linalg.qr(Jl[:, np.linalg.norm(Jl, axis=0) > 0])
         lead_values = lead_fit.space.split(lead_fit.theta)[1]
         pair_out = {}
         for cand in cands:
@@ -600,150 +654,159 @@ def _diagnose(campaign, table, effects, candidates, pairs, band, criterion, para
                     is_parameter_effect(e) for e, _ in cand.entries):
                 continue
             combo = lead_cand.combined(cand)
-            starts = [list(lead_values) + [s[0]] for s in candidate_starts(cand, table, peaks=peaks)]
-            out = engine.screen(combo, lead_fit, projector_l, lead_fit.n_parameters,
+            starts = [list(lead_values) + [s[0]]
+                      for s in candidate_starts(cand, engine.table, peaks=peaks)]
+            out = engine.screen(combo, lead_fit, projector, lead_fit.n_parameters,
                                 starts=starts, free_from_entry=len(lead_cand.entries))
             if out is not None:
                 pair_out[combo.label] = out
-                by_label[combo.label] = combo
-        for label in sorted(pair_out, key=lambda k: engine.score(pair_out[k].chi2,
-                                                                 pair_out[k].n_parameters))[:2]:
-            final[label] = pair_out[label]
-            refit(label)
-            pair_labels.append(label)
-            # the second member alone, refitted, says how much the first one adds
+                self.by_label[combo.label] = combo
+        labels = self.ranked(pair_out)[:2]
+        for label in labels:
+            self.final[label] = pair_out[label]
+            self.refit(label)
             second = label.split(" + ", 1)[1]
-            if second in final and second not in results:
-                refit(second)
+            if second in self.final and second not in self.results:
+                self.refit(second)  # alone, it says how much the first one adds
         for label, out in pair_out.items():
-            final.setdefault(label, out)
+            self.final.setdefault(label, out)
+        return labels
 
-    ranking = [results.get(k) or candidate_result(engine, final[k], nominal_score) for k in ranked()]
+    def ranking(self) -> list[CandidateResult]:
+        return [self.results.get(k) or candidate_result(self.engine, self.final[k],
+                                                        self.nominal.score)
+                for k in self.ranked()]
 
-    # 5. the finding: the best significant candidate that may be claimed
-    finding_label = best_claimable(results)
-    pair_support: list[str] = []
-    if finding_label is not None and " + " in finding_label:
-        pair = results[finding_label]
-        first, second = finding_label.split(" + ", 1)
-        single = results.get(first)
+    def finding(self, notes: list[str]) -> tuple[str | None, list[str]]:
+        """Phase 5: the best significant candidate that may be claimed; a pair only when
+        it removes ``pair_gain`` of the misfit its first member leaves. Returns its label
+        and, for a pair, how sure each member is."""
+        o = self.options
+        label = self.best_claimable(self.results)
+        if label is None or " + " not in label:
+            return label, []
+        pair = self.results[label]
+        first, second = label.split(" + ", 1)
+        single = self.results.get(first)
         if single is not None:
-            excess = max(single.chi2 - data.n_residuals, 1e-300)
-            if single.chi2 - pair.chi2 < options.pair_gain * excess:
-                notes.append(f"{finding_label} scores best but removes less than "
-                             f"{100 * options.pair_gain:g} % of the misfit {first} leaves: the "
+            excess = max(single.chi2 - self.engine.data.n_residuals, 1e-300)
+            if single.chi2 - pair.chi2 < o.pair_gain * excess:
+                notes.append(f"{label} scores best but removes less than "
+                             f"{100 * o.pair_gain:g} % of the misfit {first} leaves: the "
                              "second effect would only be fitting the first one's model error")
-                finding_label = best_claimable([k for k in results if " + " not in k])
-    if finding_label is not None and " + " in finding_label:
-        pair = results[finding_label]
-        first, second = finding_label.split(" + ", 1)
+                return self.best_claimable([k for k in self.results if " + " not in k]), []
+        support = []
         for member, other in ((first, second), (second, first)):
-            alone = results.get(other)
+            alone = self.results.get(other)
             mine = "; ".join(e for e in pair.claim.evidence
                              if e.startswith(member.split("[")[0] + ":"))
             if alone is not None:
                 d = alone.score - pair.score
-                pair_support.append(f"{member}: without it the {options.criterion.upper()} rises "
-                                    f"by {d:.4g} ({_support_words(d)} evidence); {mine}")
+                support.append(f"{member}: without it the {o.criterion.upper()} rises by "
+                               f"{d:.4g} ({_support_words(d)} evidence); {mine}")
             else:
-                pair_support.append(f"{member}: {mine}")
-    best = results.get(finding_label) if finding_label else None
+                support.append(f"{member}: {mine}")
+        return label, support
 
-    # candidates that scored better than the finding (or than nothing) but were not claimed
-    not_claimed: list[tuple[str, list[str]]] = []
+
+def _not_claimed(ranking, best, options, most: int = 6) -> list[tuple[str, list[str]]]:
+    """Candidates that scored better than the finding (or than nothing, significantly)
+    but were not claimed, with the objections."""
+    out: list[tuple[str, list[str]]] = []
     for r in ranking:
-        if best is not None and r.score >= best.score:
-            break
-        if r.delta > -options.significance:
+        if (best is not None and r.score >= best.score) or r.delta > -options.significance:
             break
         if r.claim is not None and not r.claim.claimable:
-            not_claimed.append((r.label, list(r.claim.objections)))
+            out.append((r.label, list(r.claim.objections)))
         elif r.claim is None:
-            not_claimed.append((r.label, ["ranked from its screening fit only"]))
-        if len(not_claimed) >= 6:
+            out.append((r.label, ["ranked from its screening fit only"]))
+        if len(out) >= most:
             break
+    return out
 
-    # verdict
-    before = compare_campaign(campaign, nominal_fit.model, band=band,
-                              coherence_floor=options.coherence_floor, weights=weights)
-    data_quality = [f"test {t}: coherence below {options.coherence_floor:g} in {a:.3g}-{b:.3g} Hz "
-                    f"(down to {c:.2f})" for t, a, b, c in before.unreliable]
-    after = None
-    explained, remaining = [], _regions_text(before)
-    near: list[str] = []
-    tried = (f"{len(cands)} candidates tried ({len(results)} refitted with every parameter"
-             f"{', and pairs' if pair_labels else ''})")
+
+def _near_equivalent(data, ranking, best, options) -> list[str]:
+    """Labels within ``near_equivalent`` of the finding's score, or whose refitted
+    responses differ from it by less than that chi-square."""
+    near = []
+    for c in ranking:
+        if c.label == best.label:
+            continue
+        close = abs(c.score - best.score) <= options.near_equivalent
+        if not close and c.stage == "refit" and c.model is not None:
+            close = _response_difference(data, best.model, c.model) <= options.near_equivalent
+        if close:
+            near.append(c.label)
+    return near
+
+
+# ----------------------------------------------------------------------------- the verdict
+def _verdict(nominal, best, ranking, not_claimed, tried, low_coherence, n_residuals, table,
+             options) -> Verdict:
     why = "; ".join(f"{lbl}: {r[0]}" + (f" (and {len(r) - 1} more)" if len(r) > 1 else "")
                     for lbl, r in not_claimed[:3])
     if best is not None:
-        after = compare_campaign(campaign, best.model, band=band,
-                                 coherence_floor=options.coherence_floor, weights=weights)
-        explained, remaining = _vanished(before, after)
-        for c in ranking:
-            if c.label == best.label:
-                continue
-            close = abs(c.score - best.score) <= options.near_equivalent
-            if not close and c.stage == "refit" and c.model is not None:
-                close = _response_difference(data, best.model, c.model) <= options.near_equivalent
-            if close:
-                near.append(c.label)
-        params = "; ".join(p.text() for p in best.parameters)
-        fall = nominal.chi2 / max(best.chi2, 1e-300)
-        what = (f"chi-square per residual falls from {nominal.chi2_per_point:.3g} to "
-                f"{best.chi2_per_point:.3g} ({fall:.3g}x), {options.criterion.upper()} by "
-                f"{-best.delta:.4g}")
-        excess = max(nominal.chi2 - data.n_residuals, 1e-300)
-        share = (nominal.chi2 - best.chi2) / excess
-        sure = "; ".join(best.claim.evidence) if best.claim else ""
-        if best.chi2_per_point <= options.explained_chi2 or share >= options.most_of_misfit:
-            if best.is_parameter:
-                kind = "parameter_off"
-                words = "; ".join(describe_parameter(e, v, table) for e, v in best.effect_entries)
-                text = (f"a table parameter the fit held is off: {words} ({params}); {what}. "
-                        f"Not a physical effect: correct the table.")
-            else:
-                kind = "missing_effects" if len(best.effects) > 1 else "missing_effect"
-                text = (f"missing effect{'s' if len(best.effects) > 1 else ''}: {best.label} "
-                        f"({params}); {what}; {sure}.")
-            if best.chi2_per_point <= options.explained_chi2:
-                text += " It explains the data within the noise."
-            else:
-                text += (f" It removes {100 * share:.3g} % of the misfit above the noise, but "
-                         f"the chi-square per residual stays at {best.chi2_per_point:.3g} "
-                         f"(> {options.explained_chi2:g}): part of the misfit remains (the effect's "
-                         "model may be approximate, or a second effect is present).")
-        else:
-            kind = "unexplained"
-            text = (f"no catalog effect explains this: the best candidate that may be claimed, "
-                    f"{best.label} ({params}), removes part of the misfit ({what}) but leaves it "
-                    f"well above the noise (chi-square per residual {best.chi2_per_point:.3g} > "
-                    f"{options.explained_chi2:g}); {tried}; see the remaining misfit.")
-            if why:
-                text += f" Better-scoring candidates not claimed: {why}."
-    elif nominal.chi2_per_point <= options.explained_chi2:
-        kind = "no_missing_effect"
-        top = ranking[0] if ranking else None
-        text = (f"no missing effect: the nominal model explains the data (chi-square per residual "
-                f"{nominal.chi2_per_point:.3g}); {tried}, none claimed")
-        if top is not None:
-            text += (f" (best {top.label}: {options.criterion.upper()} {top.delta:+.1f}, chi-square "
-                     f"{100 * (nominal.chi2 - top.chi2) / nominal.chi2:.2g} % lower"
-                     + (f"; not claimed: {'; '.join(top.claim.objections)}" if top.claim is not None
-                        and not top.claim.claimable and top.delta <= -options.significance else "")
-                     + ")")
-        text += "."
-        if data_quality:
-            text += (" Low coherence in some bands is data quality (ground motion or sensor "
-                     "noise), not a model failure.")
+        return _claimed_verdict(nominal, best, why, tried, n_residuals, table, options)
+    if nominal.chi2_per_point <= options.explained_chi2:
+        return Verdict("no_missing_effect", None,
+                       _no_missing_text(nominal, ranking, tried, low_coherence, options))
+    text = (f"no catalog effect explains this: the nominal model misses the data (chi-square "
+            f"per residual {nominal.chi2_per_point:.3g}); {tried}, none claimed"
+            + (f": {why}." if why else ": none improves it significantly.")
+            + " See where it fails.")
+    return Verdict("unexplained", None, text)
+
+
+def _claimed_verdict(nominal, best, why, tried, n_residuals, table, options) -> Verdict:
+    """A claimed candidate: the missing effect(s) or a table parameter that is off when it
+    explains the data (or most of the misfit), else "unexplained" with it as the best."""
+    crit = options.criterion.upper()
+    params = "; ".join(p.text() for p in best.parameters)
+    fall = nominal.chi2 / max(best.chi2, 1e-300)
+    what = (f"chi-square per residual falls from {nominal.chi2_per_point:.3g} to "
+            f"{best.chi2_per_point:.3g} ({fall:.3g}x), {crit} by {-best.delta:.4g}")
+    share = (nominal.chi2 - best.chi2) / max(nominal.chi2 - n_residuals, 1e-300)
+    explained = best.chi2_per_point <= options.explained_chi2
+    if not explained and share < options.most_of_misfit:
+        text = (f"no catalog effect explains this: the best candidate that may be claimed, "
+                f"{best.label} ({params}), removes part of the misfit ({what}) but leaves it "
+                f"well above the noise (chi-square per residual {best.chi2_per_point:.3g} > "
+                f"{options.explained_chi2:g}); {tried}; see the remaining misfit.")
+        if why:
+            text += f" Better-scoring candidates not claimed: {why}."
+        return Verdict("unexplained", best.label, text)
+    if best.is_parameter:
+        kind = "parameter_off"
+        words = "; ".join(describe_parameter(e, v, table) for e, v in best.effect_entries)
+        text = (f"a table parameter the fit held is off: {words} ({params}); {what}. "
+                f"Not a physical effect: correct the table.")
     else:
-        kind = "unexplained"
-        text = (f"no catalog effect explains this: the nominal model misses the data (chi-square "
-                f"per residual {nominal.chi2_per_point:.3g}); {tried}, none claimed")
-        text += (f": {why}." if why else ": none improves it significantly.")
-        text += " See where it fails."
-    label = best.label if best is not None else None
-    return Diagnosis(campaign.name, (float(band[0]), float(band[1])), options.criterion,
-                     data.n_points, data.n_residuals, nominal, ranking, best,
-                     Verdict(kind, label, text), near, explained, remaining, data_quality,
-                     list(dict.fromkeys(notes)), time.perf_counter() - t0, before, after,
-                     fitset, not_claimed, pair_support)
+        many = len(best.effects) > 1
+        kind = "missing_effects" if many else "missing_effect"
+        sure = "; ".join(best.claim.evidence) if best.claim else ""
+        text = f"missing effect{'s' if many else ''}: {best.label} ({params}); {what}; {sure}."
+    if explained:
+        text += " It explains the data within the noise."
+    else:
+        text += (f" It removes {100 * share:.3g} % of the misfit above the noise, but the "
+                 f"chi-square per residual stays at {best.chi2_per_point:.3g} "
+                 f"(> {options.explained_chi2:g}): part of the misfit remains (the effect's "
+                 "model may be approximate, or a second effect is present).")
+    return Verdict(kind, best.label, text)
+
+
+def _no_missing_text(nominal, ranking, tried, low_coherence, options) -> str:
+    text = (f"no missing effect: the nominal model explains the data (chi-square per residual "
+            f"{nominal.chi2_per_point:.3g}); {tried}, none claimed")
+    top = ranking[0] if ranking else None
+    if top is not None:
+        objections = (f"; not claimed: {'; '.join(top.claim.objections)}"
+                      if top.claim is not None and not top.claim.claimable
+                      and top.delta <= -options.significance else "")
+        text += (f" (best {top.label}: {options.criterion.upper()} {top.delta:+.1f}, chi-square "
+                 f"{100 * (nominal.chi2 - top.chi2) / nominal.chi2:.2g} % lower{objections})")
+    text += "."
+    if low_coherence:
+        text += (" Low coherence in some bands is data quality (ground motion or sensor "
+                 "noise), not a model failure.")
+    return text

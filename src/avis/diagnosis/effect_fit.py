@@ -343,7 +343,7 @@ class ParameterSpace:
             else:
                 given = effect_values[p.entry] if p.entry < len(effect_values) else {}
                 eff = self.candidate.entries[p.entry][0]
-                v = given.get(p.name, _typical(eff.parameter(p.name)))
+                v = given.get(p.name, eff.parameter(p.name).start_value)
             theta[k] = self.theta_of(k, v)
         return np.clip(theta, self.lower, self.upper)
 
@@ -384,15 +384,6 @@ class ParameterSpace:
         table = self._table_with(nominal)
         entries = [(eff, values) for (eff, _), values in zip(self.candidate.entries, effects)]
         return FrfModel(TableModel(table, entries), drive_band, self._warm)
-
-
-def _typical(spec) -> float:
-    if spec.typical is not None:
-        return float(spec.typical)
-    lo, hi = spec.bounds
-    if lo <= spec.default <= hi and spec.default:
-        return float(spec.default)
-    return math.sqrt(max(lo, 1e-12) * hi) if lo > 0 else 0.5 * (lo + hi)
 
 
 def _effect_param(entry: int, spec) -> _Param:

@@ -206,7 +206,7 @@ def candidate_starts(candidate: Candidate, table: TableDescription | None = None
         if len(candidate.entries) != 1 or candidate.entries[0][0].id not in PROBED:
             return []
         eff, opts = candidate.entries[0]
-        typical = {p.name: _typical(p) for p in eff.fitted_parameters(opts)}
+        typical = {p.name: p.start_value for p in eff.fitted_parameters(opts)}
         return [[{**typical, **s}] for s in resonance_starts(eff.id, peaks, table)]
     per_entry = []
     for eff, opts in candidate.entries:
@@ -219,7 +219,7 @@ def candidate_starts(candidate: Candidate, table: TableDescription | None = None
         if listed is not None and eff.id not in PROBED:
             listed = list(resonance_starts(eff.id, peaks, table)) + list(listed)
         names = {p.name for p in eff.fitted_parameters(opts)}
-        typical = {p.name: _typical(p) for p in eff.fitted_parameters(opts)}
+        typical = {p.name: p.start_value for p in eff.fitted_parameters(opts)}
         if listed:
             per_entry.append([{**typical, **{k: v for k, v in s.items() if k in names}}
                               for s in listed])
@@ -229,15 +229,6 @@ def candidate_starts(candidate: Candidate, table: TableDescription | None = None
     for starts in per_entry:
         combos = [c + [s] for c in combos for s in starts]
     return combos[:cap]
-
-
-def _typical(p) -> float:
-    if p.typical is not None:
-        return float(p.typical)
-    lo, hi = p.bounds
-    if lo <= p.default <= hi and p.default:
-        return float(p.default)
-    return math.sqrt(max(lo, 1e-12) * hi)
 
 
 class RefitEngine:

@@ -65,6 +65,18 @@ class ParameterSpec:
     typical: float | None = None
     fitted: bool = True
 
+    @property
+    def start_value(self) -> float:
+        """Where a fit starts without a better guess: ``typical``, else the default when it
+        lies within the bounds and is not zero, else the middle of the bounds (geometric
+        for a positive range)."""
+        if self.typical is not None:
+            return float(self.typical)
+        lo, hi = self.bounds
+        if lo <= self.default <= hi and self.default:
+            return float(self.default)
+        return math.sqrt(max(lo, 1e-12) * hi) if lo > 0 else 0.5 * (lo + hi)
+
     def check(self, value: Any, where: str) -> list[tuple[str, str]]:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             return [(where, f"must be a number ({self.unit}), got {value!r}")]
