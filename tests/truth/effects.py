@@ -189,22 +189,15 @@ class Misalignment(Effect):
 
 
 @dataclass(frozen=True)
-class CompliantBase(Effect):
-    """Lower frame: mass (kg), principal inertia (kg m^2) about its centre of mass at
-    cm (m from the plate's geometric centre), on feet (m) with per-foot stiffness and
-    damping (N/m, N s/m) along x, y, z."""
+class CompliantBase(BaseBody, Effect):
+    """The lower frame as a rigid body on its feet (the fields of BaseBody: mass kg,
+    principal inertia kg m^2 about its centre of mass, centre of mass and feet in m
+    from the plate's geometric centre, per-foot stiffness and damping along x, y, z)."""
 
-    mass_kg: float
-    inertia: tuple[float, float, float]
-    cm_m: tuple[float, float, float]
-    feet_m: tuple[tuple[float, float, float], ...]
-    foot_stiffness: tuple[float, float, float]
-    foot_damping: tuple[float, float, float]
     id = "compliant_base"
 
     def base_body(self, geom, p):
-        return BaseBody(self.mass_kg, self.inertia, self.cm_m, self.feet_m,
-                        self.foot_stiffness, self.foot_damping)
+        return self
 
 
 @dataclass(frozen=True)
