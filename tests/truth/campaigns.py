@@ -413,28 +413,26 @@ def generate(out: Path, classes, per_class: int, seed: int = 1, log=print) -> li
     return folders
 
 
-def named_classes(text: str) -> list[str]:
-    """The classes of a comma-separated list; ValueError naming the unknown ones."""
-    classes = [c for c in text.split(",") if c]
-    bad = [c for c in classes if c not in CLASSES]
+def parse_selection(ap: argparse.ArgumentParser, argv, per_class: int) -> argparse.Namespace:
+    """Add ``--classes``, ``--per-class`` and ``--seed`` to ``ap`` and parse ``argv``; the
+    chosen classes are ``classes`` (a list). Unknown classes are a usage error (exit 2)
+    naming them."""
+    ap.add_argument("--classes", default=",".join(CLASSES))
+    ap.add_argument("--per-class", type=int, default=per_class)
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args(argv)
+    args.classes = [c for c in args.classes.split(",") if c]
+    bad = [c for c in args.classes if c not in CLASSES]
     if bad:
-        raise ValueError(f"unknown class(es): {', '.join(bad)} (known: {', '.join(CLASSES)})")
-    return classes
+        ap.error(f"unknown class(es): {', '.join(bad)} (known: {', '.join(CLASSES)})")
+    return args
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tests.truth.campaigns", description=__doc__.split("\n")[0])
     ap.add_argument("out", type=Path)
-    ap.add_argument("--classes", default=",".join(CLASSES))
-    ap.add_argument("--per-class", type=int, default=1)
-    ap.add_argument("--seed", type=int, default=1)
-    args = ap.parse_args(argv)
-    try:
-        classes = named_classes(args.classes)
-    except ValueError as exc:
-        print(exc, file=sys.stderr)
-        return 2
-    generate(args.out, classes, args.per_class, args.seed, log=lambda s: print(s, flush=True))
+    args = parse_selection(ap, argv, per_class=1)
+    generate(args.out, args.classes, args.per_class, args.seed, log=lambda s: print(s, flush=True))
     return 0
 
 

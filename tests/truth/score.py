@@ -21,7 +21,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from datetime import date
 from pathlib import Path
 
-from .campaigns import CLASSES, draw_truth, measure, named_classes, write_campaign
+from .campaigns import CLASSES, draw_truth, measure, parse_selection, write_campaign
 
 __all__ = ["RIGHT_ANSWERS", "judge", "main"]
 
@@ -187,19 +187,12 @@ def table_markdown(rows: list[dict], classes) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tests.truth.score", description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--per-class", type=int, default=2)
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--classes", default=",".join(CLASSES))
     ap.add_argument("--jobs", type=int, default=2, choices=[1, 2])
     ap.add_argument("--avis", default=str(REPO / ".venv" / "bin" / "avis"))
     ap.add_argument("--rejudge", action="store_true",
                     help="judge the diagnoses already in --out again; run nothing")
-    args = ap.parse_args(argv)
-    try:
-        classes = named_classes(args.classes)
-    except ValueError as exc:
-        print(exc, file=sys.stderr)
-        return 2
+    args = parse_selection(ap, argv, per_class=2)
+    classes = args.classes
     if args.rejudge:
         if not (args.out / "score.json").exists():
             print(f"--rejudge: {args.out / 'score.json'} not found", file=sys.stderr)
@@ -236,7 +229,7 @@ def main(argv=None) -> int:
     md = (f"# avis diagnose on the independent truth model\n\n"
           f"Command: `.venv/bin/python -m tests.truth.score --out {args.out} "
           f"--per-class {args.per_class} --seed {args.seed}`"
-          + (f" `--classes {args.classes}`" if args.classes != ",".join(CLASSES) else "")
+          + (f" `--classes {','.join(classes)}`" if classes != list(CLASSES) else "")
           + f", {date.today().isoformat()}, {elapsed / 60:.1f} min with {args.jobs} jobs.\n\n"
           + table_markdown(rows, classes))
     (args.out / "score.md").write_text(md)

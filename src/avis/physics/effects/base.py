@@ -138,11 +138,11 @@ class Effect:
 
     # -- values ----------------------------------------------------------------------------
     def parameter(self, name: str) -> ParameterSpec:
-        for p in self.parameters:
-            if p.name == name:
-                return p
-        raise KeyError(f"{self.id} has no parameter {name!r} "
-                       f"(known: {', '.join(p.name for p in self.parameters)})")
+        spec = next((p for p in self.parameters if p.name == name), None)
+        if spec is None:
+            raise KeyError(f"{self.id} has no parameter {name!r} "
+                           f"(known: {', '.join(p.name for p in self.parameters)})")
+        return spec
 
     def defaults(self) -> dict[str, Any]:
         return {**{o.name: o.default for o in self.options},
