@@ -1,18 +1,28 @@
 #!/usr/bin/env python3
-"""Wall time of ``avis diagnose`` for a 12-test campaign with the full catalog (issue 5).
+"""Wall and CPU time of ``avis diagnose`` for 12-test campaigns with the full catalog
+(issues 5 and 8).
 
-A campaign is measured by co-simulation on the reference table with one hidden effect
-(``--effect``, default reaction_mass; seed ``--seed``): the twelve Table 1 tests only,
-24 s records, 8 s segments (797 points each in 0.5-100 Hz), accelerometer noise. What
-is timed: :func:`avis.diagnosis.diagnose` on it with every catalog effect (11 effects,
-misalignment once per actuator and for the external accelerometer: 19 candidates),
-pairs allowed, best and worst of ``--repeat`` runs. The measurement is not timed.
-The goal is under 60 s on a 2-core machine.
+Timed: :func:`avis.diagnosis.diagnose.diagnose` with every default (the catalog with
+its variants, the held table parameters as candidates, pairs allowed), best of
+``--repeat`` runs, on
+
+* a campaign measured by co-simulation on the reference table with one hidden catalog
+  effect (``--effect``, default reaction_mass; seed ``--seed``): the twelve Table 1
+  tests at one level, 24 s records, 8 s segments (797 points each in 0.5-100 Hz),
+  accelerometer noise (the measurement is not timed; friction is not tried: one level);
+* and each saved campaign folder given with ``--campaign`` (e.g. one of the independent
+  truth model's, tests/truth: a table 3 % off Table 1, twelve tests at 0.25 Hz, and for
+  the time-domain classes three tests repeated at 0.3 V).
+
+The goal is under 60 s for a 12-test campaign on a 2-core machine. The CPU time is the
+process's own: on a shared machine the wall time also counts the others' share of the
+cores, so both are written, with the load average.
 
 Usage::
 
     .venv/bin/python benchmarks/diagnose_time.py
-    .venv/bin/python benchmarks/diagnose_time.py --write-doc docs/performance.md
+    .venv/bin/python benchmarks/diagnose_time.py --campaign out/dev/s1/actuator_lag_1 \\
+        --write-doc docs/performance.md
 """
 
 from __future__ import annotations
@@ -26,57 +36,83 @@ import sys
 import time
 from pathlib import Path
 
-HEADING = "## Diagnosis (issue 5)"
+HEADING = "## Diagnosis (issues 5 and 8)"
+
+
+def _timed(campaign, repeat: int):
+    from avis.diagnosis.diagnose import diagnose
+
+    wall, cpu, result = [], [], None
+    for _ in range(repeat):
+        t0, c0 = time.perf_counter(), time.process_time()
+        result = diagnose(campaign)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return min(wall), max(wall), min(cpu), result
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--effect", default="reaction_mass")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--campaign", type=Path, action="append", default=[],
+                        help="a saved campaign folder to time as well (repeatable)")
     parser.add_argument("--repeat", type=int, default=2)
     parser.add_argument("--write-doc", type=Path, default=None)
     args = parser.parse_args(argv)
 
-    from avis.diagnosis import diagnose as diagnose_module
     from avis.harness.hidden_effect import HiddenEffectOptions, hidden_effect_campaign
+    from avis.identification.campaign_io import load_campaign
 
-    campaign = hidden_effect_campaign(args.effect, args.seed, HiddenEffectOptions(repeat_levels_v=()))
-    times, result = [], None
+    cases = [(f"co-simulated, hidden {args.effect}, seed {args.seed}",
+              hidden_effect_campaign(args.effect, args.seed, HiddenEffectOptions(repeat_levels_v=())))]
+    cases += [(f"`{folder}`", load_campaign(folder)) for folder in args.campaign]
     load_before = os.getloadavg()
-    for _ in range(args.repeat):
-        t0 = time.perf_counter()
-        result = diagnose_module.diagnose(campaign)
-        times.append(time.perf_counter() - t0)
+    rows = []
+    for label, campaign in cases:
+        best, worst, cpu, result = _timed(campaign, args.repeat)
+        n_points = sum(len(t.frequency_hz) for t in campaign.tests)
+        rows.append(f"| {label} | {len(campaign.tests)} tests, {n_points} points | "
+                    f"{len(result.ranking)} | {best:.1f} | {worst:.1f} | {cpu:.1f} | "
+                    f"{result.verdict.kind}: {result.verdict.label} |")
+        print(rows[-1], flush=True)
     load_after = os.getloadavg()
-    n_points = sum(len(t.frequency_hz) for t in campaign.tests)
+    extra = "".join(f" --campaign {folder}" for folder in args.campaign)
     lines = [
         HEADING, "",
-        f"`diagnose` of a co-simulated 12-test campaign ({n_points} points in 0.5-100 Hz, hidden "
-        f"effect {args.effect}, seed {args.seed}) with the full catalog ({len(result.ranking)} "
-        "candidates ranked, pairs allowed); the measurement is not timed. Written by "
-        "`benchmarks/diagnose_time.py` (its docstring says what is timed).", "",
-        f"Command: `.venv/bin/python benchmarks/diagnose_time.py --repeat {args.repeat} "
+        "`diagnose` with every default (catalog and variants, held table parameters, pairs); "
+        "the measurement is not timed. Written by `benchmarks/diagnose_time.py` (its "
+        "docstring says what is timed).", "",
+        f"Command: `.venv/bin/python benchmarks/diagnose_time.py --repeat {args.repeat}{extra} "
         "--write-doc docs/performance.md`", "",
         f"Machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
         f"{platform.system()} {platform.release()}; load average {load_before[0]:.2f} before, "
-        f"{load_after[0]:.2f} after; {_dt.date.today().isoformat()}.", "",
-        "| runs | best (s) | worst (s) | goal | verdict |", "| --- | --- | --- | --- | --- |",
-        f"| {args.repeat} | {min(times):.1f} | {max(times):.1f} | < 60 s | {result.verdict.kind}: "
-        f"{result.verdict.label} |", "",
-        "Where the time goes: the nominal refit (20 parameters), one screening fit per candidate "
-        "and start (effect parameters only, residual projected off the nominal Jacobian; once "
-        "more from the table's own values), full refits of the best three, pairs when the best single leaves "
-        "chi-square above 1.5 per residual. OpenBLAS runs single-threaded inside (its threads "
-        "made the small solves up to 10x slower on this machine, see "
-        "`avis/diagnosis/blas_threads.py`). Friction costs most per evaluation (an equivalent "
-        "linearisation solved per test and drive level).", "",
+        f"{load_after[0]:.2f} after (other processes shared the cores); "
+        f"{_dt.date.today().isoformat()}.", "",
+        "| campaign | size | candidates ranked | wall, best (s) | wall, worst (s) | "
+        "CPU, best (s) | verdict |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+        *rows, "",
+        "Goal: under 60 s for a 12-test campaign. Where the time goes: the nominal refit "
+        "(20 parameters), one screening fit per candidate from its best three starts (each "
+        "start costs one evaluation; effect parameters only, residual projected off the "
+        "nominal Jacobian), a few free iterations of the six most promising, full refits "
+        "of the best three, and pairs when the best single leaves chi-square above 1.5 per "
+        "residual (every other candidate screened on top of it). An evaluation is the "
+        "model's frequency response for every test on the thinned grid (one stacked solve "
+        "per model; the sensor rows, drive weights and signal factors are kept per model, "
+        "the table and its rigid system per set of nominal values). OpenBLAS runs "
+        "single-threaded inside (its threads made the small solves up to 10x slower on "
+        "this machine, see `avis/diagnosis/blas_threads.py`). Friction costs most per "
+        "evaluation (an equivalent linearisation solved per test and drive level).", "",
     ]
     text = "\n".join(lines)
     print(text)
     if args.write_doc:
         doc = args.write_doc.read_text(encoding="utf-8") if args.write_doc.exists() else "# Performance\n"
-        if HEADING in doc:
-            doc = re.sub(re.escape(HEADING) + r".*?(?=\n## |\Z)", text.rstrip() + "\n", doc, flags=re.S)
+        old = re.compile(r"## Diagnosis \(issues? 5[^)]*\).*?(?=\n## |\Z)", re.S)
+        if old.search(doc):
+            doc = old.sub(lambda _: text.rstrip() + "\n", doc, count=1)
         else:
             doc = doc.rstrip() + "\n\n" + text
         args.write_doc.write_text(doc, encoding="utf-8")
