@@ -250,7 +250,6 @@ class PointMass(Effect):
 
     id = "point_mass_m1"
     title = "point mass at M1"
-    explanation = __doc__
     stage = Stage.STRUCTURE
     parameters = (ParameterSpec("m_p", "kg", 0.0, (0.01, 10.0), "added mass", typical=0.5),)
 

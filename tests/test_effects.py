@@ -527,7 +527,6 @@ class GainError(Effect):
 
     id = "gain_error"
     title = "common error of the force constants"
-    explanation = __doc__
     stage = Stage.DRIVE
     parameters = (ParameterSpec("g", "1", 0.0, (-0.5, 0.5), "relative gain error"),)
 

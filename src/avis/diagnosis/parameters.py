@@ -48,7 +48,6 @@ class MassChange(Effect):
 
     id = "mass_change"
     title = "the plate's mass differs from the table's"
-    explanation = __doc__
     stage = Stage.TABLE
     parameters = (ParameterSpec("relative", "1", 0.0, (-0.5, 2.0),
                                 "relative change of the mass m", typical=0.03),)
@@ -68,7 +67,6 @@ class LengthError(Effect):
 
     id = "length_error"
     title = "a length of the table is off"
-    explanation = __doc__
     stage = Stage.TABLE
     parameters = (ParameterSpec("delta", "m", 0.0, (-0.02, 0.02), "error of the length",
                                 typical=0.002),)
