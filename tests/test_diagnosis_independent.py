@@ -12,9 +12,11 @@ applies (a hysteretic loss factor, a hardening spring); a pair only when both me
 and nothing else are named.
 
 The campaigns are generated and diagnosed once, in two worker processes, in a module
-fixture (about 5 minutes on an idle 2-core machine, most of it the friction and
-hardening campaigns: 15 tests at two levels, the friction candidate's random-drive
-linearisation per test).
+fixture. Measured 2026-12-16: 33 min wall on the shared 2-core machine (load average
+5-7 from other processes), 15.3 min of CPU in the two workers, so about 8 min when both
+cores are free; the friction campaign alone is about half of it (15 tests at two levels,
+and pairs on top of friction, each evaluation solving the random-drive linearisation
+per test).
 """
 
 from __future__ import annotations
