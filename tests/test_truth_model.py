@@ -133,7 +133,6 @@ def test_compliant_base_carries_the_actuator_reaction():
     model = TruthModel(p, effects=[_base(1e-6, mass=10.0, c_foot=0.0)])
     # far above every suspension mode the springs do not matter: pure inertia
     f = np.array([2000.0])
-    s = 2j * np.pi * f
     a = model.assembly
     rhs = (a.B[:a.n] @ np.array([1, 1, 1, 1, 0, 0, 0, 0.0]))[None]
     q = np.linalg.solve(model.dynamic_stiffness(f), rhs[..., None])[0, :, 0]
