@@ -1,13 +1,22 @@
-"""Diagnose co-simulated campaigns with a hidden effect (issue 5): one seed per catalog
-effect, no effect, and ground noise only.
+"""Diagnose co-simulated campaigns with a hidden catalog effect: the plant FMU's path.
+
+These campaigns are made with avis's OWN effect code (the plant FMU built from a table
+carrying the hidden ``[[effect]]``), so they prove self-consistency only: that the
+time-domain plant (descriptor, delay line, extra coordinates), the measurement chain
+(``avis measure``: random drive, H1 from time records, accelerometer noise) and the
+frequency-domain model the diagnosis fits agree. Whether the diagnosis names physics
+it did not generate is tested on the independent truth model
+(tests/test_diagnosis_independent.py), which covers every class; this module keeps
+what that one cannot: the FMU path for a signal-path effect (a time delay) and for an
+effect that adds coordinates (a plate mode), a clean co-simulated campaign (no false
+positive) and ground noise reported as data quality.
 
 Each case builds the plant FMU with the hidden effect at a magnitude drawn from its
 realistic range (avis.harness.hidden_effect.REALISTIC_RANGES), measures the twelve
 Table 1 tests at 1 V plus tests 1, 8 and 12 at 0.3 V (24 s records, 8 s segments,
 accelerometer noise), and diagnoses with the full catalog. The seed is 1 unless the
-environment variable AVIS_HIDDEN_SEED names another. The cases run once, in two
-worker processes (the machine has two cores), in a module fixture; the tests assert
-on the collected results. About 7 minutes.
+environment variable AVIS_HIDDEN_SEED names another. The four cases run once, in two
+worker processes, in a module fixture; the tests assert on the collected results.
 """
 
 from __future__ import annotations
@@ -21,9 +30,7 @@ pytestmark = pytest.mark.slow
 
 # CI runs seed 1; AVIS_HIDDEN_SEED=2 (etc.) runs the same checks on other magnitudes.
 SEED = int(os.environ.get("AVIS_HIDDEN_SEED", "1"))
-EFFECTS = ("sensor_highpass", "reaction_mass", "actuator_lag", "time_delay", "cm_offset",
-           "mount_damping", "friction", "base_compliance", "plate_mode", "misalignment",
-           "back_emf")
+EFFECTS = ("time_delay", "plate_mode")
 CASES = [(e, SEED) for e in EFFECTS] + [(None, SEED), ("ground", SEED)]
 
 
@@ -39,10 +46,8 @@ def _run(case):
 
 @pytest.fixture(scope="module")
 def results():
-    # friction first: its FMU sub-steps the Coulomb law and takes longest
-    order = sorted(CASES, key=lambda c: c[0] != "friction")
     with ProcessPoolExecutor(max_workers=2) as pool:
-        out = {r["case"]: r for r in pool.map(_run, order)}
+        out = {r["case"]: r for r in pool.map(_run, CASES)}
     for r in out.values():
         print(f"{r['case']:<20} verdict {r['verdict']:<18} {r['verdict_label']!s:<32} "
               f"first {r['ranked_first']!s:<5} set {r['in_near_equivalent_set']!s:<5} "
@@ -51,11 +56,11 @@ def results():
     return out
 
 
-def test_hidden_effect_named_in_at_least_90_percent_of_cases(results):
-    cases = [results[f"{e}-{SEED}"] for e in EFFECTS]
-    named = [r for r in cases if r["ranked_first"] or r["in_near_equivalent_set"]]
-    missed = [(r["case"], r["top"]) for r in cases if r not in named]
-    assert len(named) >= 0.9 * len(cases), f"missed: {missed}"
+@pytest.mark.parametrize("effect", EFFECTS)
+def test_the_hidden_effect_is_named(results, effect):
+    r = results[f"{effect}-{SEED}"]
+    assert r["ranked_first"] or r["in_near_equivalent_set"], r["summary"]
+    assert r["verdict"] == "missing_effect", r["summary"]
 
 
 @pytest.mark.parametrize("effect", EFFECTS)

@@ -24,7 +24,7 @@ the sigma floor dominates) for a model that explains the data.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -37,6 +37,34 @@ from ..physics.effects import Effect, resolve_effect
 
 __all__ = ["CampaignData", "Candidate", "ParameterSpace", "FrfModel", "FitOutcome",
            "fit_parameters", "candidate_label"]
+
+
+# ----------------------------------------------------------------------------- the table
+class PositionCachedTable(TableDescription):
+    """A table description whose positions (expressions of its lengths) are evaluated once
+    per set of length values: a fit builds thousands of models of one table whose lengths
+    rarely change, and the expression parser was a third of each evaluation. Behaves as
+    the table it wraps (``with_parameters`` and ``dataclasses.replace`` keep the class)."""
+
+    _cache: dict = {}
+
+    def position(self, coords):
+        key = (tuple(coords), tuple(sorted(self.lengths.items())))
+        hit = self._cache.get(key)
+        if hit is None:
+            if len(self._cache) > 50_000:
+                self._cache.clear()
+            hit = super().position(coords)
+            hit.setflags(write=False)
+            self._cache[key] = hit
+        return hit
+
+
+def position_cached(table: TableDescription) -> TableDescription:
+    """``table`` as a :class:`PositionCachedTable` (the same data)."""
+    if isinstance(table, PositionCachedTable):
+        return table
+    return PositionCachedTable(**{f.name: getattr(table, f.name) for f in fields(table)})
 
 
 # ----------------------------------------------------------------------------- the data
@@ -69,6 +97,37 @@ class CampaignData:
         #: the random drive's band (Hz), for friction's equivalent linearisation
         self.drive_band = (tuple(float(v) for v in band_rec) if band_rec is not None
                            else self.band)
+
+    def augment(self, frequencies_hz) -> int:
+        """Add the points at ``frequencies_hz`` (every test that has them) to the fit
+        subset: where a lightly damped resonance lies between the thinned points, the
+        fit must see it. Returns the number of points added."""
+        wanted = np.round(np.asarray(sorted(frequencies_hz), dtype=float), 9)
+        before = sum(len(i) for i in self.fit_index)
+        new = []
+        for t, idx in zip(self.tests, self.fit_index):
+            extra = np.nonzero(np.isin(np.round(t.frequency_hz, 9), wanted))[0]
+            new.append(np.union1d(idx, extra).astype(int))
+        self.fit_index = tuple(new)
+        self.n_fit_residuals = int(2 * sum(len(i) for i in self.fit_index))
+        return sum(len(i) for i in self.fit_index) - before
+
+    def misfit_by_frequency(self, model) -> dict[float, tuple[float, float, float]]:
+        """(largest |z|, sum of |z|^2, largest ln |H_measured / H_model| of a point off by
+        more than 5 standard deviations) over the tests at each frequency (every point),
+        z = |H_model - H_measured| / sigma. A resonance the model lacks shows as a peak
+        of the log ratio (the measured response much larger), its antiresonance and
+        skirts as peaks of z."""
+        out: dict[float, tuple[float, float, float]] = {}
+        for k, t in enumerate(self.tests):
+            h = model.frequency_response(t.frequency_hz, dict(t.drive), t.response, level=t.level)
+            z = np.abs(h - t.H) / self.sigma[k]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lr = np.where((z > 5.0) & (np.abs(h) > 0), np.log(np.abs(t.H) / np.abs(h)), 0.0)
+            for f, zi, li in zip(np.round(t.frequency_hz, 9), z, lr):
+                m, s2, lm = out.get(float(f), (0.0, 0.0, 0.0))
+                out[float(f)] = (max(m, float(zi)), s2 + float(zi) ** 2, max(lm, float(li)))
+        return out
 
     def residuals(self, model, subset: bool = False) -> np.ndarray:
         """Weighted residuals (real parts then imaginary parts, test by test)."""
@@ -205,25 +264,33 @@ class _Param:
 
 class ParameterSpace:
     """The fitted parameters of a candidate: nominal (``ln(p / p_ref)`` within a factor
-    ``nominal_bound_factor``) and effect parameters (log or linear within their bounds)."""
+    ``nominal_bound_factor``) and effect parameters (log or linear within their bounds).
+    ``ties`` ``{tied: source}`` give a table parameter its source's fitted value (the
+    paper's d2 = d1); tied parameters are not in theta."""
 
     def __init__(self, table: TableDescription, nominal: Sequence[str], candidate: Candidate,
-                 nominal_reference: Mapping[str, float], nominal_bound_factor: float = 10.0):
-        self.table = table
+                 nominal_reference: Mapping[str, float], nominal_bound_factor: float = 10.0,
+                 ties: Mapping[str, str] | None = None):
+        self.table = position_cached(table)
         self.candidate = candidate
+        self.ties = dict(ties or {})
         params: list[_Param] = []
+        values = table.parameters()
         for n in nominal:
             ref = float(nominal_reference[n])
+            # the bounds are a factor either way of the TABLE's value, whatever the
+            # reference (a fit continued from another fit's values)
             b = math.log(nominal_bound_factor)
-            params.append(_Param("nominal", -1, n, table.parameter_unit(n), True, ref, 1.0, -b, b))
-        for i, (eff, _) in enumerate(candidate.entries):
-            for spec in eff.parameters:
-                if not spec.fitted:
-                    continue
+            c = math.log(float(values[n]) / ref) if values[n] > 0 and ref > 0 else 0.0
+            params.append(_Param("nominal", -1, n, table.parameter_unit(n), True, ref, 1.0,
+                                 c - b, c + b))
+        for i, (eff, opts) in enumerate(candidate.entries):
+            for spec in eff.fitted_parameters(opts):
                 params.append(_effect_param(i, spec))
         self.params = tuple(params)
         self.n_nominal = len(nominal)
         self._warm: dict = {}
+        self._tables: dict = {}
 
     @property
     def names(self) -> list[str]:
@@ -263,18 +330,58 @@ class ParameterSpace:
                 nominal[p.name] = v
             else:
                 effects[p.entry][p.name] = v
+        for tied, source in self.ties.items():
+            if source in nominal:
+                nominal[tied] = nominal[source]
         return nominal, effects
 
     def start(self, nominal: Mapping[str, float], effect_values: Sequence[Mapping[str, float]]) -> np.ndarray:
         theta = np.empty(len(self.params))
         for k, p in enumerate(self.params):
-            v = nominal[p.name] if p.kind == "nominal" else effect_values[p.entry][p.name]
+            if p.kind == "nominal":
+                v = nominal[p.name]
+            else:
+                given = effect_values[p.entry] if p.entry < len(effect_values) else {}
+                eff = self.candidate.entries[p.entry][0]
+                v = given.get(p.name, eff.parameter(p.name).start_value)
             theta[k] = self.theta_of(k, v)
         return np.clip(theta, self.lower, self.upper)
 
+    def at_bound(self, theta: np.ndarray, tol: float = 1e-3) -> list[int]:
+        """Indices of the parameters within ``tol`` (in theta) of a bound."""
+        return [k for k in range(len(self.params))
+                if theta[k] <= self.params[k].lo + tol or theta[k] >= self.params[k].hi - tol]
+
+    def bound_is_off(self, k: int, theta_k: float, tol: float = 1e-3) -> bool:
+        """True when parameter k sits at the bound that stands for its off value (zero
+        of a quantity that may vanish, such as a damping, or a stiffness's rigid limit
+        where the effect's default is rigid)."""
+        p = self.params[k]
+        if p.kind != "effect":
+            return False
+        spec = self.candidate.entries[p.entry][0].parameter(p.name)
+        lo, hi = spec.bounds
+        if theta_k <= p.lo + tol:
+            return spec.default <= lo or (p.log and lo <= 0.0)
+        return spec.default >= hi
+
+    def _table_with(self, nominal: Mapping[str, float]) -> TableDescription:
+        """The table with these nominal values, kept for the next calls: a screening fit
+        holds them while its effect parameters move (and the rigid system of the same
+        table object is reused, see :func:`avis.physics.effects.system.nominal_system`)."""
+        if not nominal:
+            return self.table
+        key = tuple(sorted(nominal.items()))
+        table = self._tables.get(key)
+        if table is None:
+            if len(self._tables) >= 32:
+                self._tables.pop(next(iter(self._tables)))
+            table = self._tables[key] = self.table.with_parameters(nominal)
+        return table
+
     def model(self, theta: np.ndarray, drive_band: tuple[float, float]) -> FrfModel:
         nominal, effects = self.split(theta)
-        table = self.table.with_parameters(nominal) if nominal else self.table
+        table = self._table_with(nominal)
         entries = [(eff, values) for (eff, _), values in zip(self.candidate.entries, effects)]
         return FrfModel(TableModel(table, entries), drive_band, self._warm)
 
@@ -306,21 +413,38 @@ class FitOutcome:
     model: FrfModel
     stage: str  # "screened" or "refit"
     notes: list[str] = field(default_factory=list)
+    fit_residuals: int = 0  # residuals of the subset the Jacobian was computed on
+    fit_cost: float = float("nan")  # the minimised sum of squares (projected, on the subset)
 
-    def standard_errors(self, n_residuals: int) -> np.ndarray:
-        """Standard errors of theta from (J^T J)^-1, inflated by chi2 / dof when the
-        model does not explain the data (chi2 / dof > 1)."""
+    def covariance(self, n_residuals: int) -> np.ndarray | None:
+        """Covariance of theta from (J^T J)^-1 (J on the fit subset), inflated by chi2 / dof when the model does not explain the data (chi2 /
+        dof > 1); rows and columns of parameters the data do not see are infinite on the
+        diagonal. None without a Jacobian (a screened fit)."""
         if self.jacobian is None:
-            return np.full(len(self.theta), np.nan)
+            return None
         J = self.jacobian
         norms = np.linalg.norm(J, axis=0)
-        safe = np.where(norms > 0, norms, 1.0)
-        cov = np.linalg.pinv((J / safe).T @ (J / safe), rcond=1e-12) / np.outer(safe, safe)
+        live = norms > 1e-12 * max(norms.max(initial=0.0), 1e-300)
+        cov = np.zeros((len(norms), len(norms)))
+        if live.any():
+            Jl = J[:, live] / norms[live]
+            sub = np.linalg.pinv(Jl.T @ Jl, rcond=1e-12) / np.outer(norms[live], norms[live])
+            cov[np.ix_(live, live)] = sub
+        # The Jacobian lives on the thinned grid (a quarter to a half of the points): the
+        # information of every point would be larger, so these errors are conservative.
         dof = max(n_residuals - self.n_parameters, 1)
         cov *= max(1.0, self.chi2 / dof)
-        se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-        se[norms == 0] = np.inf
-        return se
+        cov[~live, :] = 0.0
+        cov[:, ~live] = 0.0
+        cov[~live, ~live] = np.inf
+        return cov
+
+    def standard_errors(self, n_residuals: int) -> np.ndarray:
+        """Standard errors of theta (see :meth:`covariance`); NaN for a screened fit."""
+        cov = self.covariance(n_residuals)
+        if cov is None:
+            return np.full(len(self.theta), np.nan)
+        return np.sqrt(np.clip(np.diag(cov), 0.0, None))
 
 
 def effective_parameters(J: np.ndarray) -> int:
@@ -375,4 +499,5 @@ def fit_parameters(data: CampaignData, space: ParameterSpace, theta0: np.ndarray
     if res.status == 0:
         notes.append(f"stopped at {max_nfev} evaluations")
     return FitOutcome(space, theta, float(r_full @ r_full), k if k is not None else nfree,
-                      J if projector is None else None, counter["n"], model, stage, notes)
+                      J if projector is None else None, counter["n"], model, stage, notes,
+                      data.n_fit_residuals, float(2.0 * res.cost))

@@ -17,6 +17,7 @@ steps is :meth:`TableModel.descriptor` (see :mod:`.descriptor` and :mod:`.steppe
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -53,6 +54,58 @@ def _ellipse_mean_speed(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     with np.errstate(divide="ignore", invalid="ignore"):
         m = np.where(a2 > 0, 1.0 - b2 / a2, 0.0)
     return 2.0 * a / np.pi * ellipe(np.clip(m, 0.0, 1.0)), gpp + gqq
+
+
+#: voltage weights by (actuator names, drive): pure, shared by every model
+_DRIVES: dict[Any, np.ndarray] = {}
+
+
+def _memo(cache: dict, key, compute, size: int = 64):
+    """``compute(key)``, kept in ``cache`` (read-only arrays; at most ``size`` entries;
+    an unhashable key is computed every time)."""
+    try:
+        hit = cache.get(key)
+    except TypeError:
+        return compute(key)
+    if hit is None:
+        if len(cache) >= size:
+            cache.pop(next(iter(cache)))
+        hit = compute(key)
+        for a in (hit if isinstance(hit, tuple) else (hit,)):
+            a.setflags(write=False)
+        cache[key] = hit
+    return hit
+
+
+@functools.lru_cache(maxsize=4)
+def _gaussian_norm_rule(d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Quadrature of E[g(|v|)] for v = sum_i sqrt(l_i) z_i e_i, z standard normal in d
+    (2 or 3) dimensions: |z| = sqrt(2 t) with t Gamma(d/2) (generalised Gauss-Laguerre)
+    and the direction u uniform on the sphere (midpoint rule over the positive
+    quadrant or octant, which the squares make enough): |v| = |z| sqrt(sum l_i u_i^2).
+    Returns (radii, squared direction components (n_dir, d), weights (n_r, n_dir))."""
+    from scipy.special import gamma, roots_genlaguerre  # lazily, as ellipe above
+
+    alpha = d / 2.0 - 1.0
+    t, wt = roots_genlaguerre(20, alpha)
+    wt = wt / gamma(alpha + 1.0)
+    radius = np.sqrt(2.0 * t)
+    if d == 2:
+        phi = (np.arange(16) + 0.5) * (0.5 * np.pi / 16)
+        dirs = np.column_stack([np.cos(phi), np.sin(phi)])
+        wd = np.full(len(phi), 1.0 / len(phi))
+    elif d == 3:
+        n = 8
+        theta = (np.arange(n) + 0.5) * (0.5 * np.pi / n)
+        phi = (np.arange(n) + 0.5) * (0.5 * np.pi / n)
+        T, P = np.meshgrid(theta, phi, indexing="ij")
+        dirs = np.column_stack([(np.sin(T) * np.cos(P)).ravel(), (np.sin(T) * np.sin(P)).ravel(),
+                                np.cos(T).ravel()])
+        wd = np.sin(T).ravel()
+        wd = wd / wd.sum()
+    else:
+        raise ValueError(f"friction contacts slide in 2 or 3 dimensions, not {d}")
+    return radius, dirs ** 2, wt[:, None] * wd[None, :]
 
 
 class TableModel:
@@ -102,6 +155,10 @@ class TableModel:
         self.n_actuators = system.n_actuators
         self._first_order()
         self._cache: dict[bytes, np.ndarray] = {}
+        # per model: a fit evaluates twelve tests of a few drives and sensors on one grid
+        self._actuator_names = tuple(table.actuator_names)
+        self._rows: dict[Any, tuple[np.ndarray, np.ndarray]] = {}
+        self._factors: dict[Any, np.ndarray] = {}
 
     @classmethod
     def from_table(cls, table: TableDescription) -> "TableModel":
@@ -211,6 +268,9 @@ class TableModel:
     def response_row(self, response: Response) -> tuple[np.ndarray, np.ndarray]:
         """(C over the states, D over [v, wd, wd']) of the sensor's motion before any
         output filter (see :meth:`output_filters`)."""
+        return _memo(self._rows, response, self._response_row)
+
+    def _response_row(self, response: Response) -> tuple[np.ndarray, np.ndarray]:
         r, n = self._point_and_direction(response)
         p = n @ self.system.point_jacobian(r)
         nq, n_states, n_in = self._nq, self.A.shape[0], self.B.shape[1]
@@ -239,10 +299,17 @@ class TableModel:
 
     def drive_vector(self, drive: Mapping[str, float] | Sequence[float]) -> np.ndarray:
         """Voltage weights per actuator from ``{"A1": 1, "A3": -1}`` or a full vector."""
-        return drive_weights(self.table.actuator_names, drive)
+        names = self._actuator_names
+        key = (names, tuple(sorted(drive.items())) if hasattr(drive, "items")
+               else tuple(np.ravel(drive).tolist()))
+        return _memo(_DRIVES, key, lambda _: drive_weights(names, drive), size=256)
 
     # -- frequency responses ---------------------------------------------------------------
     def _signal_factor(self, s: np.ndarray, response: Response, delayed: bool) -> np.ndarray:
+        return _memo(self._factors, (s.tobytes(), response, delayed),
+                     lambda _: self._signal_factor_of(s, response, delayed))
+
+    def _signal_factor_of(self, s: np.ndarray, response: Response, delayed: bool) -> np.ndarray:
         factor = np.ones(s.shape, dtype=complex)
         if delayed and self.system.voltage_delay:
             factor = factor * np.exp(-s * self.system.voltage_delay)
@@ -255,13 +322,32 @@ class TableModel:
         key = f.tobytes()
         X = self._cache.get(key)
         if X is None:
-            s = 2j * np.pi * f
-            Z = s[:, None, None] * np.eye(self.A.shape[0])[None] - self.A[None]
-            X = np.linalg.solve(Z, np.broadcast_to(self.B_voltage, (len(f),) + self.B_voltage.shape))
+            X = self._mechanical_resolvent(2j * np.pi * f)
             if len(self._cache) >= 16:
                 self._cache.pop(next(iter(self._cache)))
             self._cache[key] = X
         return X
+
+    def _mechanical_resolvent(self, s: np.ndarray) -> np.ndarray:
+        """(sI - A)^-1 B_voltage from the second-order form: the drive path
+        z = (sI - A_c)^-1 B_c v, u = C_c z + D_c v, then (s^2 M + s D + K) q = P diag(e) u
+        and q' = s q. The same numbers as the first-order solve, from systems of nq (not
+        2 nq + nz) unknowns."""
+        sys_ = self.system
+        nz, nv = sys_.n_drive_states, sys_.n_actuators
+        nf = len(s)
+        F = sys_.actuator_plate * sys_.actuator_gain
+        if nz:
+            Zc = s[:, None, None] * np.eye(nz)[None] - sys_.drive_A[None]
+            Xz = np.linalg.solve(Zc, np.broadcast_to(sys_.drive_B, (nf, nz, nv)))
+            G = sys_.drive_C[None] @ Xz + sys_.drive_D[None]
+        else:
+            Xz = np.zeros((nf, 0, nv), dtype=complex)
+            G = np.broadcast_to(sys_.drive_D.astype(complex), (nf, nv, nv))
+        Zm = (s[:, None, None] ** 2 * sys_.M[None] + s[:, None, None] * sys_.D[None]
+              + sys_.K[None])
+        q = np.linalg.solve(Zm, F[None] @ G)
+        return np.concatenate([q, s[:, None, None] * q, Xz], axis=1)
 
     def _need_level(self, level: float | None) -> float:
         if level is None:
@@ -307,7 +393,8 @@ class TableModel:
             if drive_band_hz is None:
                 raise ValueError("excitation='random' needs the drive's band as drive_band_hz=(f_lo, f_hi)")
             X = self._random_describing_solve(s, self.B_voltage @ w, self._need_level(level),
-                                              drive_band_hz, start=contact_damping_start)
+                                              drive_band_hz, start=contact_damping_start,
+                                              drive=w)
         elif self._contacts:
             amp = np.sqrt(2.0) * self._need_level(level)
             X = self._describing_solve(s, self.B_voltage @ w * amp, np.zeros((len(f), 6))) / amp
@@ -383,7 +470,8 @@ class TableModel:
     def _random_describing_solve(self, s: np.ndarray, b: np.ndarray, level: float,
                                  band: tuple[float, float], start: np.ndarray | None = None,
                                  n_grid: int = 240, tol: float = 1e-9,
-                                 max_iter: int = 50) -> np.ndarray:
+                                 max_iter: int = 50,
+                                 drive: np.ndarray | None = None) -> np.ndarray:
         """States (n_f, n) per volt for a Gaussian random drive of rms ``level`` (V per
         unit weight) flat over ``band`` (Hz), each contact replaced by its equivalent
         linearisation c = E[F . v] / E|v|^2 (equal mean dissipated power, constant
@@ -400,7 +488,9 @@ class TableModel:
         The fixed point is solved by Newton's method on ln c (finite-difference
         Jacobian, one solve per contact): plain iteration crawls where the contacts
         nearly stick (c proportional to its own target). ``start``: initial c per
-        contact (e.g. the previous fit evaluation's ``last_contact_damping[0]``)."""
+        contact (e.g. the previous fit evaluation's ``last_contact_damping[0]``).
+        ``drive``: the voltage weights behind ``b`` (``b = B_voltage @ drive``); with it
+        the solves use the second-order form (systems of nq unknowns, not 2 nq + nz)."""
         f_lo, f_hi = float(band[0]), float(band[1])
         if not (0 < f_lo < f_hi):
             raise ValueError(f"drive_band_hz must be (f_lo, f_hi) with 0 < f_lo < f_hi, got {band!r}")
@@ -416,33 +506,67 @@ class TableModel:
         forces = np.array([c.force for c, _, _ in self._contacts])
         scales = np.array([c.velocity_scale for c, _, _ in self._contacts])
         nc = len(Q)
-        # E[g(|v|)] for v = sqrt(l1) a e1 + sqrt(l2) b e2, (a, b) standard normal, in polar
-        # coordinates: rho^2 / 2 ~ Exp(1) (Gauss-Laguerre), the angle uniform (midpoint).
-        t_nodes, t_weights = np.polynomial.laguerre.laggauss(24)
-        rho = np.sqrt(2.0 * t_nodes)
-        phi = (np.arange(32) + 0.5) * (0.5 * np.pi / 32)
-        cos2 = np.cos(phi) ** 2
-        weights = t_weights[:, None] / 32 * np.ones((1, 32))
+        rules = {J.shape[0]: _gaussian_norm_rule(J.shape[0]) for _, J, _ in self._contacts}
 
-        def solve(Z0, c, rhs_len):
-            Z = Z0.copy()
-            for k, q in enumerate(Q):
-                Z[:, nq:2 * nq, nq:2 * nq] += c[k] * q[None]
-            return np.linalg.solve(Z, np.broadcast_to(b, (rhs_len, n))[..., None])[..., 0]
+        if drive is not None:
+            sys_ = self.system
+            nz = sys_.n_drive_states
+            F = sys_.actuator_plate * sys_.actuator_gain
+            JJ = [J.T @ J for _, J, _ in self._contacts]
+
+            def prepare(sv):
+                if nz:
+                    Zc = sv[:, None, None] * np.eye(nz)[None] - sys_.drive_A[None]
+                    xz = np.linalg.solve(Zc, np.broadcast_to(sys_.drive_B @ drive, (len(sv), nz))
+                                         [..., None])[..., 0]
+                    u = xz @ sys_.drive_C.T + sys_.drive_D @ drive
+                else:
+                    xz = np.zeros((len(sv), 0), dtype=complex)
+                    u = np.broadcast_to((sys_.drive_D @ drive).astype(complex), (len(sv), len(drive)))
+                Zm = sv[:, None, None] ** 2 * sys_.M[None] + sv[:, None, None] * sys_.D[None] + sys_.K[None]
+                return sv, Zm, u @ F.T, xz
+
+            grids = {"grid": prepare(2j * np.pi * fg), "out": prepare(s)}
+
+            def solve(which, c):
+                sv, Zm, rhs, xz = grids[which]
+                extra = sum(ck * jj for ck, jj in zip(c, JJ))
+                q = np.linalg.solve(Zm + sv[:, None, None] * extra[None], rhs[..., None])[..., 0]
+                return np.concatenate([q, sv[:, None] * q, xz], axis=1)
+        else:
+            Zs = s[:, None, None] * np.eye(n)[None] - self.A[None]
+
+            def solve(which, c):
+                Z = (Zg if which == "grid" else Zs).copy()
+                for k, q in enumerate(Q):
+                    Z[:, nq:2 * nq, nq:2 * nq] += c[k] * q[None]
+                return np.linalg.solve(Z, np.broadcast_to(b, (len(Z), n))[..., None])[..., 0]
+
+        # the contacts' sliding rows stacked, and per dimension the contacts that have it
+        J_all = np.vstack([J for _, J, _ in self._contacts])
+        starts_at = np.cumsum([0] + [J.shape[0] for _, J, _ in self._contacts])
+        groups = {}
+        for k, (_, J, _) in enumerate(self._contacts):
+            groups.setdefault(J.shape[0], []).append(k)
 
         def log_target(u):
-            X = solve(Zg, np.exp(u), n_grid)
+            X = solve("grid", np.exp(u))
+            V = X[:, nq:2 * nq] @ J_all.T  # (n_grid, rows) sliding velocity per volt
+            cov = psd * ((V.T * wg) @ V.conj()).real
             out = np.empty(nc)
-            for k, (_, J, _) in enumerate(self._contacts):
-                V = X[:, nq:2 * nq] @ J.T  # (n_grid, 2) sliding velocity per volt
-                cov = psd * np.einsum("f,fi,fj->ij", wg, V, V.conj()).real
-                l2, l1 = np.clip(np.linalg.eigvalsh(cov), 0.0, None)
-                if l1 <= 0.0:
-                    out[k] = math.log(min(forces[k] / scales[k], _MAX_CONTACT_DAMPING))
-                    continue
-                speed = rho[:, None] * np.sqrt(l1 * cos2[None, :] + l2 * (1.0 - cos2[None, :]))
-                power = forces[k] * float(np.sum(weights * speed * np.tanh(speed / scales[k])))
-                out[k] = math.log(min(max(power / (l1 + l2), 1e-12), _MAX_CONTACT_DAMPING))
+            for dim, ks in groups.items():
+                blocks = np.array([cov[starts_at[k]:starts_at[k] + dim, starts_at[k]:starts_at[k] + dim]
+                                   for k in ks])
+                lam = np.clip(np.linalg.eigvalsh(blocks), 0.0, None)   # (n_k, dim)
+                radius, dirs2, weights = rules[dim]
+                speed = radius[None, :, None] * np.sqrt(lam @ dirs2.T)[:, None, :]  # (n_k, r, dir)
+                sc = scales[ks][:, None, None]
+                power = forces[ks] * np.sum(weights[None] * speed * np.tanh(speed / sc), axis=(1, 2))
+                total = lam.sum(axis=1)
+                stuck = total <= 0.0
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    c = np.where(stuck, forces[ks] / scales[ks], power / np.where(stuck, 1.0, total))
+                out[ks] = np.log(np.clip(c, 1e-12, _MAX_CONTACT_DAMPING))
             return out
 
         Jg = None
@@ -493,8 +617,7 @@ class TableModel:
         #: (c, Jacobian of the fixed-point equations): pass as ``contact_damping_start``
         #: to start a nearby model's solve here
         self.last_contact_state = (c.copy(), None if Jg is None else Jg.copy())
-        Zs = s[:, None, None] * np.eye(n)[None] - self.A[None]
-        return solve(Zs, c, len(s))
+        return solve("out", c)
 
     # -- time domain -----------------------------------------------------------------------
     def descriptor(self, outputs: Sequence[Response | int],
@@ -502,7 +625,8 @@ class TableModel:
         """The time-domain model of ``outputs`` (Responses, or an int: that state) in the
         descriptor form of :mod:`.descriptor`: states [q, q', z, sensor-filter states],
         algebraic variables [accelerations q'', actuator forces, sensor signals before
-        their filters], inputs [v, wd, wd'], friction force rows 2 per contact. Each
+        their filters], inputs [v, wd, wd'], friction force rows: one per sliding
+        direction of each contact (2 for a contact sliding in a plane, 3 in space). Each
         block holds one kind of physical quantity, so each entry is affine in each
         parameter that builds it."""
         s = self.system
@@ -515,8 +639,8 @@ class TableModel:
         n_sig = sum(len(chain) for chain in chains)
         m = nq + nv + n_sig
         p = nv + 12
-        nc = len(self._contacts)
-        k = 2 * nc
+        dims = tuple(int(J.shape[0]) for _, J, _ in self._contacts)
+        k = int(sum(dims))
         q_out = len(outputs)
         Q, V, Z = slice(0, nq), slice(nq, 2 * nq), slice(2 * nq, n0)
         ACC, FORCE = slice(0, nq), slice(nq, nq + nv)
@@ -544,10 +668,13 @@ class TableModel:
         A_ax[FORCE, Z] = s.actuator_gain[:, None] * s.drive_C
         B_a[FORCE, VOLT] = s.actuator_gain[:, None] * s.drive_D
         J_x, J_u = np.zeros((k, n)), np.zeros((k, p))
-        for c, (_, J, G) in enumerate(self._contacts):
-            F_a[ACC, 2 * c:2 * c + 2] = J.T
-            J_x[2 * c:2 * c + 2, V] = J
-            J_u[2 * c:2 * c + 2, RATE] = -G
+        row = 0
+        for _, J, G in self._contacts:
+            rows = slice(row, row + J.shape[0])
+            F_a[ACC, rows] = J.T
+            J_x[rows, V] = J
+            J_u[rows, RATE] = -G
+            row += J.shape[0]
         state_names = list(self.state_names)
         algebraic = ([f"{c}_ddot" for c in s.coordinates]
                      + [f"force_{a}" for a in self.table.actuator_names])
@@ -596,7 +723,7 @@ class TableModel:
             E=np.eye(n), A_xx=A_xx, A_xa=A_xa, A_ax=A_ax, A_aa=A_aa, B_x=B_x, B_a=B_a,
             F_x=F_x, F_a=F_a, C_x=C_x, C_a=C_a, D=D, F_y=F_y, J_x=J_x, J_u=J_u,
             contact_force=contact_force, contact_scale=contact_scale,
-            delay=np.array([float(s.voltage_delay)]), contact_dims=(2,) * nc,
+            delay=np.array([float(s.voltage_delay)]), contact_dims=dims,
             delayed_inputs=tuple(range(nv)) if s.voltage_delay else (),
             ramps=tuple((nv + i, nv + 6 + i) for i in range(6)),
             state_names=tuple(state_names), algebraic_names=tuple(algebraic),

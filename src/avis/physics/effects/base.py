@@ -65,6 +65,18 @@ class ParameterSpec:
     typical: float | None = None
     fitted: bool = True
 
+    @property
+    def start_value(self) -> float:
+        """Where a fit starts without a better guess: ``typical``, else the default when it
+        lies within the bounds and is not zero, else the middle of the bounds (geometric
+        for a positive range)."""
+        if self.typical is not None:
+            return float(self.typical)
+        lo, hi = self.bounds
+        if lo <= self.default <= hi and self.default:
+            return float(self.default)
+        return math.sqrt(max(lo, 1e-12) * hi) if lo > 0 else 0.5 * (lo + hi)
+
     def check(self, value: Any, where: str) -> list[tuple[str, str]]:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             return [(where, f"must be a number ({self.unit}), got {value!r}")]
@@ -99,7 +111,7 @@ class Effect:
         One line.
     explanation : str
         The physics in a few sentences (what the mechanism is, what it looks like in a
-        frequency response).
+        frequency response); the class docstring unless set.
     stage : int
         A :class:`Stage` value: when the effect is applied relative to others.
     parameters : tuple of ParameterSpec
@@ -119,13 +131,18 @@ class Effect:
     amplitude_dependent: ClassVar[bool] = False
     time_domain: ClassVar[str] = "linear: through the extended state-space matrices"
 
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "explanation" not in cls.__dict__:  # the class docstring is the physics
+            cls.explanation = cls.__doc__ or ""
+
     # -- values ----------------------------------------------------------------------------
     def parameter(self, name: str) -> ParameterSpec:
-        for p in self.parameters:
-            if p.name == name:
-                return p
-        raise KeyError(f"{self.id} has no parameter {name!r} "
-                       f"(known: {', '.join(p.name for p in self.parameters)})")
+        spec = next((p for p in self.parameters if p.name == name), None)
+        if spec is None:
+            raise KeyError(f"{self.id} has no parameter {name!r} "
+                           f"(known: {', '.join(p.name for p in self.parameters)})")
+        return spec
 
     def defaults(self) -> dict[str, Any]:
         return {**{o.name: o.default for o in self.options},
@@ -163,6 +180,30 @@ class Effect:
         if problems:
             raise EffectError(problems, source=where)
         return out
+
+    #: Groups of parameters whose values say the effect is there at all (e.g. a reaction
+    #: mass needs both its mass and its spring): a diagnosis claims the effect only when
+    #: each group is, jointly, at least three standard errors away from its off values
+    #: (``ParameterSpec.default``). Empty: every fitted parameter is one group.
+    claim_groups: ClassVar[tuple[tuple[str, ...], ...]] = ()
+
+    def fitted_parameters(self, options: Mapping[str, Any] | None = None) -> tuple[ParameterSpec, ...]:
+        """The parameters a fit varies for these options (default: every ``fitted``
+        one). An effect whose options make a parameter unused leaves it out (a
+        first-order high-pass has no damping ratio)."""
+        return tuple(p for p in self.parameters if p.fitted)
+
+    def claim_parameter_groups(self, options: Mapping[str, Any] | None = None) -> tuple[tuple[str, ...], ...]:
+        """:attr:`claim_groups` restricted to the parameters fitted with ``options``."""
+        fitted = {p.name for p in self.fitted_parameters(options)}
+        groups = self.claim_groups or (tuple(sorted(fitted)),)
+        return tuple(g for g in (tuple(n for n in grp if n in fitted) for grp in groups) if g)
+
+    def implausible(self, values: Mapping[str, Any], table: "TableDescription") -> list[str]:
+        """Reasons why fitted ``values`` are not a physical instance of the effect (beyond
+        the bounds), in words; empty when they are plausible. A diagnosis does not claim
+        an effect with reasons here."""
+        return []
 
     def is_off(self, values: Mapping[str, Any]) -> bool:
         """True when the values leave the model unchanged (then :meth:`apply` is skipped).
