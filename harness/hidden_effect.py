@@ -29,11 +29,22 @@ from __future__ import annotations
 
 import math
 import tempfile
+import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
+
+from avis.build_scripts.build_plant import build_plant_fmu
+from avis.diagnosis.diagnose import diagnose
+from avis.diagnosis.effect_fit import CampaignData, FrfModel
+from avis.diagnosis.refit import add_effects
+from avis.harness.measure import MeasureOptions, measure_campaign
+from avis.identification.campaign import Campaign
+from avis.identification.table1 import TABLE1_TESTS
+from avis.physics import TableModel, reference_table, save_table
+from avis.physics.effects import effects_to_table, twist_values
 
 __all__ = ["HiddenEffectOptions", "EffectRange", "REALISTIC_RANGES", "draw_truth",
            "hidden_effect_campaign", "repeated_tests"]
@@ -43,7 +54,6 @@ __all__ = ["HiddenEffectOptions", "EffectRange", "REALISTIC_RANGES", "draw_truth
 class EffectRange:
     """How to draw a realistic magnitude of one effect: ``draw(rng) -> (values, options)``
     and a line saying what the range is (for reports and docs)."""
-
     effect: str
     description: str
     draw: Callable[[np.random.Generator], dict[str, Any]]
@@ -101,8 +111,6 @@ def _mount_damping(rng):
 
 def _plate_mode(rng):
     # the twist of a uniform plate of this size (mass-normalised), 45-90 Hz
-    from avis.physics import reference_table
-    from avis.physics.effects import twist_values
 
     return {"f_p": _u(rng, 45.0, 90.0), "zeta_p": _u(rng, 0.01, 0.05),
             **twist_values(reference_table())}
@@ -145,7 +153,6 @@ class HiddenEffectOptions:
     (m/s^2 rms); ``ground_noise`` a :class:`~avis.harness.measure.GroundNoise`
     or None.
     """
-
     duration_s: float = 24.0
     settle_s: float = 1.0
     segment_s: float = 8.0
@@ -160,8 +167,6 @@ class HiddenEffectOptions:
 
 def repeated_tests(ids: Sequence[str], level_v: float):
     """Table 1 tests ``ids`` renamed ``"<id>@<level>V"`` (drive, point, axis unchanged)."""
-    from avis.identification.table1 import TABLE1_TESTS
-
     known = {t.id: t for t in TABLE1_TESTS}
     return tuple(replace(known[i], id=f"{i}@{level_v:g}V") for i in ids)
 
@@ -194,14 +199,6 @@ def hidden_effect_campaign(effect: str | None, seed: int,
     the :class:`~avis.identification.campaign.Campaign` with the truth in
     ``extra["truth"]``.
     """
-    from avis.build_scripts.build_plant import build_plant_fmu
-    from avis.harness.measure import MeasureOptions, measure_campaign
-
-    from avis.identification.campaign import Campaign
-    from avis.identification.table1 import TABLE1_TESTS
-    from avis.physics import reference_table, save_table
-    from avis.physics.effects import effects_to_table
-
     truth = dict(truth) if truth is not None else draw_truth(effect, seed)
     base = reference_table() if table is None else table
     entries = [] if truth["effect"] is None else [
@@ -240,9 +237,6 @@ def hidden_effect_campaign(effect: str | None, seed: int,
 
 def truth_model(campaign):
     """The model the campaign was measured on (for scoring only: the noise floor)."""
-    from avis.physics import TableModel
-    from avis.diagnosis.effect_fit import FrfModel
-
     truth = campaign.extra["truth"]
     entries = [] if truth["effect"] is None else [
         (truth["effect"], {**truth["values"], **truth["options"]})]
@@ -256,12 +250,6 @@ def run_case(effect: str | None, seed: int, options: HiddenEffectOptions = Hidde
     test or a report needs (plain data). ``noise_floor`` is the chi-square per residual of
     the truth model itself; ``chi2_after_add`` that of the nominal parameters refitted
     with the hidden effect added."""
-    import time
-
-    from avis.diagnosis.diagnose import diagnose
-    from avis.diagnosis.effect_fit import CampaignData
-    from avis.diagnosis.refit import add_effects
-
     t0 = time.perf_counter()
     campaign = hidden_effect_campaign(effect, seed, options)
     t1 = time.perf_counter()

@@ -195,6 +195,7 @@ LAZY_IMPORTS = {
                     "only to discretise",
     "scipy.special": "one special function of one effect",
     "scipy.optimize": "~0.5 s to import; fits only",
+    "scipy.stats": "~0.55 s to import; one normal quantile of the claim rule",
 }
 #: modules whose function-local imports are all allowed: the commands import their
 #: implementation when they run, so that ``avis --help`` stays fast

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ..identification.campaign_io import load_campaign
+from ..physics import load_table
 from ..physics.files import atomic_write_text, json_safe, write_json
 from .compare import Comparison, compare_campaign, model_for_table
 from .figures import overlay_figure, residual_map_figure
@@ -40,8 +42,6 @@ def write_comparison(comparison: Comparison, out: Path, *, title: str, stem: str
 
 def run_compare(campaign_path: Path, table_path: Path | None, out: Path, as_json: bool,
                 band: tuple[float, float] | None = None) -> int:
-    from ..identification.campaign_io import load_campaign
-    from ..physics import load_table
 
     campaign = load_campaign(campaign_path)
     table = campaign.table if table_path is None else load_table(table_path)

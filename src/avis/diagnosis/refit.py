@@ -24,13 +24,12 @@ import numpy as np
 from ..identification.campaign import Campaign
 from ..identification.residuals import MeasurementWeights
 from ..identification.table1 import IDENTIFIED_PARAMETERS
-from ..physics import TableDescription
+from ..physics import TableDescription, save_table
 from ..physics.effects import effects_to_table, resolve_effect
 from .blas_threads import single_threaded_blas
 from .compare import Comparison, compare_campaign
-from .diagnose import (CandidateResult, DiagnoseOptions, FitSet, candidate_result,
-                       resolve_fit_set)
-from .effect_fit import Candidate, CampaignData
+from .diagnose import CandidateResult, DiagnoseOptions, FitSet, candidate_result, resolve_fit_set
+from .effect_fit import CampaignData, Candidate
 from .engine import RefitEngine, candidate_starts
 from .parameters import LengthError, MassChange, table_with_parameter_effects
 
@@ -58,7 +57,6 @@ def parse_effect_spec(spec: Any) -> tuple[Any, dict[str, Any]]:
 @dataclass
 class RefitStep:
     """The fit after one more effect: its label and the result (chi-square, parameters)."""
-
     label: str
     result: CandidateResult
 
@@ -66,7 +64,6 @@ class RefitStep:
 @dataclass
 class Refit:
     """Error before and after adding effects, and the updated table."""
-
     campaign: Campaign
     band_hz: tuple[float, float]
     nominal: CandidateResult
@@ -122,7 +119,6 @@ class Refit:
                 "per_test": self.per_test(), "notes": list(self.notes)}
 
     def write_table(self, path: str | Path) -> Path:
-        from ..physics import save_table
 
         return save_table(self.table, path)
 

@@ -8,6 +8,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .figures import overlay_figure, residual_map_figure
+from .html_report import Section, write_html_report
+
 __all__ = ["write_diagnosis_report"]
 
 
@@ -37,9 +40,6 @@ def _history_figure(history: list[dict], path: Path) -> Path:
 def write_diagnosis_report(out: Path, title: str, diagnosis=None, refit=None,
                            extra_files: dict | None = None) -> dict[str, Path]:
     """Figures and the HTML report of a diagnosis and/or a refit; returns the paths."""
-    from .figures import overlay_figure, residual_map_figure
-    from .html_report import Section, write_html_report
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     files: dict[str, Path] = {}

@@ -17,12 +17,14 @@ the forces that push the lower plate.
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar, Mapping
+
 from ..errors import EffectError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -56,7 +58,6 @@ class ParameterSpec:
     must lie within ``bounds`` or equal ``default``. ``fitted`` is False for numerical
     settings (a smoothing scale) that a fit should leave alone.
     """
-
     name: str
     unit: str
     default: float
@@ -93,7 +94,6 @@ class ParameterSpec:
 @dataclass(frozen=True)
 class OptionSpec:
     """A non-numeric setting of an effect (never fitted), e.g. which actuator is tilted."""
-
     name: str
     default: str
     description: str
@@ -121,7 +121,6 @@ class Effect:
     time_domain : str
         How the plant FMU realises the effect.
     """
-
     id: ClassVar[str] = ""
     title: ClassVar[str] = ""
     explanation: ClassVar[str] = ""
@@ -281,7 +280,6 @@ def load_effect(spec: str, register: bool = False) -> Effect:
     path = Path(path_text).expanduser().resolve()
     if not path.is_file():
         raise EffectError([("spec", f"no such file: {path}")])
-    import hashlib
     module_name = f"avis_user_effect_{hashlib.sha256(str(path).encode()).hexdigest()[:10]}"
     module_spec = importlib.util.spec_from_file_location(module_name, path)
     if module_spec is None or module_spec.loader is None:
