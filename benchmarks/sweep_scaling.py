@@ -28,7 +28,10 @@ section also gives the speed-up an idle machine would show, from the runs' CPU t
 (see the section it writes). The projection to 10,000 runs on 100 workers uses only these
 numbers.
 
-Usage: ``.venv/bin/python benchmarks/sweep_scaling.py --repeat 3 --write-doc docs/performance.md``
+``--longer 200`` times the same 16 runs again with 200 s each (a table of its own): what
+the speed-up is once a run costs more than the sweep's fixed costs.
+
+Usage: ``.venv/bin/python benchmarks/sweep_scaling.py --repeat 3 --longer 200 --write-doc docs/performance.md``
 """
 
 from __future__ import annotations
@@ -61,11 +64,11 @@ def resident_mib() -> float:
         return int(stream.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
-def measure(repeat: int, log) -> dict:
+def measure(repeat: int, log, duration_s: float = 20.0) -> dict:
     from avis.sweep import load_spec, local_client, plan_tasks, run, run_task
     from avis.sweep.fmus import prepare_fmus
 
-    spec = load_spec(SPEC)
+    spec = load_spec(SPEC, {"cosim.duration_s": duration_s})
     work = Path(tempfile.mkdtemp(prefix="avis_sweep_bench_"))
     try:
         fmus = prepare_fmus(spec.setup, work / "fmus", log)
@@ -75,7 +78,7 @@ def measure(repeat: int, log) -> dict:
         serial, serial_runs, parallel, starts, overheads, run_sums, trips = [], [], [], [], [], [], []
         serial_cpu, worker_cpu = [], []
         for k in range(repeat):
-            log(f"repeat {k + 1}/{repeat}: serial, 16 runs")
+            log(f"repeat {k + 1}/{repeat}: serial, 16 runs of {duration_s:g} s")
             t0 = time.perf_counter()
             rows = [run_task(t, fmus.plant, fmus.controller) for t in tasks]
             serial.append(time.perf_counter() - t0)
@@ -117,7 +120,7 @@ def measure(repeat: int, log) -> dict:
 
 
 def markdown_section(m: dict, machine: dict, command: str, load: tuple[str, str],
-                     niceness: int = 0) -> str:
+                     niceness: int = 0, longer: Sequence[tuple[float, dict]] = ()) -> str:
     rss = m.pop("rss")
     n = len(m["serial"])
     ratios = [a / b for a, b in zip(m["serial"], m["parallel"])]
@@ -197,7 +200,23 @@ def markdown_section(m: dict, machine: dict, command: str, load: tuple[str, str]
         f"here 100 workers finish about {100 / (per_run + best['trips']):.0f} runs per "
         "second); results are small rows. A 120 s run costs about 6 times a 20 s one.",
     ]
+    for duration, other in longer:
+        lines += ["", f"### The same 16 runs, {duration:g} s each", ""] + _table(other)
     return "\n".join(lines) + "\n"
+
+
+def _table(m: dict) -> list[str]:
+    """A compact table and verdict for a run length other than the goal's 20 s."""
+    m = {k: v for k, v in m.items() if k != "rss"}
+    ratios = [a / b for a, b in zip(m["serial"], m["parallel"])]
+    rows = [f"| {k + 1} | {m['serial'][k]:.2f} | {m['parallel'][k]:.2f} | {ratios[k]:.2f}x | "
+            f"{m['serial_cpu'][k] / 16:.3f} | {m['worker_cpu'][k] / 16:.3f} |"
+            for k in range(len(ratios))]
+    return ["| repeat | serial, 16 runs (s) | 2 workers, 16 runs (s) | speed-up "
+            "| CPU per run, serial (s) | CPU per run, in a worker (s) |",
+            "| ---: | ---: | ---: | ---: | ---: | ---: |", *rows, "",
+            f"Median speed-up {statistics.median(ratios):.2f}x; per-task overhead "
+            f"{min(m['overheads']):.3f} s best."]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -209,6 +228,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="add N to this process's niceness first (negative: a higher CPU "
                              "priority, root only; the worker processes inherit it), so that "
                              "other work on a shared machine disturbs the timings less")
+    parser.add_argument("--longer", type=float, nargs="*", default=[], metavar="S",
+                        help="also time the same 16 runs with these durations (s), e.g. 200: "
+                             "what the speed-up is when a run costs more than the sweep's "
+                             "fixed costs")
     args = parser.parse_args(argv)
     if args.nice:
         os.nice(args.nice)
@@ -220,9 +243,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     load_start = load_average()
     m = measure(args.repeat, log)
+    longer = [(d, measure(args.repeat, log, d)) for d in args.longer]
     section = markdown_section(m, machine_info(PACKAGES), command.strip(),
                                (load_start, load_average()),
-                               os.getpriority(os.PRIO_PROCESS, 0))
+                               os.getpriority(os.PRIO_PROCESS, 0), longer)
     print(section)
     if args.write_doc:
         update_doc(args.write_doc, section, SECTION)
