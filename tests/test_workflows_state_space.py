@@ -79,7 +79,10 @@ def test_delay_refused_without_order_and_pade_follows_the_exact_delay():
 def test_friction_refused_or_linearised_as_a_stuck_contact():
     """Independent: the plant's stepper with the smoothed Coulomb law itself (what the
     FMU runs), driven so gently that the sliding speed stays far below v_s, where the
-    tanh law is its slope F_c / v_s: the linearised state space follows it."""
+    tanh law is its slope F_c / v_s: the linearised state space follows it, up to the
+    stepper's first-order error of holding the contact forces over each sub-step
+    (measured 2.1e-3 of peak at the default sub-step with the 2-D contacts at the
+    actuators, 5.8e-4 at a quarter of it, 1.4e-4 at a sixteenth)."""
     from avis.physics import PlantStepper
 
     model = TableModel(reference_table(), [("friction", {"F_c": 0.5})])
@@ -87,15 +90,22 @@ def test_friction_refused_or_linearised_as_a_stuck_contact():
         model.state_space(["disp_M1_z"])
     linear = model.linear_realisation(["disp_M1_z"], friction="linearise")
     assert linear.n_contacts == 0 and linear.B_friction.shape[1] == 0
-    nonlinear = PlantStepper(model.realisation([Response("M1", "z")]))
-    stuck = PlantStepper(linear)
+    realisation = model.realisation([Response("M1", "z")])
+    bound = realisation.friction_substep()
     h, n = 1e-3, 2000
-    y = np.empty((n, 2))
-    for k in range(n):
-        u = np.zeros(20)
-        u[0] = 1e-6 * np.sin(2 * np.pi * 8.0 * k * h)  # V: sliding speed ~1e-8 m/s << 1e-4
-        y[k] = nonlinear.step(k * h, h, u)[0], stuck.step(k * h, h, u)[0]
-    assert np.max(np.abs(y[:, 0] - y[:, 1])) < 1e-4 * np.max(np.abs(y[:, 1]))
+    errors = []
+    for substep in (bound, bound / 16):
+        nonlinear = PlantStepper(realisation, substep=substep)
+        stuck = PlantStepper(linear)
+        y = np.empty((n, 2))
+        for k in range(n):
+            u = np.zeros(20)
+            u[0] = 1e-6 * np.sin(2 * np.pi * 8.0 * k * h)  # V: sliding ~1e-8 m/s << 1e-4
+            y[k] = nonlinear.step(k * h, h, u)[0], stuck.step(k * h, h, u)[0]
+        errors.append(np.max(np.abs(y[:, 0] - y[:, 1])) / np.max(np.abs(y[:, 1])))
+    assert errors[0] < 5e-3, errors
+    # first order in the sub-step: 16 times shorter, at least 8 times closer
+    assert errors[1] < errors[0] / 8 and errors[1] < 3e-4, errors
     plant = model.state_space(["disp_M1_z"], friction="linearise")
     assert np.all(np.linalg.eigvals(plant.A).real < 0)
 

@@ -72,7 +72,12 @@ class PlantStepper:
     True
     """
 
-    def __init__(self, realisation: Realisation, max_cached: int = 64):
+    def __init__(self, realisation: Realisation, max_cached: int = 64,
+                 substep: float | None = None):
+        """``substep``: the longest friction sub-step (s); default (None) the stability
+        bound :meth:`~.descriptor.Realisation.friction_substep`. The held contact force
+        makes the friction integration first order in it: shorter sub-steps, closer to
+        the smoothed law (and slower). Ignored without friction contacts."""
         self.model = r = realisation
         self.n_states, self.n_inputs, self.n_outputs = r.n_states, r.n_inputs, r.n_outputs
         self._max_cached = max_cached
@@ -84,7 +89,10 @@ class PlantStepper:
         self._rate_map = rate  # d(held inputs)/dt: a ramped position's rate
         self._delayed = np.array(r.delayed_inputs, dtype=int)
         self._delay = float(r.delay) if len(self._delayed) else 0.0
-        self._substep = r.friction_substep()
+        bound = r.friction_substep()
+        if substep is not None and not (math.isfinite(substep) and substep > 0):
+            raise ValueError(f"substep = {substep!r} s must be a positive number")
+        self._substep = bound if substep is None else min(float(substep), bound)
         self._has_friction = bool(r.contact_dims)
         self.reset()
 
