@@ -305,8 +305,12 @@ def _execute(client, pending: list[RunTask], fmus, journal: Journal, out: Path,
 
     def submit_one():
         task = queue.popleft()
+        # a resubmitted run gets a key of its own: the scheduler may still be forgetting
+        # the cancelled one, and a new task under that key is cancelled with it
+        attempt = resubmitted.get(task.key, 0)
+        key = f"avis-sweep-{task.key}" + (f"-{attempt}" if attempt else "")
         future = client.submit(run_task, task, shared["plant"], shared["controller"],
-                               key=f"avis-sweep-{task.key}", pure=False, retries=0)
+                               key=key, pure=False, retries=0)
         in_flight[future.key] = (future, task)
         return future
 
