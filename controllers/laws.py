@@ -83,7 +83,7 @@ def _matrix(value, name: str, shape: tuple[int | None, int | None] | None = None
                                f"{'n' if shape[1] is None else shape[1]}), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         i, j = np.argwhere(~np.isfinite(arr))[0]
-        raise LawError(f"{name}[{i + 1},{j + 1}] = {arr[i, j]!r} is not a finite number")
+        raise LawError(f"{name}[{i + 1},{j + 1}] = {float(arr[i, j])!r} is not a finite number")
     return arr
 
 

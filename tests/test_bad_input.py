@@ -244,3 +244,14 @@ def test_an_unwritable_destination_is_an_input_error_naming_it(command, capsys):
     err = capsys.readouterr().err
     assert args[-1] in err, err
     assert ".part" not in err, err
+
+
+def test_a_non_finite_law_matrix_is_named_in_plain_numbers():
+    """The message names the entry (1-based) and shows its value as Python prints a
+    float, not numpy's repr (np.float64(nan))."""
+    from avis.controllers.laws import LawError, lti_matrices
+
+    A = np.array([[-1.0, 0.0], [0.0, np.nan]])
+    with pytest.raises(LawError) as info:
+        lti_matrices(A, np.ones((2, 1)), np.ones((1, 2)), np.zeros((1, 1)))
+    assert str(info.value) == "A[2,2] = nan is not a finite number"
