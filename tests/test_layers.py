@@ -34,11 +34,16 @@ LAYERS = (
 )
 
 
-def layer_of(module: str) -> int:
+def _layer_or_none(module: str) -> int | None:
     best, level = "", None
     for prefix, n in LAYERS:
         if (module == prefix or module.startswith(prefix + ".")) and len(prefix) > len(best):
             best, level = prefix, n
+    return level
+
+
+def layer_of(module: str) -> int:
+    level = _layer_or_none(module)
     if level is None:
         raise AssertionError(f"module {module} has no layer: add it to LAYERS and to "
                              "docs/architecture.md")
@@ -143,8 +148,11 @@ def graph():
 
 def test_every_module_has_a_layer(graph):
     mods, _, _ = graph
-    for m in mods:
-        layer_of(m)
+    assert len(mods) > 50  # the walk found the tree (117 modules today)
+    unplaced = sorted(m for m in mods if _layer_or_none(m) is None)
+    assert not unplaced, ("modules with no layer (add them to LAYERS and to "
+                          "docs/architecture.md):\n" + "\n".join(unplaced))
+    assert _layer_or_none("numpy.linalg") is None  # a module outside avis has none
 
 
 def test_no_import_points_up_the_layers(graph):
