@@ -7,6 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from avis.identification.campaign_io import load_campaign
+from avis.identification.fit import identify
+
 from truth import effects as fx
 from truth.campaigns import (CLASSES, LOW_LEVEL_V, draw_truth, frequency_grid, measure,
                              nominal_table_toml, write_campaign)
@@ -275,3 +278,21 @@ def test_every_class_draws():
         truth = draw_truth(cls, 1, 0)
         assert (cls == "clean") == (not truth.effects)
         truth.model()          # assembles
+
+
+@pytest.mark.parametrize("seed", [1, 7])
+def test_identify_recovers_the_independent_truths_table(seed, tmp_path):
+    """Issue 8's identification claim against data avis did not make: a clean campaign of
+    the independent truth model (its table 3 % off Table 1 in every unknown, d2 = d1,
+    with its noise), identified from Table 1, gives every parameter within 0.5 % and 3
+    standard errors of the truth (measured: worst kr +0.36 % / +1.8 SE at seed 1, e8
+    +0.25 % / +1.2 SE at seed 7)."""
+    truth = draw_truth("clean", seed, 0)
+    tests, info = measure(truth)
+    result = identify(load_campaign(write_campaign(tmp_path / "c", truth, tests, info)),
+                      method="joint")
+    errors = {n: result.values[n] / truth.params[n] - 1 for n in result.parameter_names}
+    assert max(abs(e) for e in errors.values()) < 5e-3, errors
+    z = {n: (result.values[n] - truth.params[n]) / result.standard_errors[n]
+         for n in result.parameter_names}
+    assert max(abs(v) for v in z.values()) < 3.0, z

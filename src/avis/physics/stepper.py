@@ -74,8 +74,8 @@ class PlantStepper:
 
     def __init__(self, realisation: Realisation, max_cached: int = 64,
                  substep: float | None = None):
-        """``substep``: the longest friction sub-step (s); default (None) the stability
-        bound :meth:`~.descriptor.Realisation.friction_substep`. The held contact force
+        """``substep``: the longest friction sub-step (s); default (None), and never more
+        than, the stability bound :meth:`~.descriptor.Realisation.friction_substep`. The held contact force
         makes the friction integration first order in it: shorter sub-steps, closer to
         the smoothed law (and slower). Ignored without friction contacts."""
         self.model = r = realisation
