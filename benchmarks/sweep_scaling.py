@@ -8,7 +8,8 @@ What is timed (``--repeat`` times, best and worst kept):
   built before timing starts (they are built once per sweep either way).
 * **2 workers**: ``avis.sweep.run`` of the same spec on a LocalCluster of 2 worker
   processes (1 thread each) into a fresh folder whose FMUs are already built: planning,
-  scattering the FMU bytes, 16 tasks, the journal and results.parquet (no report). The
+  the FMU bytes' worker plugin, the tasks (short runs several to a task), the journal and
+  results.parquet (no report). The
   cluster's start (and the workers' first imports) is timed apart, as *cluster start*.
 * **CPU time** of the runs (``time.process_time`` over each run, the ``cpu_s`` column),
   serial and in the workers: a run's own cost without the waits for a shared core; when
@@ -31,7 +32,13 @@ numbers.
 ``--longer 200`` times the same 16 runs again with 200 s each (a table of its own): what
 the speed-up is once a run costs more than the sweep's fixed costs.
 
+``--malloc`` instead times the 16 serial runs (one BLAS thread) in fresh processes under
+three glibc malloc settings: none, Dask's ``MALLOC_TRIM_THRESHOLD_=65536`` (what a Dask
+nanny sets in every worker), and that with ``MALLOC_MMAP_THRESHOLD_=33554432`` (what avis's
+local cluster adds): what a run costs in a Dask worker, without Dask.
+
 Usage: ``.venv/bin/python benchmarks/sweep_scaling.py --repeat 3 --longer 200 --write-doc docs/performance.md``
+and ``.venv/bin/python benchmarks/sweep_scaling.py --malloc --repeat 5``
 """
 
 from __future__ import annotations
@@ -117,6 +124,56 @@ def measure(repeat: int, log, duration_s: float = 20.0) -> dict:
     return {"serial": serial, "serial_runs": serial_runs, "parallel": parallel,
             "starts": starts, "overheads": overheads, "run_sums": run_sums, "trips": trips,
             "serial_cpu": serial_cpu, "worker_cpu": worker_cpu, "rss": rss}
+
+
+MALLOC_SETTINGS = (
+    ("glibc defaults", {}),
+    ("MALLOC_TRIM_THRESHOLD_=65536 (Dask's nanny)", {"MALLOC_TRIM_THRESHOLD_": "65536"}),
+    ("that + MALLOC_MMAP_THRESHOLD_=33554432 (avis's local cluster)",
+     {"MALLOC_TRIM_THRESHOLD_": "65536", "MALLOC_MMAP_THRESHOLD_": "33554432"}),
+)
+
+
+def _serial_child(duration_s: float) -> None:
+    """In a fresh process: build (or reuse) the FMUs, one warm-up run, then print the
+    16 runs' wall and CPU time as JSON."""
+    import json
+
+    from avis.sweep import load_spec, plan_tasks, run_task
+    from avis.sweep.fmus import prepare_fmus
+
+    spec = load_spec(SPEC, {"cosim.duration_s": duration_s})
+    fmus = prepare_fmus(spec.setup, Path(os.environ["AVIS_BENCH_FMUS"]), lambda _m: None)
+    tasks = plan_tasks(spec, fmus.sha256)
+    run_task(tasks[0], fmus.plant, fmus.controller)
+    t0, c0 = time.perf_counter(), time.process_time()
+    rows = [run_task(t, fmus.plant, fmus.controller) for t in tasks]
+    assert all(r["status"] == "ok" for r in rows), [r["error"] for r in rows]
+    print(json.dumps({"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0}))
+
+
+def measure_malloc(repeat: int, log) -> list[tuple[str, list[float], list[float]]]:
+    """The 16 serial runs under each of MALLOC_SETTINGS, ``repeat`` fresh processes each
+    (interleaved), one BLAS thread: [(setting, walls, cpus)]."""
+    import json
+    import subprocess
+
+    work = Path(tempfile.mkdtemp(prefix="avis_malloc_bench_"))
+    out = [(name, [], []) for name, _ in MALLOC_SETTINGS]
+    try:
+        for k in range(repeat):
+            for (name, extra), (_, walls, cpus) in zip(MALLOC_SETTINGS, out):
+                env = {key: v for key, v in os.environ.items() if not key.startswith("MALLOC_")}
+                env.update(extra, OPENBLAS_NUM_THREADS="1", AVIS_BENCH_FMUS=str(work))
+                done = subprocess.run([sys.executable, __file__, "--serial-child"], env=env,
+                                      capture_output=True, text=True, check=True)
+                got = json.loads(done.stdout.strip().splitlines()[-1])
+                walls.append(got["wall"])
+                cpus.append(got["cpu"])
+                log(f"repeat {k + 1}/{repeat}, {name}: {got['wall']:.3f} s")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return out
 
 
 def markdown_section(m: dict, machine: dict, command: str, load: tuple[str, str],
@@ -232,7 +289,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="also time the same 16 runs with these durations (s), e.g. 200: "
                              "what the speed-up is when a run costs more than the sweep's "
                              "fixed costs")
+    parser.add_argument("--malloc", action="store_true",
+                        help="only time the serial runs under three malloc settings (see above)")
+    parser.add_argument("--serial-child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.serial_child:
+        _serial_child(20.0)
+        return 0
     if args.nice:
         os.nice(args.nice)
     command = ".venv/bin/python benchmarks/sweep_scaling.py " + " ".join(
@@ -242,6 +305,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(message, file=sys.stderr, flush=True)
 
     load_start = load_average()
+    if args.malloc:
+        results = measure_malloc(args.repeat, log)
+        print(f"16 serial runs of 20 s, one BLAS thread, {args.repeat} fresh process(es) per "
+              f"setting; load average {load_start} at start, {load_average()} at end")
+        print("| malloc setting | wall, best (s) | wall, median (s) | CPU, median (s) |")
+        print("| --- | ---: | ---: | ---: |")
+        for name, walls, cpus in results:
+            print(f"| {name} | {min(walls):.3f} | {statistics.median(walls):.3f} | "
+                  f"{statistics.median(cpus):.3f} |")
+        return 0
     m = measure(args.repeat, log)
     longer = [(d, measure(args.repeat, log, d)) for d in args.longer]
     section = markdown_section(m, machine_info(PACKAGES), command.strip(),

@@ -503,3 +503,60 @@ def test_a_run_that_kills_its_worker_is_recorded_and_the_sweep_goes_on(siso_fmus
         (r["status"], r["error_type"], (r["error"] or "")[:300]) for r in rows]
     assert rows[1]["error_type"] == "KilledWorker" and "worker process" in rows[1]["error"]
     assert outcome.ok == 3 and outcome.failed == 1
+
+
+def test_batch_size_rule():
+    """batch_size: one run per task until a duration is known; then TARGET_TASK_S worth
+    of runs, capped by a share of what is queued and by MAX_BATCH (hand-counted cases)."""
+    from avis.sweep.runner import MAX_BATCH, TARGET_TASK_S, batch_size
+
+    assert TARGET_TASK_S == 0.5
+    assert batch_size([], 100, 2) == 1                      # nothing known yet
+    assert batch_size([0.05, 0.06, 0.07], 100, 2) == 8      # 0.5 // 0.06 = 8 < 25 = 100/4
+    assert batch_size([0.05, 0.06, 0.07], 12, 2) == 3       # share ceil(12 / 4) = 3
+    assert batch_size([0.06], 1, 2) == 1
+    assert batch_size([0.8, 0.9], 100, 2) == 1              # long runs go alone
+    assert batch_size([1e-4], 10_000, 100) == MAX_BATCH     # 0.5 // 1e-4 = 5000, cap 32
+    assert batch_size([0.0], 10_000, 1) == MAX_BATCH
+    # the median of the last 64 runs: one slow outlier does not change it
+    assert batch_size([0.05] * 10 + [30.0], 1000, 2) == 10
+
+
+def test_runs_travel_in_batches_and_a_crash_inside_one_is_found(siso_fmus, tmp_path):
+    """``batch=3``: six runs go three to a Dask task (``task_runs`` 3 in each row). Then
+    ``batch=4`` with a run that aborts every worker it runs on, in the second batch: the
+    batch is split and its runs sent again alone, so only that run is recorded as
+    KilledWorker and the other seven are ok."""
+    import dask
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    from avis.sweep import local_client
+
+    def spec_of(name, dampings):
+        return spec_from_dict({"name": name, "kind": "cosim",
+                               "cosim": {"controller": "siso", "duration_s": 6.0},
+                               "outputs": {"metrics": ["transmissibility"]},
+                               "case": [{"design.damping_ratio": z} for z in dampings]},
+                              source=str(tmp_path / f"{name}.toml"))
+
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1,
+                          "distributed.scheduler.worker-saturation": 1.0}):
+        client, cluster = local_client(2)
+    try:
+        _seed_fmus(siso_fmus, tmp_path / "three")
+        run(spec_of("three", [0.30, 0.32, 0.34, 0.36, 0.38, 0.40]), client=client,
+            out=tmp_path / "three", batch=3, say=lambda _m: None)
+        client.register_plugin(type("CrashPlugin", (_CrashOnDamping, WorkerPlugin), {})())
+        _seed_fmus(siso_fmus, tmp_path / "crash")
+        outcome = run(spec_of("crash", [0.30, 0.32, 0.34, 0.36, 0.38, 0.66, 0.40, 0.42]),
+                      client=client, out=tmp_path / "crash", batch=4, say=lambda _m: None)
+    finally:
+        client.close()
+        cluster.close()
+    three, _ = read_results(tmp_path / "three" / "results.parquet")
+    assert [(r["status"], r["task_runs"]) for r in three] == [("ok", 3)] * 6
+    rows, _ = read_results(tmp_path / "crash" / "results.parquet")
+    assert [r["status"] for r in rows] == ["ok"] * 5 + ["error"] + ["ok"] * 2, [
+        (r["status"], r["error_type"], (r["error"] or "")[:200]) for r in rows]
+    assert rows[5]["error_type"] == "KilledWorker" and rows[5]["task_runs"] is None
+    assert outcome.ok == 7 and outcome.failed == 1

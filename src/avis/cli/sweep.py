@@ -33,6 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a spec field, e.g. --set cosim.duration_s=5 or "
                              "--set random.draws=8 (repeatable; VALUE is read as TOML)")
+    parser.add_argument("--batch", type=int, default=None, metavar="N",
+                        help="runs per Dask task (default: chosen from the runs' durations, "
+                             "several short runs to a task; 1: one run per task)")
     parser.add_argument("--retry-failed", action="store_true",
                         help="run again the runs that failed before (default: skip them too)")
     parser.add_argument("--no-report", action="store_true", help="do not write report.html")
@@ -60,10 +63,13 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("give SPEC.toml and --out DIR (or --report DIR)")
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers must be at least 1, got {args.workers}")
+    if args.batch is not None and args.batch < 1:
+        raise InputError(f"--batch must be at least 1, got {args.batch}")
     overrides = dict(parse_override(text) for text in args.set)
     outcome = run_sweep(args.spec, out=args.out, workers=args.workers,
                         scheduler=args.scheduler, overrides=overrides,
-                        retry_failed=args.retry_failed, report=not args.no_report)
+                        retry_failed=args.retry_failed, report=not args.no_report,
+                        batch=args.batch)
     if args.json:
         print(json.dumps({"total": outcome.total, "skipped": outcome.skipped,
                           "ran": outcome.ran, "ok": outcome.ok, "failed": outcome.failed,

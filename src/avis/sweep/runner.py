@@ -2,8 +2,9 @@
 
 :func:`run` expands the spec into runs, keys each by a hash of its inputs, skips the
 runs the journal already holds (resume), sends the rest to the cluster as
-self-contained tasks (:mod:`avis.sweep.tasks`; the FMU bytes are scattered to the
-workers once, not sent with every task), records each result as it arrives, shows
+self-contained tasks (:mod:`avis.sweep.tasks`; the FMU bytes reach every worker once,
+by a worker plugin, :mod:`avis.sweep.plugin`, not with every task; short runs travel
+several to a task, :func:`batch_size`), records each result as it arrives, shows
 progress, and writes ``results.parquet`` and ``report.html``.
 
 Examples
@@ -25,7 +26,6 @@ import os
 import sys
 import time
 from collections import deque
-from concurrent.futures import CancelledError
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, TextIO
@@ -33,14 +33,15 @@ from typing import Any, Callable, Mapping, TextIO
 from avis.errors import InputError, RunInterrupted
 
 from .fmus import prepare_fmus
+from .plugin import FmuBytesPlugin
 from .report import write_report
 from .spec import SweepSpec, SweepSpecError, load_spec
 from .store import Journal, columns_for, write_results
 from .studies import campaign_files, files_digest
-from .tasks import RunTask, run_key, run_task
+from .tasks import RunTask, run_batch, run_key
 
 __all__ = ["SweepOutcome", "Progress", "SchedulerError", "run", "local_client", "plan_tasks",
-           "warm_up"]
+           "warm_up", "batch_size", "TARGET_TASK_S", "MAX_BATCH"]
 
 
 class SchedulerError(InputError):
@@ -113,17 +114,33 @@ class Progress:
             self.stream.flush()
 
 
+#: glibc's mmap threshold in the workers [bytes]: its own dynamic ceiling (32 MiB on
+#: 64-bit Linux). Dask's nanny sets ``MALLOC_TRIM_THRESHOLD_`` in every worker it starts,
+#: and setting any malloc tunable freezes glibc's mmap threshold at 128 KiB: each array of
+#: more than 16,000 doubles (a 20 s record at 1 ms) is then a fresh mmap, page-faulted
+#: and zeroed, and unmapped when freed. A run cost 13-15 % more CPU that way
+#: (docs/performance.md, "Sweeps: what limits the speed-up"). With this threshold such
+#: arrays come from the heap again, while Dask's trim threshold still returns freed
+#: memory at the top of the heap to the system.
+WORKER_MMAP_THRESHOLD = 32 * 2**20
+
+
 def local_client(workers: int | None = None):
     """A ``LocalCluster`` of ``workers`` processes (default: the machine's cores), one
-    thread each, no dashboard; returns ``(client, cluster)``."""
+    thread each, no dashboard, glibc's mmap threshold at :data:`WORKER_MMAP_THRESHOLD`
+    in the workers; returns ``(client, cluster)``."""
+    import dask
     from distributed import Client, LocalCluster
 
     n = (os.cpu_count() or 1) if workers is None else workers
     if n < 1:
         raise InputError(f"--workers must be at least 1, got {workers}")
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address=None,
-                           silence_logs=logging.ERROR)
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", default={}) or {})
+    environ.setdefault("MALLOC_MMAP_THRESHOLD_", WORKER_MMAP_THRESHOLD)
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address=None,
+                               silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
 
@@ -192,7 +209,7 @@ def plan_tasks(spec: SweepSpec, fmu_sha256: Mapping[str, str | None]) -> list[Ru
 def run(spec: SweepSpec | str | Path, client=None, *, out: str | Path,
         workers: int | None = None, scheduler: str | None = None,
         overrides: Mapping[str, Any] | None = None, retry_failed: bool = False,
-        progress: bool | None = None, report: bool = True,
+        progress: bool | None = None, report: bool = True, batch: int | None = None,
         say: Callable[[str], None] | None = None) -> SweepOutcome:
     """Run (or resume) a sweep; results go to ``out``.
 
@@ -202,9 +219,13 @@ def run(spec: SweepSpec | str | Path, client=None, *, out: str | Path,
     ``tcp://127.0.0.1:8786``); else a local cluster of ``workers`` processes, started and
     stopped here. Runs already in ``out``'s journal are skipped; ``retry_failed`` runs
     the failed ones again. ``progress``: True a bar, False lines every 10 %, None a bar
-    on a terminal. Raises :class:`~avis.errors.RunInterrupted` on Ctrl-C after saving
-    what finished.
+    on a terminal. ``batch``: runs per Dask task (None: chosen from the runs' durations,
+    :func:`batch_size`; 1: one run per task). Raises :class:`~avis.errors.RunInterrupted`
+    on Ctrl-C after saving what finished.
     """
+    if batch is not None and (not isinstance(batch, int) or batch < 1):
+        raise InputError(f"batch must be a whole number of runs per task, at least 1, "
+                         f"not {batch!r}")
     started = time.perf_counter()
     say = say or (lambda message: print(message, file=sys.stderr))
     if not isinstance(spec, SweepSpec):
@@ -235,7 +256,7 @@ def run(spec: SweepSpec | str | Path, client=None, *, out: str | Path,
             client, cluster = ((_connect(scheduler), None) if scheduler
                                else local_client(workers))
         try:
-            interrupted = _execute(client, pending, fmus, journal, out, progress, say)
+            interrupted = _execute(client, pending, fmus, journal, out, progress, say, batch)
         finally:
             if own:
                 _close(client, cluster)
@@ -258,12 +279,11 @@ def run(spec: SweepSpec | str | Path, client=None, *, out: str | Path,
 
 
 def _execute(client, pending: list[RunTask], fmus, journal: Journal, out: Path,
-             progress: bool | None, say: Callable[[str], None]) -> int | None:
+             progress: bool | None, say: Callable[[str], None],
+             batch: int | None = None) -> int | None:
     """Submit the pending runs and record each as it finishes; returns None when all
-    finished, or the number finished when interrupted."""
-
-    from distributed import as_completed
-
+    finished, or the number finished when interrupted. ``batch``: runs per task (None:
+    :func:`batch_size` chooses)."""
     workers = client.scheduler_info().get("workers", {})
     if not workers:
         try:
@@ -277,78 +297,121 @@ def _execute(client, pending: list[RunTask], fmus, journal: Journal, out: Path,
         say(f"note: {len(threaded)} worker(s) have more than one thread; runs in one worker "
             "process are serialised (pythonfmu), so start workers with --nthreads 1")
     client.run(warm_up)
-    # The FMU bytes go to every worker once. Scattered data lives on the workers only: if
-    # every worker holding it dies (a crashing FMU can kill them all), the runs waiting for
-    # it are cancelled by Dask; they are then scattered again and those runs resubmitted.
-    shared: dict[str, Any] = {"plant": None, "controller": None}
+    # The FMU bytes go to every worker once, by a worker plugin (avis.sweep.plugin): the
+    # scheduler sets it up on every worker that joins, a restarted one too, so no run
+    # depends on data held by a worker that may die.
+    refs: dict[str, str | None] = {"plant": None, "controller": None}
+    plugin = None
+    if fmus is not None:
+        digests = fmus.sha256
+        refs = {"plant": digests["plant"], "controller": digests.get("controller")}
+        plugin = FmuBytesPlugin({d: b for d, b in ((digests["plant"], fmus.plant),
+                                                    (digests.get("controller"), fmus.controller))
+                                 if d is not None})
+        client.register_plugin(plugin)
+    try:
+        return _drive(client, pending, refs, journal, out, progress, batch)
+    finally:
+        if plugin is not None:
+            try:
+                client.unregister_worker_plugin(plugin.name)
+            except Exception:  # noqa: BLE001 - a cluster already gone keeps nothing of ours
+                pass
 
-    def scatter_fmus() -> None:
-        if fmus is not None:
-            shared["plant"] = client.scatter(fmus.plant, broadcast=True, hash=False)
-            if fmus.controller is not None:
-                shared["controller"] = client.scatter(fmus.controller, broadcast=True,
-                                                      hash=False)
 
-    scatter_fmus()
-    # At most two runs per worker thread are handed to the scheduler at a time (more as
-    # runs finish): one running and one waiting, so a worker that finishes a run starts the
-    # next without a round trip through this client (which cost about 25 ms per run, a
-    # third of a 20 s run on native FMUs). Dask's scheduler keeps the waiting ones until a
-    # thread is free (root-task queuing), so a worker process that dies -- an FMU that
-    # crashes it -- takes down only the run it was running, and a sweep of 10,000 runs keeps
-    # a small graph on the scheduler. The cap follows the cluster as workers come and go.
+def _drive(client, pending: list[RunTask], refs: Mapping[str, str | None], journal: Journal,
+           out: Path, progress: bool | None, batch: int | None) -> int | None:
+    """Hand the runs to the cluster in tasks and record each row as it comes back (see
+    :func:`_execute`)."""
+    from distributed import as_completed
+
+    # At most two tasks per worker thread are handed to the scheduler at a time (more as
+    # tasks finish): one running and one waiting, so a worker that finishes a task starts
+    # the next without a round trip through this client. Dask's scheduler keeps the
+    # waiting ones until a thread is free (root-task queuing), so a worker process that
+    # dies -- an FMU that crashes it -- takes down only the task it was running, and a
+    # sweep of 10,000 runs keeps a small graph on the scheduler. Short runs travel several
+    # to a task (:func:`batch_size`); a task whose worker died is split into its runs,
+    # each sent again alone, so the one that crashes is found and the others finish.
     queue = deque(pending)
-    in_flight: dict[str, tuple[Any, RunTask]] = {}
+    retry: deque[RunTask] = deque()  # runs sent again, each alone
+    in_flight: dict[str, tuple[Any, list[RunTask]]] = {}
+    durations: list[float] = []
+    attempts: dict[str, int] = {}  # times a run was sent again (for a key of its own)
+    retries: dict[str, int] = {}  # times a run was sent again after a loss not its own
 
-    def capacity() -> int:
-        return 2 * max(1, sum(client.nthreads().values()))
+    def threads() -> int:
+        return max(1, sum(client.nthreads().values()))
 
     def submit_one():
-        task = queue.popleft()
+        if retry:
+            runs = [retry.popleft()]
+        else:
+            n = batch if batch is not None else batch_size(durations, len(queue), n_threads)
+            runs = [queue.popleft() for _ in range(min(n, len(queue)))]
         # a resubmitted run gets a key of its own: the scheduler may still be forgetting
         # the cancelled one, and a new task under that key is cancelled with it
-        attempt = resubmitted.get(task.key, 0)
-        key = f"avis-sweep-{task.key}" + (f"-{attempt}" if attempt else "")
-        future = client.submit(run_task, task, shared["plant"], shared["controller"],
+        attempt = attempts.get(runs[0].key, 0)
+        key = (f"avis-sweep-{runs[0].key}" + (f"+{len(runs) - 1}" if len(runs) > 1 else "")
+               + (f"-{attempt}" if attempt else ""))
+        future = client.submit(run_batch, runs, refs["plant"], refs["controller"],
                                key=key, pure=False, retries=0)
-        in_flight[future.key] = (future, task)
+        in_flight[future.key] = (future, runs)
         return future
 
-    resubmitted: dict[str, int] = {}
+    def waiting() -> bool:
+        return bool(queue or retry)
 
-    cap = capacity()
-    completed = as_completed([submit_one() for _ in range(min(cap, len(queue)))])
+    def lost(runs: list[RunTask], exc: BaseException) -> list[dict]:
+        """A task that did not come back. run_batch never raises, so the cluster failed:
+        the worker died running it (KilledWorker: Dask gave up after
+        ``allowed-failures`` deaths), or its result was lost with the worker that held
+        it, or the scheduler dropped it. A batch that killed its workers is split: each
+        run is sent again alone, so the one that crashes is found. Any other loss: the
+        runs are sent again (three times at most). Returns the rows of the runs given up
+        on."""
+        killed = type(exc).__name__ == "KilledWorker"
+        rows = []
+        for task in runs:
+            if killed and len(runs) > 1:
+                retry.append(task)
+            elif not killed and retries.get(task.key, 0) < 3:
+                retries[task.key] = retries.get(task.key, 0) + 1
+                retry.append(task)
+            else:
+                rows.append(_lost_run_row(task, exc))
+                continue
+            attempts[task.key] = attempts.get(task.key, 0) + 1
+        return rows
+
+    n_threads = threads()
+    cap = 2 * n_threads
+    completed = as_completed()
+    while waiting() and len(in_flight) < cap:
+        completed.add(submit_one())
     checked = time.monotonic()
     bar = Progress(len(pending), interactive=progress)
     finished = 0
     try:
         for future in completed:
-            _, task = in_flight.pop(future.key)
+            _, runs = in_flight.pop(future.key)
             try:
-                row = future.result()
-            except CancelledError as exc:
-                # not cancelled by us: its input (the scattered FMU bytes) was lost with the
-                # workers that held it; scatter again and run it again (three times at most)
+                rows = future.result()
+            except Exception as exc:  # noqa: BLE001 - run_batch never raises: the cluster failed
                 future.release()
-                if resubmitted.get(task.key, 0) < 3:
-                    resubmitted[task.key] = resubmitted.get(task.key, 0) + 1
-                    if any(f is not None and f.status != "finished" for f in shared.values()):
-                        scatter_fmus()
-                    queue.appendleft(task)
-                    while queue and len(in_flight) < cap:
-                        completed.add(submit_one())
-                    continue
-                row = _lost_run_row(task, exc)
-            except Exception as exc:  # noqa: BLE001 - a lost worker, a task that did not run
-                row = _lost_run_row(task, exc)
+                rows = lost(runs, exc)
             future.release()
-            _save_artefacts(out, row)
-            journal.append(row)
-            finished += 1
-            bar.update(row["status"])
+            for row in rows:
+                _save_artefacts(out, row)
+                journal.append(row)
+                finished += 1
+                bar.update(row["status"])
+                if row.get("elapsed_s") is not None:
+                    durations.append(row["elapsed_s"])
             if time.monotonic() - checked > 1.0:
-                cap, checked = capacity(), time.monotonic()
-            while queue and len(in_flight) < cap:
+                n_threads, checked = threads(), time.monotonic()
+                cap = 2 * n_threads
+            while waiting() and len(in_flight) < cap:
                 completed.add(submit_one())
     except KeyboardInterrupt:
         bar.close()
@@ -356,6 +419,30 @@ def _execute(client, pending: list[RunTask], fmus, journal: Journal, out: Path,
         return finished
     bar.close()
     return None
+
+
+#: a task of several runs aims at about this much work [s]: long enough that the
+#: scheduler's and client's share per run (some milliseconds of CPU on the same cores,
+#: docs/performance.md) stays small, short enough that progress and a resume lose little
+TARGET_TASK_S = 0.5
+#: never more runs than this in one task
+MAX_BATCH = 32
+
+
+def batch_size(durations: list[float], queued: int, threads: int) -> int:
+    """How many runs the next task takes. One while no run has finished (their cost is
+    unknown); then enough runs of the median duration so far to make
+    :data:`TARGET_TASK_S` (at most :data:`MAX_BATCH`), but never more than
+    ``ceil(queued / (2 * threads))``: with two tasks per thread in flight, the last tasks
+    stay small enough that the workers finish together. Runs of 0.5 s or more go one
+    to a task."""
+    if not durations or queued <= 0:
+        return 1
+    recent = sorted(durations[-64:])
+    typical = recent[len(recent) // 2]
+    want = MAX_BATCH if typical <= 0 else int(min(TARGET_TASK_S / typical, MAX_BATCH))
+    share = math.ceil(queued / (2 * max(threads, 1)))
+    return max(1, min(want, MAX_BATCH, share))
 
 
 def _lost_run_row(task: RunTask, exc: BaseException) -> dict:

@@ -24,7 +24,8 @@ __all__ = ["Journal", "write_results", "read_results", "FIRST_COLUMNS", "LAST_CO
            "OUTPUT_COLUMNS"]
 
 FIRST_COLUMNS = ("index", "key", "status")
-LAST_COLUMNS = ("elapsed_s", "cpu_s", "worker", "finished_utc", "error_type", "error")
+LAST_COLUMNS = ("elapsed_s", "cpu_s", "worker", "task_runs", "finished_utc", "error_type",
+                "error")
 #: output columns of each metric, in table order
 OUTPUT_COLUMNS = {
     "transmissibility": ("peak_transmissibility_db", "peak_frequency_hz", "coherence_at_peak"),

@@ -49,7 +49,8 @@ from avis.physics import TableModel
 from .designs import nominal_design, table_from_text
 from .studies import diagnose_run, identify_run
 
-__all__ = ["TASK_VERSION", "RunTask", "run_task", "run_key", "nominal_design", "table_from_text",
+__all__ = ["TASK_VERSION", "RunTask", "run_task", "run_batch", "install_fmus", "remove_fmus",
+           "run_key", "nominal_design", "table_from_text",
            "apply_controller_parameters", "VC_ORDER", "fmu_file"]
 
 #: bumped when a task computes something different from the same inputs
@@ -60,6 +61,8 @@ VC_ORDER = ("VC-A", "VC-B", "VC-C", "VC-D", "VC-E")
 _RUN_LOCK = threading.Lock()
 _FMU_FILES: dict[str, Path] = {}
 _FMU_DIR: list[Path] = []
+#: FMU bytes by SHA-256 hex, installed in a worker by the sweep's plugin
+_FMU_BYTES: dict[str, bytes] = {}
 
 
 @dataclass(frozen=True)
@@ -175,6 +178,44 @@ def run_task(task: RunTask, plant_fmu: bytes, controller_fmu: bytes | None = Non
     if artefacts:
         row["_artefacts"] = artefacts
     return row
+
+
+def install_fmus(fmus: Mapping[str, bytes]) -> None:
+    """Keep FMU bytes (by their SHA-256 hex) in this process for :func:`run_batch`."""
+    _FMU_BYTES.update(fmus)
+
+
+def remove_fmus(fmus: Mapping[str, bytes]) -> None:
+    for digest in fmus:
+        _FMU_BYTES.pop(digest, None)
+
+
+def run_batch(tasks: list[RunTask], plant_sha256: str | None,
+              controller_sha256: str | None = None) -> list[dict]:
+    """Run several tasks one after the other in this worker (one Dask task for many
+    short runs, see :mod:`avis.sweep.runner`), with the FMUs installed here by SHA-256
+    (:func:`install_fmus`); returns their rows in order. Each row says how many runs its
+    Dask task held (``task_runs``). Never raises: FMU bytes missing on this worker make
+    every row an error that says so."""
+    missing = [d for d in (plant_sha256, controller_sha256)
+               if d is not None and d not in _FMU_BYTES]
+    rows = []
+    for task in tasks:
+        if missing:
+            row = {"key": task.key, "index": task.index, **dict(task.assignment),
+                   "status": "error", "error_type": "MissingFmu",
+                   "error": (f"FMU bytes {', '.join(d[:16] for d in missing)} are not on worker "
+                             f"{socket.gethostname()}:{os.getpid()} (the sweep's worker plugin "
+                             "did not run there)"),
+                   "elapsed_s": None, "cpu_s": None,
+                   "worker": f"{socket.gethostname()}:{os.getpid()}",
+                   "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+        else:
+            row = run_task(task, _FMU_BYTES.get(plant_sha256) if plant_sha256 else None,
+                           _FMU_BYTES.get(controller_sha256) if controller_sha256 else None)
+        row["task_runs"] = len(tasks)
+        rows.append(row)
+    return rows
 
 
 def _cosim_run(task: RunTask, plant_bytes: bytes, controller_bytes: bytes | None,
