@@ -35,6 +35,7 @@ Examples
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import math
 import os
@@ -88,6 +89,7 @@ __all__ = [
     "Master",
     "Ordering",
     "StartInputs",
+    "reuse_extracted_fmus",
     "run",
 ]
 
@@ -132,6 +134,57 @@ class _Slot:
     step: Any = None
 
 
+class _ExtractedFmus:
+    """FMUs unzipped once in this process and reused by every master (see
+    :func:`reuse_extracted_fmus`), keyed by the archive's resolved path, size and
+    modification time (a rebuilt FMU is unzipped again)."""
+
+    def __init__(self) -> None:
+        self.folders: dict[tuple[str, int, int], Path] = {}
+        self.roots: list[Path] = []
+
+    def folder(self, fmu: Path) -> Path:
+        path = Path(fmu).resolve()
+        st = path.stat()
+        key = (str(path), st.st_size, st.st_mtime_ns)
+        folder = self.folders.get(key)
+        if folder is not None and folder.is_dir():
+            return folder
+        if not self.roots:
+            self.roots.append(Path(tempfile.mkdtemp(prefix="avis_fmus_")))
+        folder = extract_fmu(path, self.roots[0], len(self.folders))
+        if folder.parent.resolve() != self.roots[0].resolve():
+            self.roots.append(folder.parent)
+        self.folders[key] = folder
+        return folder
+
+    def clear(self) -> None:
+        for root in self.roots:
+            shutil.rmtree(root, ignore_errors=True)
+        self.roots.clear()
+        self.folders.clear()
+
+
+_REUSED: list[_ExtractedFmus] = []
+
+
+def reuse_extracted_fmus(enabled: bool = True) -> None:
+    """From now on every :class:`Master` in this process unzips an FMU file once and
+    reuses the folder in later masters (until the file changes: its path, size and
+    modification time are the key); ``False`` stops it and removes the folders, as does
+    the process's exit. For a process that runs many co-simulations of the same FMUs
+    (a sweep worker runs with it on): a 20 s closed loop of the native FMUs spends about
+    a fifth of its time unzipping them, and far more when the disk is busy
+    (docs/performance.md). An FMU with ``canBeInstantiatedOnlyOncePerProcess`` is still
+    unzipped for each master. Two masters running at once in one process share the
+    loaded binary of a reused FMU, as two instances in one process do anyway."""
+    if enabled and not _REUSED:
+        _REUSED.append(_ExtractedFmus())
+        atexit.register(_REUSED[0].clear)
+    elif not enabled and _REUSED:
+        _REUSED.pop().clear()
+
+
 class Master:
     """Loads the FMUs of a :class:`System` and runs it; reusable for several runs.
 
@@ -168,8 +221,12 @@ class Master:
         if self._own_workdir:
             shutil.rmtree(self._workdir, ignore_errors=True)
 
-    def _unzip(self, fmu: Path) -> Path:
+    def _unzip(self, fmu: Path, model_description=None) -> Path:
         key = fmu.resolve()
+        once = bool(getattr(getattr(model_description, "coSimulation", None),
+                            "canBeInstantiatedOnlyOncePerProcess", False))
+        if key not in self._extracted and _REUSED and not once:
+            self._extracted[key] = _REUSED[0].folder(fmu)
         if key not in self._extracted:
             self._workdir.mkdir(parents=True, exist_ok=True)
             folder = extract_fmu(fmu, self._workdir, len(self._extracted))
@@ -282,7 +339,7 @@ class Master:
                      start_time: float, metadata: dict) -> _Slot:
         component = self.system.component(name)
         md = checked.model_descriptions[name]
-        unzipped = self._unzip(component.fmu)
+        unzipped = self._unzip(component.fmu, md)
         slot = _Slot(name, component.fmu, None, isolated)
         try:
             if isolated:

@@ -18,8 +18,10 @@ step delay changes values at the 1e-2 level.
 from __future__ import annotations
 
 import io
+import os
 import math
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -357,3 +359,79 @@ def test_written_ssp_validates_against_the_ssp_1_0_schemas(toys, tmp_path):
     broken = _ssd_of(tmp_path / "alone.ssp").replace(
         b"</ssd:Elements>", b"</ssd:Elements>\n    <ssd:Connections/>")
     assert ssd_schema_problems(broken) and not schema.validate(etree.fromstring(broken))
+
+
+def test_reused_extractions_unzip_each_fmu_once_and_again_when_it_changes(toys, tmp_path,
+                                                                           monkeypatch):
+    """reuse_extracted_fmus(): later masters reuse the folders (extract_fmu called once per
+    FMU, not per master), the results are the same bit for bit, a rewritten FMU file is
+    unzipped again, and turning it off removes the folders and unzips per master again."""
+    import shutil
+
+    import avis.harness.master as master_module
+    from avis.harness.master import Master, reuse_extracted_fmus
+
+    calls = []
+    original = master_module.extract_fmu
+
+    def counting(fmu, directory, index):
+        calls.append(Path(fmu).name)
+        return original(fmu, directory, index)
+
+    monkeypatch.setattr(master_module, "extract_fmu", counting)
+    system = closed_loop(toys)
+    with Master(system) as m:
+        fresh = m.run(50 * H, H, record=RECORD)
+    assert len(calls) == 2
+    reuse_extracted_fmus()
+    try:
+        results = []
+        for _ in range(3):
+            with Master(system) as m:
+                results.append(m.run(50 * H, H, record=RECORD))
+        assert len(calls) == 4, calls  # once more per FMU, then reused
+        folders = list(master_module._REUSED[0].folders.values())
+        assert all(f.is_dir() for f in folders) and len(folders) == 2
+        for r in results:
+            for name in RECORD:
+                np.testing.assert_array_equal(r[name], fresh[name])
+        # the plant FMU rewritten (another file at the same path): unzipped again
+        copy = tmp_path / "plant.fmu"
+        shutil.copy(toys["avis_toy_lowpass"], copy)
+        moved = System([Component("plant", copy, {"tau": TAU, "gain": GAIN, "y0": Y0}),
+                        system.components[1]], system.connections,
+                       keep_start=["controller.r"], name="copy")
+        with Master(moved) as m:
+            m.run(5 * H, H, record=RECORD)
+        assert len(calls) == 5
+        os.utime(copy, ns=(1, 1))  # same path and size, another modification time
+        with Master(moved) as m:
+            m.run(5 * H, H, record=RECORD)
+        assert len(calls) == 6, calls
+    finally:
+        reuse_extracted_fmus(False)
+    assert not master_module._REUSED and not any(f.exists() for f in folders)
+    with Master(system) as m:
+        m.run(5 * H, H, record=RECORD)
+    assert len(calls) == 8
+
+
+def test_an_fmu_instantiable_once_per_process_is_not_reused(toys, monkeypatch):
+    """With reuse on, an FMU whose model description says
+    canBeInstantiatedOnlyOncePerProcess still gets a folder of its own per master."""
+    from types import SimpleNamespace
+
+    import avis.harness.master as master_module
+    from avis.harness.master import Master, reuse_extracted_fmus
+
+    once = SimpleNamespace(coSimulation=SimpleNamespace(canBeInstantiatedOnlyOncePerProcess=True))
+    fmu = Path(toys["avis_toy_gain"])
+    reuse_extracted_fmus()
+    try:
+        with Master(closed_loop(toys)) as a, Master(closed_loop(toys)) as b:
+            assert a._unzip(fmu, once) != b._unzip(fmu, once)
+        with Master(closed_loop(toys)) as c, Master(closed_loop(toys)) as d:
+            assert c._unzip(fmu, None) == d._unzip(fmu, None)  # reused when not flagged
+        assert len(master_module._REUSED[0].folders) == 1
+    finally:
+        reuse_extracted_fmus(False)

@@ -43,6 +43,7 @@ from scipy import signal
 from avis.controllers.design import MimoDesign, SisoDesign, loop_margins, stability_report
 from avis.errors import AvisError, DivergenceError
 from avis.harness.disturbances import floor_motion, third_octave_rms_velocity
+from avis.harness.master import reuse_extracted_fmus
 from avis.harness.transmissibility import closed_loop_system, cosimulate_transmissibility
 from avis.physics import TableModel
 
@@ -153,6 +154,8 @@ def run_task(task: RunTask, plant_fmu: bytes, controller_fmu: bytes | None = Non
     try:
         with _RUN_LOCK:
             if task.kind == "cosim":
+                # the same two FMUs in every run of a sweep: unzipped once per process
+                reuse_extracted_fmus()
                 _cosim_run(task, plant_fmu, controller_fmu, outputs, artefacts)
             elif task.kind == "identify":
                 identify_run(task, outputs)
