@@ -1,6 +1,6 @@
 """The diagnosis on campaigns it did not generate: one campaign per class of the
 independent truth model (tests/truth), at a fixed seed, judged by the truth's own
-answer table (tests/truth/score.py: RIGHT_ANSWERS, with its reasons).
+answer table (tests/truth/right_answers.toml, with its reasons).
 
 The truth model is a second model of the table written from the physics without
 avis's code (tests/truth/README.md); its campaigns carry a table 3 % off Table 1 in

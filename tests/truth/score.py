@@ -5,7 +5,7 @@
 
 Generates N campaigns per class (fixed seed), runs `avis diagnose CAMPAIGN --json
 --out ...` on each as a subprocess (the truth code never imports avis), maps the
-verdict to right or wrong for the truth class (RIGHT_ANSWERS below, with reasons),
+verdict to right or wrong for the truth class (RIGHT_ANSWERS, right_answers.toml),
 prints one line per campaign and writes DIR/score.md (per-class table) and
 DIR/score.json (every case). At most two campaigns run at once.
 """
@@ -17,6 +17,7 @@ import json
 import subprocess
 import sys
 import time
+import tomllib
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from datetime import date
 from pathlib import Path
@@ -27,39 +28,11 @@ __all__ = ["RIGHT_ANSWERS", "judge", "main"]
 
 REPO = Path(__file__).resolve().parents[2]
 
-# Truth class -> (avis effect labels that count as naming it, reason). A label is
-# avis's candidate label: the effect id, with its target option where it has one.
-# "no missing effect" and "unexplained" are verdicts, not labels.
+#: Truth class -> (avis effect labels that count as naming it, reason): the answer table,
+#: kept as data in right_answers.toml (which says what a label is).
+_ANSWERS = tomllib.loads(Path(__file__).with_name("right_answers.toml").read_text(encoding="utf-8"))
 RIGHT_ANSWERS: dict[str, tuple[frozenset, str]] = {
-    "clean": (frozenset({"<no missing effect>"}),
-              "only a perturbed table: claiming any effect is a false positive"),
-    "sensor_highpass": (frozenset({"sensor_highpass"}),
-                        "the conditioner's high-pass on the external accelerometer (a "
-                        "first-order one equals a spring-less reaction mass on every "
-                        "actuator in these tests: named so, it is still the wrong physics)"),
-    "reaction_mass": (frozenset({"reaction_mass"}), "an actuator's moving mass on its own spring"),
-    "actuator_lag": (frozenset({"actuator_lag"}),
-                     "coil inductance is a first-order lag; a delay is another physics"),
-    "time_delay": (frozenset({"time_delay"}), "a pure delay of the digital drive"),
-    "cm_offset": (frozenset({"cm_offset"}), "G away from the geometric centre"),
-    "misalignment": (frozenset({"misalignment[target=external]"}),
-                     "the EXTERNAL accelerometer is tilted; a tilt at an actuator "
-                     "(target=A1..A8) is not what happened"),
-    "compliant_base": (frozenset({"base_compliance"}),
-                       "the lower frame's own mass on a compliant floor"),
-    "plate_mode_in_band": (frozenset({"plate_mode"}), "an elastic mode of the plate in the band"),
-    "plate_mode_above_band": (frozenset({"plate_mode"}),
-                              "elastic modes above the band: their quasi-static flexibility"),
-    "mount_damping": (frozenset({"mount_damping"}),
-                      "dashpots at the mounts (coupling the coordinates), not friction"),
-    "back_emf": (frozenset({"back_emf"}),
-                 "velocity feedback of voltage-driven coils: a dashpot along each line"),
-    "friction": (frozenset({"friction"}), "Coulomb friction, amplitude dependent"),
-    "hysteretic_mounts": (frozenset({"<unexplained>"}),
-                          "a loss factor is no catalog effect: the honest answer is unexplained"),
-    "hardening_mounts": (frozenset({"<unexplained>"}),
-                         "a cubic hardening spring is no catalog effect: unexplained"),
-}
+    cls: (frozenset(entry["labels"]), entry["reason"]) for cls, entry in _ANSWERS.items()}
 # Pairs: both members must be named, each by its own class's label.
 TRUTH_ID_TO_CLASS = {
     "sensor_highpass": "sensor_highpass", "reaction_mass": "reaction_mass",
