@@ -556,30 +556,23 @@ def test_user_effect_loaded_by_path(tmp_path, table, nominal):
 # --------------------------------------------------------------------------- plant FMU
 H = 1e-3  # s, communication step
 WINDOW = 1.0  # s: whole periods at integer frequencies
-# (effects, drive, FMU output, response, frequencies in Hz)
+# effect -> (drive, FMU output, response, frequencies in Hz): the effect alone, at ON_VALUES
+ONE_EFFECT_CASES = {
+    "sensor_highpass": ({"A1": 1}, "disp_M1_z", Response("M1", "z"), (3.0, 10.0)),
+    "actuator_lag": ({"A1": 1}, "disp_M1_z", Response("M1", "z"), (5.0, 40.0)),
+    "time_delay": ({"A5": 1}, "disp_M1_x", Response("M1", "x"), (8.0, 30.0)),
+    "cm_offset": ({"A1": 1}, "disp_M1_z", Response("M1", "z"), (7.0, 12.0)),
+    "misalignment": ({"A5": 1}, "disp_M1_z", Response("M1", "z"), (8.0, 13.0)),
+    "plate_mode": ({"A1": 1}, "acc_M1_z", Response("M1", "z", "acceleration"), (10.0, 60.0)),
+    "reaction_mass": ({"A1": 1}, "acc1", Response("acc1", None, "acceleration"), (5.0, 20.0)),
+    "mount_damping": ({"A5": 1}, "disp_M1_x", Response("M1", "x"), (7.0, 12.0)),
+    "back_emf": ({"A1": 1}, "disp_M1_z", Response("M1", "z"), (6.0, 10.0)),
+    "friction": ({"A5": 1}, "disp_M1_x", Response("M1", "x"), (5.0, 10.0)),
+    "base_compliance": ({"A1": 1}, "disp_M1_z", Response("M1", "z"), (8.0, 25.0)),
+}
+# case -> (effects, drive, FMU output, response, frequencies in Hz)
 FMU_CASES = {
-    "sensor_highpass": ([("sensor_highpass", ON_VALUES["sensor_highpass"])], {"A1": 1},
-                        "disp_M1_z", Response("M1", "z"), (3.0, 10.0)),
-    "actuator_lag": ([("actuator_lag", ON_VALUES["actuator_lag"])], {"A1": 1}, "disp_M1_z",
-                     Response("M1", "z"), (5.0, 40.0)),
-    "time_delay": ([("time_delay", ON_VALUES["time_delay"])], {"A5": 1}, "disp_M1_x",
-                   Response("M1", "x"), (8.0, 30.0)),
-    "cm_offset": ([("cm_offset", ON_VALUES["cm_offset"])], {"A1": 1}, "disp_M1_z",
-                  Response("M1", "z"), (7.0, 12.0)),
-    "misalignment": ([("misalignment", ON_VALUES["misalignment"])], {"A5": 1}, "disp_M1_z",
-                     Response("M1", "z"), (8.0, 13.0)),
-    "plate_mode": ([("plate_mode", ON_VALUES["plate_mode"])], {"A1": 1}, "acc_M1_z",
-                   Response("M1", "z", "acceleration"), (10.0, 60.0)),
-    "reaction_mass": ([("reaction_mass", ON_VALUES["reaction_mass"])], {"A1": 1}, "acc1",
-                      Response("acc1", None, "acceleration"), (5.0, 20.0)),
-    "mount_damping": ([("mount_damping", ON_VALUES["mount_damping"])], {"A5": 1}, "disp_M1_x",
-                      Response("M1", "x"), (7.0, 12.0)),
-    "back_emf": ([("back_emf", ON_VALUES["back_emf"])], {"A1": 1}, "disp_M1_z",
-                 Response("M1", "z"), (6.0, 10.0)),
-    "friction": ([("friction", ON_VALUES["friction"])], {"A5": 1}, "disp_M1_x",
-                 Response("M1", "x"), (5.0, 10.0)),
-    "base_compliance": ([("base_compliance", ON_VALUES["base_compliance"])], {"A1": 1},
-                        "disp_M1_z", Response("M1", "z"), (8.0, 25.0)),
+    **{effect: ([(effect, ON_VALUES[effect])], *case) for effect, case in ONE_EFFECT_CASES.items()},
     "pair": ([("reaction_mass", ON_VALUES["reaction_mass"]), ("time_delay", ON_VALUES["time_delay"])],
              {"A1": 1}, "disp_M1_z", Response("M1", "z"), (6.0, 20.0)),
 }
