@@ -381,6 +381,21 @@ class FmuInstance:
             if buffer is not None:
                 part[:] = buffer
 
+    def _direct_transfer(self, group) -> Callable[[], None]:
+        """The transfer of one bound group of Real variables (no typed buffer) as one call,
+        for the stepper's common case: what :meth:`set_inputs` or :meth:`read_outputs` does
+        for it, without their loop over types."""
+        function, c_function, args, _, _ = group
+        crumb, code = self.breadcrumb, CALL_CODE[function]
+
+        def transfer() -> None:
+            if crumb is not None:
+                crumb[0] = code
+            status = c_function(*args)
+            if status > 1:
+                self._failed(function, status)
+        return transfer
+
     def _failed(self, function: str, status: int):
         raise self.failure(function, status)
 
@@ -548,35 +563,12 @@ class Fmi2Instance(FmuInstance):
         (component, do_step, do_step_code, set_inputs, read_outputs, has_sets, has_gets,
          crumb) = self._step_bindings()
         # The common case, one Real set and one Real get, without the per-type loops.
-        fast = (len(self._sets) <= 1 and len(self._gets) <= 1
-                and all(g[3] is None for g in self._sets + self._gets))
-        if fast:
-            set_args = self._sets[0][2] if has_sets else None
-            get_args = self._gets[0][2] if has_gets else None
-            set_real = self.fmu.dll.fmi2SetReal
-            get_real = self.fmu.dll.fmi2GetReal
-            set_code, get_code = CALL_CODE["fmi2SetReal"], CALL_CODE["fmi2GetReal"]
-
-            def step(t: float, h: float) -> int:
-                if set_args is not None:
-                    if crumb is not None:
-                        crumb[0] = set_code
-                    status = set_real(*set_args)
-                    if status > 1:
-                        self._failed("fmi2SetReal", status)
-                if crumb is not None:
-                    crumb[0] = do_step_code
-                status = do_step(component, t, h, 1)
-                if status > 1:
-                    return self._step_not_ok(status)
-                if get_args is not None:
-                    if crumb is not None:
-                        crumb[0] = get_code
-                    status = get_real(*get_args)
-                    if status > 1:
-                        self._failed("fmi2GetReal", status)
-                return STEP_OK
-            return step
+        if (len(self._sets) <= 1 and len(self._gets) <= 1
+                and all(g[3] is None for g in self._sets + self._gets)):
+            if has_sets:
+                set_inputs = self._direct_transfer(self._sets[0])
+            if has_gets:
+                read_outputs = self._direct_transfer(self._gets[0])
 
         def step(t: float, h: float) -> int:
             if has_sets:
