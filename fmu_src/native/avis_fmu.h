@@ -25,6 +25,13 @@ enum { AVIS_FMU_OK = 0, AVIS_FMU_WARNING = 1, AVIS_FMU_DISCARD = 2, AVIS_FMU_ERR
 typedef void (*avis_fmu_log_fn)(void *env, int status, const char *category,
                                 const char *message);
 
+/* The component's own instance and FMU state. An FMU binary links exactly one component,
+ * whose core defines these structs (avis_model.c: the model instance and its state;
+ * avis_source.c: the source, which keeps no state), so that its functions fill the
+ * table below as they are, checked by the compiler. */
+typedef struct avis_core avis_core;
+struct avis_state;
+
 /* What a component gives the FMI layer; `core` is the component's own instance. */
 typedef struct {
     int n_categories;
@@ -37,26 +44,26 @@ typedef struct {
     const char *no_configuration;       /* why FMI 3 configuration mode is refused */
     const char *(*token)(void);         /* FMI 2 GUID / FMI 3 instantiation token */
     unsigned (*n_variables)(void);      /* value references 0..n-1; FMI 3 `time` is n */
-    void *(*create)(avis_fmu_log_fn log, void *env, const char *instance_name);
-    void (*destroy)(void *core);
-    void (*set_logging)(void *core, int on);
-    int (*reset)(void *core);
+    avis_core *(*create)(avis_fmu_log_fn log, void *env, const char *instance_name);
+    void (*destroy)(avis_core *core);
+    void (*set_logging)(avis_core *core, int on);
+    int (*reset)(avis_core *core);
     /* the start time (`function`: the FMI call, for a message) */
-    int (*set_start_time)(void *core, double t, const char *function);
-    int (*enter_initialization)(void *core);
-    int (*exit_initialization)(void *core);
-    int (*do_step)(void *core, double t, double h);
-    int (*terminate)(void *core);
-    double (*time)(const void *core);
-    int (*get)(void *core, const unsigned *vr, size_t n, double *out);
-    int (*set)(void *core, const unsigned *vr, size_t n, const double *values);
+    int (*set_start_time)(avis_core *core, double t, const char *function);
+    int (*enter_initialization)(avis_core *core);
+    int (*exit_initialization)(avis_core *core);
+    int (*do_step)(avis_core *core, double t, double h);
+    int (*terminate)(avis_core *core);
+    double (*time)(const avis_core *core);
+    int (*get)(avis_core *core, const unsigned *vr, size_t n, double *out);
+    int (*set)(avis_core *core, const unsigned *vr, size_t n, const double *values);
     /* FMU state; get_state NULL: not provided (then the others are not called) */
-    void *(*get_state)(void *core, void *reuse);
-    int (*set_state)(void *core, const void *state);
-    void (*free_state)(void *state);
-    size_t (*serialized_size)(const void *core, const void *state);
-    int (*serialize)(void *core, const void *state, char *buf, size_t size);
-    void *(*deserialize)(void *core, const char *buf, size_t size);
+    struct avis_state *(*get_state)(avis_core *core, struct avis_state *reuse);
+    int (*set_state)(avis_core *core, const struct avis_state *state);
+    void (*free_state)(struct avis_state *state);
+    size_t (*serialized_size)(const avis_core *core, const struct avis_state *state);
+    int (*serialize)(avis_core *core, const struct avis_state *state, char *buf, size_t size);
+    struct avis_state *(*deserialize)(avis_core *core, const char *buf, size_t size);
 } avis_component;
 
 extern const avis_component AVIS_COMPONENT;
@@ -66,7 +73,7 @@ extern const avis_component AVIS_COMPONENT;
  * starts with this one). */
 typedef struct avis_fmu avis_fmu;
 struct avis_fmu {
-    void *core;
+    avis_core *core;
     void (*emit)(const avis_fmu *fmu, int status, const char *category, const char *message);
     int enabled[AVIS_FMU_MAX_CATEGORIES];
 };

@@ -20,7 +20,7 @@ typedef struct {
     double *S;              /* (n + q) x (n + p): the fused step and outputs, or NULL */
 } step_entry;
 
-struct avis_instance {
+struct avis_core {  /* avis_instance */
     const avis_model_data *md;
     avis_log_fn log;
     void *env;

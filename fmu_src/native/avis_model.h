@@ -79,7 +79,8 @@ typedef struct {
 
 typedef void (*avis_log_fn)(void *env, int status, const char *category, const char *message);
 
-typedef struct avis_instance avis_instance;
+/* The instance is the FMI layer's component core (struct avis_core of avis_fmu.h). */
+typedef struct avis_core avis_instance;
 
 avis_instance *avis_new(const avis_model_data *md, avis_log_fn log, void *env,
                         const char *instance_name);

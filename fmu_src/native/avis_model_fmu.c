@@ -1,5 +1,5 @@
 /* The model core (avis_model.c: plant and controller FMUs) as the FMI layer's component
- * (avis_fmu.h). */
+ * (avis_fmu.h): its functions as they are, and the few that bind the model data or differ. */
 #include <math.h>
 
 #include "avis_fmu.h"
@@ -12,49 +12,21 @@ static const char *const CATEGORIES[] = {"logStatusError", "logStatusWarning", "
 static const char *token(void) { return AVIS_MODEL.token; }
 static unsigned n_variables(void) { return (unsigned)AVIS_MODEL.n_variables; }
 
-static void *create(avis_fmu_log_fn log, void *env, const char *instance_name) {
+static avis_core *create(avis_fmu_log_fn log, void *env, const char *instance_name) {
     return avis_new(&AVIS_MODEL, log, env, instance_name);
 }
-static void destroy(void *core) { avis_free(core); }
-static void set_logging(void *core, int on) { avis_set_logging(core, on); }
-static int reset(void *core) {
+static int reset(avis_core *core) {
     avis_reset(core);
     return AVIS_OK;
 }
 
-static int set_start_time(void *core, double t, const char *function) {
+static int set_start_time(avis_core *core, double t, const char *function) {
     if (!isfinite(t)) {
         avis_log(core, AVIS_ERROR, "logStatusError", "%s: startTime is not finite", function);
         return AVIS_ERROR;
     }
     avis_set_start_time(core, t);
     return AVIS_OK;
-}
-
-static int enter_initialization(void *core) { return avis_enter_initialization(core); }
-static int exit_initialization(void *core) { return avis_exit_initialization(core); }
-static int do_step(void *core, double t, double h) { return avis_do_step(core, t, h); }
-static int terminate(void *core) { return avis_terminate(core); }
-static double time_of(const void *core) { return avis_time(core); }
-static int get(void *core, const unsigned *vr, size_t n, double *out) {
-    return avis_get(core, vr, n, out);
-}
-static int set(void *core, const unsigned *vr, size_t n, const double *values) {
-    return avis_set(core, vr, n, values);
-}
-
-/* FMU state: x, time, every value, the delay line and the mode. */
-static void *get_state(void *core, void *reuse) { return avis_get_state(core, reuse); }
-static int set_state(void *core, const void *state) { return avis_set_state(core, state); }
-static void free_state(void *state) { avis_free_state(state); }
-static size_t serialized_size(const void *core, const void *state) {
-    return avis_serialized_size(core, state);
-}
-static int serialize(void *core, const void *state, char *buf, size_t size) {
-    return avis_serialize(core, state, buf, size);
-}
-static void *deserialize(void *core, const char *buf, size_t size) {
-    return avis_deserialize(core, buf, size);
 }
 
 const avis_component AVIS_COMPONENT = {
@@ -71,10 +43,12 @@ const avis_component AVIS_COMPONENT = {
     .no_configuration = "this FMU has no structural parameters in the FMI 3 sense (rebuild "
                         "with avis build --table)",
     .token = token, .n_variables = n_variables,
-    .create = create, .destroy = destroy, .set_logging = set_logging, .reset = reset,
-    .set_start_time = set_start_time, .enter_initialization = enter_initialization,
-    .exit_initialization = exit_initialization, .do_step = do_step, .terminate = terminate,
-    .time = time_of, .get = get, .set = set,
-    .get_state = get_state, .set_state = set_state, .free_state = free_state,
-    .serialized_size = serialized_size, .serialize = serialize, .deserialize = deserialize,
+    .create = create, .destroy = avis_free, .set_logging = avis_set_logging, .reset = reset,
+    .set_start_time = set_start_time, .enter_initialization = avis_enter_initialization,
+    .exit_initialization = avis_exit_initialization, .do_step = avis_do_step,
+    .terminate = avis_terminate, .time = avis_time, .get = avis_get, .set = avis_set,
+    /* FMU state: x, time, every value, the delay line and the mode. */
+    .get_state = avis_get_state, .set_state = avis_set_state, .free_state = avis_free_state,
+    .serialized_size = avis_serialized_size, .serialize = avis_serialize,
+    .deserialize = avis_deserialize,
 };

@@ -9,7 +9,7 @@
 
 enum { MODE_INSTANTIATED, MODE_INITIALISING, MODE_STEPPING, MODE_TERMINATED };
 
-struct avis_source {
+struct avis_core {  /* avis_source */
     const avis_source_data *data;
     avis_source_log_fn log;
     void *env;

@@ -50,7 +50,8 @@ typedef struct {
 typedef void (*avis_source_log_fn)(void *env, int status, const char *category,
                                    const char *message);
 
-typedef struct avis_source avis_source;
+/* The source is the FMI layer's component core (struct avis_core of avis_fmu.h). */
+typedef struct avis_core avis_source;
 
 avis_source *avis_source_new(const avis_source_data *data, avis_source_log_fn log, void *env);
 void avis_source_free(avis_source *src);
