@@ -203,7 +203,7 @@ class Master:
         self.timeout = timeout
         self.fast = fast
         self._own_workdir = workdir is None
-        self._workdir = Path(tempfile.mkdtemp(prefix="avis_master_") if workdir is None else workdir)
+        self._given_workdir = None if workdir is None else Path(workdir)
         self._extracted: dict[Path, Path] = {}
         self._elsewhere: list[Path] = []  # extraction folders outside workdir (see extract_fmu)
 
@@ -218,8 +218,17 @@ class Master:
         for folder in self._elsewhere:
             shutil.rmtree(folder, ignore_errors=True)
         self._elsewhere.clear()
-        if self._own_workdir:
-            shutil.rmtree(self._workdir, ignore_errors=True)
+        if self._own_workdir and self._given_workdir is not None:
+            shutil.rmtree(self._given_workdir, ignore_errors=True)
+            self._given_workdir = None
+
+    @property
+    def _workdir(self) -> Path:
+        """The folder for extracted FMUs and worker files, made when first needed (a
+        master whose FMUs are all reused, :func:`reuse_extracted_fmus`, makes none)."""
+        if self._given_workdir is None:
+            self._given_workdir = Path(tempfile.mkdtemp(prefix="avis_master_"))
+        return self._given_workdir
 
     def _unzip(self, fmu: Path, model_description=None) -> Path:
         key = fmu.resolve()

@@ -24,6 +24,7 @@ The base motion is an external input of the master (:func:`drive_base`) or, with
 
 from __future__ import annotations
 
+import contextlib
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -129,7 +130,9 @@ def cosimulate_transmissibility(system: System, base_motion: BaseMotion, *, axis
     if end > float(t[-1]) * (1 + 1e-12) + 1e-12:
         raise ValueError(f"stop_time {stop_time} s is longer than the base motion "
                          f"({t[-1] - t[0]:g} s)")
-    with tempfile.TemporaryDirectory(prefix="avis_floor_") as tmp:
+    # a folder only for the floor-motion source FMU
+    with (tempfile.TemporaryDirectory(prefix="avis_floor_") if floor_inside
+          else contextlib.nullcontext()) as tmp:
         if floor_inside:
             system = floor_source_system(system, base_motion, Path(tmp) / "FloorMotion.fmu",
                                          plant=plant, base_rate=base_rate)

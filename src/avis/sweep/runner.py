@@ -403,7 +403,8 @@ def _drive(client, pending: list[RunTask], refs: Mapping[str, str | None], journ
             future.release()
             for row in rows:
                 _save_artefacts(out, row)
-                journal.append(row)
+            journal.append(*rows)
+            for row in rows:
                 finished += 1
                 bar.update(row["status"])
                 if row.get("elapsed_s") is not None:

@@ -63,15 +63,19 @@ class Journal:
                 rows[row["key"]] = row
         return rows
 
-    def append(self, row: Mapping[str, Any]) -> None:
-        """Write one run's row and flush it to disk before returning."""
-        text = json.dumps(json_safe(row, keep_nan=True), allow_nan=True, sort_keys=True)
+    def append(self, *rows: Mapping[str, Any]) -> None:
+        """Write runs' rows (the runs of one task: one write) and flush them to disk before
+        returning."""
+        if not rows:
+            return
+        text = "".join(json.dumps(json_safe(row, keep_nan=True), allow_nan=True,
+                                  sort_keys=True) + "\n" for row in rows)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with open(self.path, "a", encoding="utf-8") as stream:
             # a torn line left by a kill must not swallow this one
             if stream.tell() > 0 and not _ends_with_newline(self.path):
                 stream.write("\n")
-            stream.write(text + "\n")
+            stream.write(text)
             stream.flush()
             os.fsync(stream.fileno())
 
