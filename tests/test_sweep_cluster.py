@@ -506,12 +506,16 @@ def test_a_run_that_kills_its_worker_is_recorded_and_the_sweep_goes_on(siso_fmus
 
 
 def test_batch_size_rule():
-    """batch_size: one run per task until a duration is known; then TARGET_TASK_S worth
-    of runs, capped by a share of what is queued and by MAX_BATCH (hand-counted cases)."""
+    """batch_size: one or two runs per task until a duration is known; then TARGET_TASK_S
+    worth of runs, capped by a share of what is queued and by MAX_BATCH (hand-counted
+    cases)."""
     from avis.sweep.runner import MAX_BATCH, TARGET_TASK_S, batch_size
 
     assert TARGET_TASK_S == 0.5
-    assert batch_size([], 100, 2) == 1                      # nothing known yet
+    assert batch_size([], 100, 2) == 2                      # nothing known yet: two ...
+    assert batch_size([], 15, 2) == 2                       # ... when 8 per thread wait
+    assert batch_size([], 8, 2) == 1                        # ceil(8 / 8) = 1
+    assert batch_size([], 100, 100) == 1
     assert batch_size([0.05, 0.06, 0.07], 100, 2) == 8      # 0.5 // 0.06 = 8 < 25 = 100/4
     assert batch_size([0.05, 0.06, 0.07], 12, 2) == 3       # share ceil(12 / 4) = 3
     assert batch_size([0.06], 1, 2) == 1

@@ -431,14 +431,18 @@ MAX_BATCH = 32
 
 
 def batch_size(durations: list[float], queued: int, threads: int) -> int:
-    """How many runs the next task takes. One while no run has finished (their cost is
-    unknown); then enough runs of the median duration so far to make
+    """How many runs the next task takes. While no run has finished (their cost is
+    unknown): two when at least eight per thread wait (``ceil(queued / (4 threads)) >=
+    2``; this halves a big sweep's first tasks and costs a long run one run of latency),
+    else one. Then enough runs of the median duration so far to make
     :data:`TARGET_TASK_S` (at most :data:`MAX_BATCH`), but never more than
-    ``ceil(queued / (2 * threads))``: with two tasks per thread in flight, the last tasks
+    ``ceil(queued / (2 threads))``: with two tasks per thread in flight, the last tasks
     stay small enough that the workers finish together. Runs of 0.5 s or more go one
     to a task."""
-    if not durations or queued <= 0:
+    if queued <= 0:
         return 1
+    if not durations:
+        return max(1, min(2, math.ceil(queued / (4 * max(threads, 1)))))
     recent = sorted(durations[-64:])
     typical = recent[len(recent) // 2]
     want = MAX_BATCH if typical <= 0 else int(min(TARGET_TASK_S / typical, MAX_BATCH))
