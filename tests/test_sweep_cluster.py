@@ -311,6 +311,46 @@ def test_scheduler_path_with_a_scheduler_and_two_worker_processes(tmp_path):
     assert all(p.poll() is not None for p in processes)
 
 
+def test_worker_malloc_setting_on_local_and_own_workers(client, tmp_path):
+    """The local cluster's workers run with MALLOC_MMAP_THRESHOLD_ (and Dask's own
+    MALLOC_TRIM_THRESHOLD_); a `dask worker` with its nanny, started by the test with the
+    variable exported as docs/sweeps.md says, has it in its worker process too."""
+    from distributed import Client
+
+    from avis.sweep.runner import WORKER_MMAP_THRESHOLD
+
+    def malloc_environ():
+        return (os.environ.get("MALLOC_MMAP_THRESHOLD_"), os.environ.get("MALLOC_TRIM_THRESHOLD_"))
+
+    assert set(client.run(malloc_environ).values()) == {(str(WORKER_MMAP_THRESHOLD), "65536")}
+    scheduler_file = tmp_path / "scheduler.json"
+    processes = [_start([sys.executable, "-m", "distributed.cli.dask_scheduler",
+                         "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                         "--scheduler-file", str(scheduler_file)], tmp_path / "scheduler.log")]
+    try:
+        deadline = time.monotonic() + 120
+        while not scheduler_file.exists() or not scheduler_file.read_text():
+            assert processes[0].poll() is None, (tmp_path / "scheduler.log").read_text()
+            assert time.monotonic() < deadline, "the scheduler did not start in 120 s"
+            time.sleep(0.2)
+        address = json.loads(scheduler_file.read_text())["address"]
+        env = {**os.environ, "MALLOC_MMAP_THRESHOLD_": "33554432"}
+        processes.append(subprocess.Popen(
+            [sys.executable, "-m", "distributed.cli.dask_worker", address, "--host",
+             "127.0.0.1", "--nthreads", "1", "--no-dashboard"], env=env,
+            stdout=subprocess.DEVNULL, stderr=open(tmp_path / "worker.log", "wb"),
+            start_new_session=True))
+        with Client(address, timeout=60) as probe:
+            probe.wait_for_workers(1, timeout=120)
+            seen = probe.run(malloc_environ)
+            pids = probe.run(os.getpid)
+        assert list(seen.values()) == [("33554432", "65536")], seen
+        assert processes[1].pid not in pids.values()  # the nanny's worker process, not the nanny
+    finally:
+        _stop(processes[1:])
+        _stop(processes[:1])
+
+
 def test_montecarlo_example_against_the_sampled_loop(client, tmp_path):
     """6 of the example's 64 draws (8 s runs): the plants are the identified covariance's
     draws (every identified parameter varies), the MIMO loop designed on the nominal
