@@ -71,7 +71,7 @@ def resident_mib() -> float:
         return int(stream.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
-def measure(repeat: int, log, duration_s: float = 20.0) -> dict:
+def measure(repeat: int, log, duration_s: float = 20.0, batch: int | None = None) -> dict:
     from avis.sweep import load_spec, local_client, plan_tasks, run, run_task
     from avis.sweep.fmus import prepare_fmus
 
@@ -105,7 +105,8 @@ def measure(repeat: int, log, duration_s: float = 20.0) -> dict:
                 out = work / f"sweep{k}"
                 shutil.copytree(work / "fmus", out / "fmus")
                 t0 = time.perf_counter()
-                outcome = run(spec, client=client, out=out, report=False, say=lambda _m: None)
+                outcome = run(spec, client=client, out=out, report=False, say=lambda _m: None,
+                              progress=False, batch=batch)
                 parallel.append(time.perf_counter() - t0)
                 assert outcome.ok == 16, outcome.summary()
                 run_sums.append(sum(r["elapsed_s"] for r in outcome.rows))
@@ -289,6 +290,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="also time the same 16 runs with these durations (s), e.g. 200: "
                              "what the speed-up is when a run costs more than the sweep's "
                              "fixed costs")
+    parser.add_argument("--batch", type=int, default=None, metavar="N",
+                        help="runs per Dask task in the 2-worker sweep (default: avis's rule)")
     parser.add_argument("--malloc", action="store_true",
                         help="only time the serial runs under three malloc settings (see above)")
     parser.add_argument("--serial-child", action="store_true", help=argparse.SUPPRESS)
@@ -315,8 +318,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"| {name} | {min(walls):.3f} | {statistics.median(walls):.3f} | "
                   f"{statistics.median(cpus):.3f} |")
         return 0
-    m = measure(args.repeat, log)
-    longer = [(d, measure(args.repeat, log, d)) for d in args.longer]
+    m = measure(args.repeat, log, batch=args.batch)
+    longer = [(d, measure(args.repeat, log, d, args.batch)) for d in args.longer]
     section = markdown_section(m, machine_info(PACKAGES), command.strip(),
                                (load_start, load_average()),
                                os.getpriority(os.PRIO_PROCESS, 0), longer)
