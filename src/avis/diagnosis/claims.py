@@ -32,7 +32,7 @@ from scipy.stats import chi2 as chi2_distribution
 
 from .effect_fit import FitOutcome
 
-__all__ = ["ClaimCheck", "check_claim", "SIGMA_TAIL"]
+__all__ = ["ClaimCheck", "check_claim", "SIGMA_TAIL", "equivalent_sigma", "group_wald"]
 
 #: Two-sided tail probability of 3 standard errors of a normal variable.
 SIGMA_TAIL = 2.0 * (1.0 - 0.9986501019683699)
@@ -56,7 +56,7 @@ class ClaimCheck:
                 "evidence": list(self.evidence)}
 
 
-def _equivalent_sigma(w: float, k: int) -> float:
+def equivalent_sigma(w: float, k: int) -> float:
     """The one-parameter number of standard errors with the same tail as a Wald
     statistic w with k degrees of freedom."""
     from scipy.stats import norm
@@ -69,6 +69,30 @@ def _equivalent_sigma(w: float, k: int) -> float:
     # far in the tail the probability underflows: the Wald distance itself is then
     # a fair (slightly generous) number of standard errors
     return float(norm.isf(tail / 2.0)) if tail > 1e-300 else math.sqrt(w)
+
+
+def group_wald(space, theta: np.ndarray, cov: np.ndarray, entry: int,
+               group) -> tuple[float, int]:
+    """The Wald statistic d^T C^-1 d of entry ``entry``'s parameters ``group`` from their
+    off values (C the covariance ``cov`` of theta turned into SI), and the number of
+    them the data determine (finite variance; 0: the statistic is 0)."""
+    index = {p.name: k for k, p in enumerate(space.params)
+             if p.kind == "effect" and p.entry == entry}
+    eff = space.candidate.entries[entry][0]
+    seen = [index[n] for n in group if n in index and math.isfinite(cov[index[n], index[n]])]
+    if not seen:
+        return 0.0, 0
+    d = np.array([space.value(k, theta[k]) - eff.parameter(space.params[k].name).default
+                  for k in seen])
+    g = np.array([space.derivative(k, theta[k]) for k in seen])
+    c = cov[np.ix_(seen, seen)] * np.outer(g, g)
+    if not np.all(np.isfinite(c)):
+        return 0.0, len(seen)
+    try:
+        w = float(d @ np.linalg.solve(c, d))
+    except np.linalg.LinAlgError:
+        w = float(d @ np.linalg.pinv(c) @ d)
+    return w, len(seen)
 
 
 def check_claim(outcome: FitOutcome, n_residuals: int, table) -> ClaimCheck:
@@ -95,27 +119,17 @@ def check_claim(outcome: FitOutcome, n_residuals: int, table) -> ClaimCheck:
             spec = eff.parameter(p.name)
             objections.append(f"{eff.id}.{p.name} = {space.value(k, theta[k]):.4g} {spec.unit} "
                               f"ended on a bound of its range [{spec.bounds[0]:g}, {spec.bounds[1]:g}]")
-    index = {(p.entry, p.name): k for k, p in enumerate(space.params) if p.kind == "effect"}
     for i, (eff, opts) in enumerate(space.candidate.entries):
         for group in eff.claim_parameter_groups(opts):
-            ks = [index[(i, n)] for n in group if (i, n) in index]
             label = f"{eff.id}: {', '.join(group)}"
-            seen = [k for k in ks if math.isfinite(cov[k, k])]
-            if not seen:
+            w, k = group_wald(space, theta, cov, i, group)
+            if k == 0:
                 objections.append(f"{label} not determined by the data")
                 sig.append(0.0)
                 continue
-            d = np.array([space.value(k, theta[k]) - eff.parameter(space.params[k].name).default
-                          for k in seen])
-            g = np.array([space.derivative(k, theta[k]) for k in seen])
-            c = cov[np.ix_(seen, seen)] * np.outer(g, g)
-            try:
-                w = float(d @ np.linalg.solve(c, d)) if np.all(np.isfinite(c)) else 0.0
-            except np.linalg.LinAlgError:
-                w = float(d @ np.linalg.pinv(c) @ d)
-            z = _equivalent_sigma(w, len(seen))
+            z = equivalent_sigma(w, k)
             sig.append(z)
-            needed = float(chi2_distribution.isf(SIGMA_TAIL, len(seen)))
+            needed = float(chi2_distribution.isf(SIGMA_TAIL, k))
             words = f"{label}: {z:.3g} standard errors from off"
             evidence.append(words)
             if not w >= needed:

@@ -152,6 +152,12 @@ class CampaignData:
         return out
 
     @property
+    def fit_segments(self) -> list[int]:
+        """Lengths of the runs of :meth:`residuals` ``(subset=True)`` that lie along one
+        frequency axis: each test's real parts, then its imaginary parts."""
+        return [len(i) for i in self.fit_index for _ in range(2)]
+
+    @property
     def has_levels(self) -> bool:
         return all(lv is not None for lv in self.levels)
 

@@ -1,0 +1,123 @@
+"""The pair rule (avis.diagnosis.pair_rule): a second effect is judged against the
+misfit its first member leaves.
+
+Constructed least-squares cases on the shape of a campaign (24 FRF segments, one test's
+real or imaginary part each, 120 points along log-frequency): a first member g with a
+second candidate h (a time delay with a back-EMF on top, linearised: residual Jacobian
+columns a g and kappa h over the log parameters). In the *model-error* case the data are
+the first member plus a smooth misfit it cannot reproduce (a Gaussian-smoothed random
+curve, the kind an approximate first member leaves) plus white noise: h fits part of
+that misfit. In the *real* case the data hold h itself, with white noise only or with
+the same smooth misfit on top. The usual (independent-residual) standard errors put the
+spurious h several standard errors from off; the robust ones must not, and a real h must
+pass either way.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from avis.diagnosis.claims import SIGMA_TAIL, group_wald
+from avis.diagnosis.effect_fit import Candidate, FitOutcome, ParameterSpace
+from avis.diagnosis.pair_rule import (andrews_bandwidth, check_second_member, corrected_tail,
+                                      robust_covariance)
+from avis.physics import reference_table
+
+N_SEG, N_PTS = 24, 120
+X = np.linspace(0.0, 1.0, N_PTS)
+
+
+def smooth_misfit(rng, size, width=8.0):
+    """A random curve along each segment, correlated over ``width`` points (std ``size``)."""
+    kernel = np.exp(-0.5 * (np.arange(-4 * width, 4 * width + 1) / width) ** 2)
+    out = []
+    for _ in range(N_SEG):
+        c = np.convolve(rng.standard_normal(N_PTS + len(kernel) - 1), kernel, mode="valid")
+        out.append(size * c / c.std())
+    return np.concatenate(out)
+
+
+def constructed_pair(rng, kappa_true=0.0, misfit=0.6):
+    """A refitted linearised pair (time_delay + back_emf) on constructed data; returns the
+    FitOutcome and its residuals on the grid."""
+    amp = rng.uniform(0.5, 2.0, N_SEG)
+    g = np.concatenate([a * (1.0 + X) for a in amp])                     # first member
+    phase = rng.uniform(0, 2 * np.pi, N_SEG)
+    h = np.concatenate([np.cos(2.5 * X + p) for p in phase])             # second member
+    y = 3.0 * g + kappa_true * h + rng.standard_normal(N_SEG * N_PTS)
+    if misfit:
+        y = y + smooth_misfit(rng, misfit)
+    coef, *_ = np.linalg.lstsq(np.column_stack([g, h]), y, rcond=None)
+    a_hat, k_hat = coef[0], abs(coef[1])    # the effect's sign is the model's: kappa > 0
+    h = h * np.sign(coef[1])
+    residuals = a_hat * g + k_hat * h - y
+    table = reference_table()
+    space = ParameterSpace(table, (), Candidate.of("time_delay", "back_emf"), {})
+    theta = np.array([space.theta_of(0, 1e-3 * a_hat), space.theta_of(1, k_hat)])
+    J = np.column_stack([a_hat * g, k_hat * h])        # d residual / d ln(parameter)
+    chi2 = float(residuals @ residuals)
+    out = FitOutcome(space, theta, chi2, 2, J, 0, None, "refit")
+    return out, residuals
+
+
+def usual_sigma(out):
+    w, _ = group_wald(out.space, out.theta, out.covariance(len(out.jacobian)), 1, ("kappa",))
+    return math.sqrt(w)
+
+
+def test_robust_covariance_is_the_usual_one_for_independent_residuals_and_larger_for_correlated():
+    rng = np.random.default_rng(3)
+    J = np.ones((N_SEG * N_PTS, 1))
+    white = rng.standard_normal(N_SEG * N_PTS)
+    rc = robust_covariance(J, white - white.mean(), [N_PTS] * N_SEG)
+    assert abs(rc.rho) < 0.1 and rc.bandwidth < 2.0
+    assert rc.covariance[0, 0] == pytest.approx(white.var() / len(white), rel=0.15)
+    smooth = smooth_misfit(rng, 1.0)
+    rc = robust_covariance(J, smooth - smooth.mean(), [N_PTS] * N_SEG)
+    assert rc.rho > 0.9
+    # a mean of a curve correlated over ~8 points (Gaussian kernel): its variance is ~
+    # 2 sqrt(pi) 8 = 28 times the independent one's; Bartlett's estimate is lower but far above 1
+    assert rc.covariance[0, 0] > 8.0 * smooth.var() / len(smooth)
+
+
+def test_bandwidth_and_look_elsewhere_are_the_textbook_values():
+    assert andrews_bandwidth(0.0, 120) == 0.0
+    # Andrews (1991) Table: alpha(1) = 4 rho^2 / ((1-rho)^2 (1+rho)^2)
+    assert andrews_bandwidth(0.5, 120) == pytest.approx(1.1447 * (4 * 0.25 / (0.25 * 2.25) * 120) ** (1 / 3))
+    assert corrected_tail(1) == pytest.approx(SIGMA_TAIL)
+    assert corrected_tail(20) == pytest.approx(1 - (1 - SIGMA_TAIL) ** (1 / 20))
+
+
+def test_a_second_effect_fitting_only_the_first_ones_model_error_is_not_claimed():
+    usual_passes = robust_claims = 0
+    for seed in range(30):
+        out, r = constructed_pair(np.random.default_rng(seed), kappa_true=0.0, misfit=1.0)
+        check = check_second_member(out, r, [N_PTS] * N_SEG, len(r), tried=20)
+        usual_passes += usual_sigma(out) >= 3.0
+        robust_claims += not check.objections
+        if usual_sigma(out) >= 4.0:  # where the usual errors make it sure, the rule objects
+            assert check.objections, (seed, check.evidence)
+            assert "model error" in check.objections[0]
+    # the usual rule would claim the spurious back-EMF often; the pair rule almost never
+    assert usual_passes >= 8
+    assert robust_claims <= 1
+
+
+@pytest.mark.parametrize("misfit", [0.0, 0.6])
+def test_a_real_second_effect_is_claimed_with_or_without_the_first_ones_model_error(misfit):
+    for seed in range(10):
+        out, r = constructed_pair(np.random.default_rng(100 + seed), kappa_true=0.4,
+                                  misfit=misfit)
+        check = check_second_member(out, r, [N_PTS] * N_SEG, len(r), tried=20)
+        assert not check.objections, (seed, check.evidence)
+        assert check.needed_sigma == pytest.approx(3.9, abs=0.1)
+
+
+def test_a_pair_without_a_jacobian_is_refused():
+    out, r = constructed_pair(np.random.default_rng(0))
+    out.jacobian = None
+    with pytest.raises(ValueError, match="refitted"):
+        check_second_member(out, r, [N_PTS] * N_SEG, len(r), tried=20)
