@@ -67,9 +67,10 @@ from ..physics import TableDescription
 from .blas_threads import single_threaded_blas
 from .claims import ClaimCheck, check_claim
 from .compare import Comparison, compare_campaign
-from .effect_fit import Candidate, CampaignData, FitOutcome
+from .effect_fit import Candidate, CampaignData, FitOutcome, fit_parameters
 from .engine import (RefitEngine, START_VALUES, candidate_starts, default_candidates,
                      misfit_peaks)
+from .pair_rule import check_second_member
 from .parameters import describe as describe_parameter, is_parameter_effect
 
 __all__ = ["DiagnoseOptions", "FittedParameter", "CandidateResult", "Verdict", "Diagnosis",
@@ -665,12 +666,51 @@ class _Search:
         for label in labels:
             self.final[label] = pair_out[label]
             self.refit(label)
+            self.judge_second(label, len(lead_cand.entries), len(pair_out))
             second = label.split(" + ", 1)[1]
             if second in self.final and second not in self.results:
                 self.refit(second)  # alone, it says how much the first one adds
+        if labels:
+            self.reconverge(lead, min(labels, key=lambda k: self.score(self.final[k])))
         for label, out in pair_out.items():
             self.final.setdefault(label, out)
         return labels
+
+    def reconverge(self, lead: str, pair_label: str) -> None:
+        """The first member refitted alone from the pair's values of its parameters (the
+        second removed), kept when it fits better than its own refit. A pair is judged
+        against its first member (``pair_gain``, the support of each member), and a
+        nested comparison must compare optima: the single's refit starts from its
+        screening point and can stop short where the pair's, starting from the single's
+        end point, goes on (held-out seed 8: a reaction mass alone at chi-square per
+        residual 1021, with a back-EMF of 0.016 V s/m beside it at 1.10, the back-EMF
+        taking the credit for the reaction mass's further convergence)."""
+        pair, single = self.final[pair_label], self.final[lead]
+        nominal, effects = pair.space.split(pair.theta)
+        space = single.space
+        theta0 = space.start(nominal, effects[: len(space.candidate.entries)])
+        try:
+            out = fit_parameters(self.engine.data, space, theta0,
+                                 max_nfev=self.options.max_nfev_refit)
+        except (ValueError, np.linalg.LinAlgError):
+            return
+        if out.chi2 < single.chi2:
+            self.final[lead] = out
+            self.results[lead] = candidate_result(self.engine, out, self.nominal.score)
+
+    def judge_second(self, label: str, entry: int, tried: int) -> None:
+        """The second member of a refitted pair judged against the misfit its first
+        member leaves (:mod:`.pair_rule`: standard errors robust to that misfit's
+        correlation along frequency, and the look-elsewhere correction for the
+        ``tried`` second members); its objections join the pair's claim check."""
+        r, out = self.results[label], self.final[label]
+        if r.claim is None or out.jacobian is None:
+            return
+        data = self.engine.data
+        check = check_second_member(out, data.residuals(out.model, subset=True),
+                                    data.fit_segments, data.n_residuals, tried, entry=entry)
+        r.claim = ClaimCheck(r.claim.objections + check.objections,
+                             r.claim.evidence + check.evidence, r.claim.significance)
 
     def ranking(self) -> list[CandidateResult]:
         return [self.results.get(k) or candidate_result(self.engine, self.final[k],
