@@ -121,3 +121,28 @@ def test_a_pair_without_a_jacobian_is_refused():
     out.jacobian = None
     with pytest.raises(ValueError, match="refitted"):
         check_second_member(out, r, [N_PTS] * N_SEG, len(r), tried=20)
+
+
+@pytest.mark.slow
+def test_a_reaction_mass_is_named_alone_not_with_a_back_emf_taking_credit_for_its_refit(tmp_path):
+    """Held-out seed 8, reaction_mass case 0 of the independent truth model (a reaction
+    mass on all eight actuators, no back-EMF): before the first member was refitted from
+    the pair's values, its own refit stopped at 1021 per residual and
+    ``reaction_mass + back_emf`` (1.10, kappa 0.016 V s/m) was claimed. A regression
+    test of that miss (this campaign was seen; it is not part of any measured rate)."""
+    from truth.campaigns import draw_truth, measure, write_campaign
+
+    from avis.diagnosis.diagnose import diagnose
+    from avis.identification.campaign_io import load_campaign
+
+    truth = draw_truth("reaction_mass", 8, 0)
+    assert [e.id for e in truth.effects] == ["reaction_mass"]
+    tests, info = measure(truth)
+    result = diagnose(load_campaign(write_campaign(tmp_path / "rm", truth, tests, info)))
+    assert result.verdict.kind == "missing_effect", result.verdict.text
+    assert result.best.label == "reaction_mass"
+    pairs = [r for r in result.ranking if r.label.startswith("reaction_mass + ")]
+    assert pairs and all(r.claim is not None for r in pairs[:2])  # pairs were refitted
+    # the single, refitted from the best pair's values, fits as well as the pair
+    assert result.best.chi2_per_point < 1.15
+    assert result.best.chi2 <= min(r.chi2 for r in pairs) * 1.01

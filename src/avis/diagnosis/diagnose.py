@@ -20,7 +20,12 @@ parameters; with the measurement weighting the cost is a chi-square, so
 3. *refit*: the best candidates fitted again with every nominal parameter free, and
    further ones while none of the refitted may be claimed;
 4. *pairs*: when the best single candidate leaves the chi-square per residual above
-   ``explained_chi2``, pairs of the best singles are screened and refitted the same way.
+   ``explained_chi2``, a second effect is screened on top of it and the best pairs are
+   refitted the same way; the single is refitted again from the best pair's values (a
+   pair is judged against its first member at its optimum), and each pair's second
+   member must pass the pair rule (:mod:`.pair_rule`: standard errors robust to the
+   correlated misfit its first member leaves, and a look-elsewhere correction for every
+   second member tried).
 
 A candidate is **claimed** only when it is significant -- it lowers the criterion by
 at least ``significance`` *and* the chi-square by at least ``min_improvement`` -- and
