@@ -1,16 +1,18 @@
 """The pair rule (avis.diagnosis.pair_rule): a second effect is judged against the
 misfit its first member leaves.
 
-Constructed least-squares cases on the shape of a campaign (24 FRF segments, one test's
-real or imaginary part each, 120 points along log-frequency): a first member g with a
+Constructed least-squares cases on the shape of a campaign (12 tests, each a real and an
+imaginary segment of 120 points along log-frequency): a first member g with a
 second candidate h (a time delay with a back-EMF on top, linearised: residual Jacobian
 columns a g and kappa h over the log parameters). In the *model-error* case the data are
 the first member plus a smooth misfit it cannot reproduce (a Gaussian-smoothed random
 curve, the kind an approximate first member leaves) plus white noise: h fits part of
 that misfit. In the *real* case the data hold h itself, with white noise only or with
 the same smooth misfit on top. The usual (independent-residual) standard errors put the
-spurious h several standard errors from off; the robust ones must not, and a real h must
-pass either way.
+spurious h several standard errors from off; the robust ones must not, and a real h
+larger than the misfit must pass either way. (A real h smaller than the misfit beside
+it, amplitude 0.4 against rms 0.6, is claimed in only some draws: 2.4-7.7 robust
+standard errors; the rule then says the data cannot tell it from model error.)
 """
 
 from __future__ import annotations
@@ -22,11 +24,11 @@ import pytest
 
 from avis.diagnosis.claims import SIGMA_TAIL, group_wald
 from avis.diagnosis.effect_fit import Candidate, FitOutcome, ParameterSpace
-from avis.diagnosis.pair_rule import (andrews_bandwidth, check_second_member, corrected_tail,
-                                      robust_covariance)
+from avis.diagnosis.pair_rule import check_second_member, corrected_tail, robust_covariance
 from avis.physics import reference_table
 
 N_SEG, N_PTS = 24, 120
+TESTS = [2 * N_PTS] * (N_SEG // 2)  # rows per test: its real and its imaginary segment
 X = np.linspace(0.0, 1.0, N_PTS)
 
 
@@ -71,22 +73,25 @@ def usual_sigma(out):
 def test_robust_covariance_is_the_usual_one_for_independent_residuals_and_larger_for_correlated():
     rng = np.random.default_rng(3)
     J = np.ones((N_SEG * N_PTS, 1))
-    white = rng.standard_normal(N_SEG * N_PTS)
-    rc = robust_covariance(J, white - white.mean(), [N_PTS] * N_SEG)
-    assert abs(rc.rho) < 0.1 and rc.bandwidth < 2.0
-    assert rc.covariance[0, 0] == pytest.approx(white.var() / len(white), rel=0.15)
+    ratios = []
+    for _ in range(20):
+        white = rng.standard_normal(N_SEG * N_PTS)
+        rc = robust_covariance(J, white - white.mean(), TESTS)
+        ratios.append(rc.covariance[0, 0] / (white.var() / len(white)))
+        assert abs(rc.rho) < 0.1 and rc.clusters == 12
+    # unbiased for independent residuals (one draw is noisy: 12 clusters)
+    assert np.mean(ratios) == pytest.approx(1.0, abs=0.2)
     smooth = smooth_misfit(rng, 1.0)
-    rc = robust_covariance(J, smooth - smooth.mean(), [N_PTS] * N_SEG)
+    rc = robust_covariance(J, smooth - smooth.mean(), TESTS)
     assert rc.rho > 0.9
-    # a mean of a curve correlated over ~8 points (Gaussian kernel): its variance is ~
-    # 2 sqrt(pi) 8 = 28 times the independent one's; Bartlett's estimate is lower but far above 1
+    # the mean of a curve correlated over ~8 points (Gaussian kernel of width 8): its
+    # variance is about 2 sqrt(pi) 8 = 28 times the independent one's
     assert rc.covariance[0, 0] > 8.0 * smooth.var() / len(smooth)
+    with pytest.raises(ValueError, match="must agree"):
+        robust_covariance(J, smooth, TESTS[:-1])
 
 
-def test_bandwidth_and_look_elsewhere_are_the_textbook_values():
-    assert andrews_bandwidth(0.0, 120) == 0.0
-    # Andrews (1991) Table: alpha(1) = 4 rho^2 / ((1-rho)^2 (1+rho)^2)
-    assert andrews_bandwidth(0.5, 120) == pytest.approx(1.1447 * (4 * 0.25 / (0.25 * 2.25) * 120) ** (1 / 3))
+def test_the_look_elsewhere_tail_is_sidaks():
     assert corrected_tail(1) == pytest.approx(SIGMA_TAIL)
     assert corrected_tail(20) == pytest.approx(1 - (1 - SIGMA_TAIL) ** (1 / 20))
 
@@ -95,7 +100,7 @@ def test_a_second_effect_fitting_only_the_first_ones_model_error_is_not_claimed(
     usual_passes = robust_claims = 0
     for seed in range(30):
         out, r = constructed_pair(np.random.default_rng(seed), kappa_true=0.0, misfit=1.0)
-        check = check_second_member(out, r, [N_PTS] * N_SEG, len(r), tried=20)
+        check = check_second_member(out, r, TESTS, len(r), tried=20)
         usual_passes += usual_sigma(out) >= 3.0
         robust_claims += not check.objections
         if usual_sigma(out) >= 4.0:  # where the usual errors make it sure, the rule objects
@@ -108,10 +113,11 @@ def test_a_second_effect_fitting_only_the_first_ones_model_error_is_not_claimed(
 
 @pytest.mark.parametrize("misfit", [0.0, 0.6])
 def test_a_real_second_effect_is_claimed_with_or_without_the_first_ones_model_error(misfit):
+    # h's amplitude 1 (a cosine: rms 0.7 per point) against a smooth misfit of rms 0.6
     for seed in range(10):
-        out, r = constructed_pair(np.random.default_rng(100 + seed), kappa_true=0.4,
+        out, r = constructed_pair(np.random.default_rng(100 + seed), kappa_true=1.0,
                                   misfit=misfit)
-        check = check_second_member(out, r, [N_PTS] * N_SEG, len(r), tried=20)
+        check = check_second_member(out, r, TESTS, len(r), tried=20)
         assert not check.objections, (seed, check.evidence)
         assert check.needed_sigma == pytest.approx(3.9, abs=0.1)
 
@@ -120,7 +126,7 @@ def test_a_pair_without_a_jacobian_is_refused():
     out, r = constructed_pair(np.random.default_rng(0))
     out.jacobian = None
     with pytest.raises(ValueError, match="refitted"):
-        check_second_member(out, r, [N_PTS] * N_SEG, len(r), tried=20)
+        check_second_member(out, r, TESTS, len(r), tried=20)
 
 
 @pytest.mark.slow

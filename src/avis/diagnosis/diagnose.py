@@ -713,7 +713,7 @@ class _Search:
             return
         data = self.engine.data
         check = check_second_member(out, data.residuals(out.model, subset=True),
-                                    data.fit_segments, data.n_residuals, tried, entry=entry)
+                                    data.fit_rows_per_test, data.n_residuals, tried, entry=entry)
         r.claim = ClaimCheck(r.claim.objections + check.objections,
                              r.claim.evidence + check.evidence, r.claim.significance)
 

@@ -152,10 +152,10 @@ class CampaignData:
         return out
 
     @property
-    def fit_segments(self) -> list[int]:
-        """Lengths of the runs of :meth:`residuals` ``(subset=True)`` that lie along one
-        frequency axis: each test's real parts, then its imaginary parts."""
-        return [len(i) for i in self.fit_index for _ in range(2)]
+    def fit_rows_per_test(self) -> list[int]:
+        """The number of rows of :meth:`residuals` ``(subset=True)`` of each test (its
+        real then its imaginary parts), in order."""
+        return [2 * len(i) for i in self.fit_index]
 
     @property
     def has_levels(self) -> bool:

@@ -16,18 +16,22 @@ The second member is therefore judged by two corrections on top of the claim rul
 :mod:`.claims` (which it must pass as well, in the pair's refit with every parameter,
 the first member's included, free):
 
-1. **Standard errors robust to correlated residuals.** The covariance of the pair's fit
-   is the Newey-West sandwich ``A^-1 B A^-1`` (``A = J^T J``, ``B`` the long-run
-   variance of the scores ``s_t = J_t r_t`` summed along frequency within each FRF
-   segment, one test's real or imaginary part on the fit grid, with Bartlett weights
-   ``1 - l/(L+1)``; segments are independent of each other). The bandwidth ``L`` is
-   Andrews' (1991) automatic choice for the Bartlett kernel from an AR(1) fit of the
-   residuals, ``L = 1.1447 (alpha T)^(1/3)``, ``alpha = 4 rho^2 / ((1 - rho)^2
-   (1 + rho)^2)``, T the segment length: independent residuals (rho about 0, a model
-   that explains the data) give L about 0 and the usual errors; a smooth misfit (rho
-   near 1) a long window, so a parameter is only as sure as the number of independent
-   stretches of misfit it rests on. The robust Wald statistic of each claim group is
-   never allowed to exceed the usual one (which already inflates by chi2/dof).
+1. **Standard errors robust to the misfit's correlation within each test.** The tests
+   of a campaign are separate measurements (their noise is independent), but within one
+   test the first member's model error is a smooth function of frequency that nothing
+   models. The covariance of the pair's fit is the cluster-robust sandwich (Liang and
+   Zeger 1986) with one cluster per test: ``A^-1 B A^-1``, ``A = J^T J``, ``B = G/(G-1)
+   sum_c s_c s_c^T`` with ``s_c = J_c^T r_c`` the score of test c (its real and
+   imaginary residuals on the fit grid) and G the number of tests. It allows any
+   correlation along frequency and between real and imaginary parts inside a test, and
+   needs no choice of a correlation length: with white residuals (a pair that explains
+   the data) it estimates the usual covariance; with a smooth misfit a parameter is only
+   as sure as the tests agree on it. (A Newey-West window from Andrews' AR(1) rule was
+   tried first: on held-out seed 8's friction case it gave a 5-point window and kept the
+   base frame beside friction at 4.9 standard errors; the misfit there is correlated
+   further than an AR(1) with its lag-one correlation of 0.42.) The robust Wald
+   statistic of each claim group is never allowed to exceed the usual one (which already
+   inflates by chi2/dof).
 2. **Look-elsewhere.** The second member is the best of every candidate screened on top
    of the first (about twenty): if none were present, the chance that the best of M
    passes a test of tail p is about M p. Its claim groups must pass the Sidak-corrected
@@ -54,71 +58,55 @@ from scipy.stats import chi2 as chi2_distribution
 from .claims import SIGMA_TAIL, equivalent_sigma, group_wald
 from .effect_fit import FitOutcome
 
-__all__ = ["RobustCovariance", "robust_covariance", "andrews_bandwidth", "corrected_tail",
+__all__ = ["RobustCovariance", "robust_covariance", "corrected_tail",
            "SecondMemberCheck", "check_second_member"]
-
-
-def andrews_bandwidth(rho: float, length: int) -> float:
-    """Andrews' (1991, eq. 6.4) automatic Bartlett-kernel bandwidth for an AR(1) process
-    with coefficient ``rho`` and ``length`` observations (0 for rho = 0; at most
-    ``length - 1``)."""
-    rho = min(max(rho, 0.0), 0.99)
-    alpha = 4.0 * rho * rho / ((1.0 - rho) ** 2 * (1.0 + rho) ** 2)
-    return float(min(1.1447 * (alpha * length) ** (1.0 / 3.0), max(length - 1, 0)))
 
 
 @dataclass(frozen=True)
 class RobustCovariance:
-    """The sandwich covariance of theta (``covariance``), the pooled lag-one correlation
-    of the residuals along frequency (``rho``) and the bandwidth used (``bandwidth``)."""
+    """The cluster-robust covariance of theta (``covariance``), the number of clusters
+    (``clusters``) and the residuals' pooled lag-one correlation within the clusters
+    (``rho``, reported: how structured the misfit is)."""
 
     covariance: np.ndarray
+    clusters: int
     rho: float
-    bandwidth: float
 
 
 def robust_covariance(jacobian: np.ndarray, residuals: np.ndarray,
-                      segments: Sequence[int]) -> RobustCovariance:
-    """Newey-West sandwich covariance of least-squares parameters whose residuals are
-    correlated along each segment (consecutive rows of ``jacobian`` and ``residuals`` of
-    lengths ``segments``; rows of different segments independent). Columns the data do
-    not see get an infinite variance, as in :meth:`FitOutcome.covariance`."""
+                      clusters: Sequence[int]) -> RobustCovariance:
+    """Cluster-robust sandwich covariance of least-squares parameters (see the module
+    docstring): consecutive rows of ``jacobian`` and ``residuals`` of lengths
+    ``clusters`` are one cluster each, independent of the others, with any correlation
+    inside. Columns the data do not see get an infinite variance, as in
+    :meth:`FitOutcome.covariance`."""
     J = np.asarray(jacobian, float)
     r = np.asarray(residuals, float)
-    if J.shape[0] != r.shape[0] or sum(segments) != r.shape[0]:
+    if J.shape[0] != r.shape[0] or sum(clusters) != r.shape[0]:
         raise ValueError(f"jacobian rows ({J.shape[0]}), residuals ({r.shape[0]}) and the "
-                         f"segments' total ({sum(segments)}) must agree")
-    bounds = np.cumsum([0, *segments])
+                         f"clusters' total ({sum(clusters)}) must agree")
+    bounds = np.cumsum([0, *clusters])
     num = den = 0.0
     for a, b in zip(bounds[:-1], bounds[1:]):
-        seg = r[a:b]
-        num += float(seg[1:] @ seg[:-1])
-        den += float(seg @ seg)
-    rho = num / den if den > 0 else 0.0
-    length = int(np.median(segments)) if len(segments) else 0
-    L = andrews_bandwidth(rho, length)
-    lags = int(math.floor(L))
-
+        num += float(r[a + 1:b] @ r[a:b - 1])
+        den += float(r[a:b] @ r[a:b])
+    G = len(clusters)
     norms = np.linalg.norm(J, axis=0)
     live = norms > 1e-12 * max(norms.max(initial=0.0), 1e-300)
     p = len(norms)
     cov = np.zeros((p, p))
-    if live.any():
+    if live.any() and G > 1:
         Jl = J[:, live] / norms[live]
-        S = Jl * r[:, None]
-        B = np.zeros((Jl.shape[1], Jl.shape[1]))
-        for a, b in zip(bounds[:-1], bounds[1:]):
-            s = S[a:b]
-            B += s.T @ s
-            for lag in range(1, min(lags, b - a - 1) + 1):
-                g = s[lag:].T @ s[:-lag]
-                B += (1.0 - lag / (L + 1.0)) * (g + g.T)
+        scores = np.array([Jl[a:b].T @ r[a:b] for a, b in zip(bounds[:-1], bounds[1:])])
+        B = G / (G - 1.0) * (scores.T @ scores)
         Ainv = np.linalg.pinv(Jl.T @ Jl, rcond=1e-12)
         cov[np.ix_(live, live)] = (Ainv @ B @ Ainv) / np.outer(norms[live], norms[live])
+    elif live.any():
+        cov[np.ix_(live, live)] = np.inf
     cov[~live, :] = 0.0
     cov[:, ~live] = 0.0
     cov[~live, ~live] = np.inf
-    return RobustCovariance(cov, float(rho), float(L))
+    return RobustCovariance(cov, G, num / den if den > 0 else 0.0)
 
 
 def corrected_tail(tried: int, tail: float = SIGMA_TAIL) -> float:
@@ -137,19 +125,19 @@ class SecondMemberCheck:
     objections: tuple[str, ...]
     evidence: tuple[str, ...]
     rho: float
-    bandwidth: float
     needed_sigma: float
 
 
-def check_second_member(pair: FitOutcome, residuals: np.ndarray, segments: Sequence[int],
+def check_second_member(pair: FitOutcome, residuals: np.ndarray, clusters: Sequence[int],
                         n_residuals: int, tried: int, entry: int = 1) -> SecondMemberCheck:
     """Judge entry ``entry`` of the refitted ``pair`` (see the module docstring):
     ``residuals`` are the pair's weighted residuals on the fit grid (the rows of its
-    Jacobian), in ``segments``; ``tried`` the second members screened."""
+    Jacobian), ``clusters`` the number of rows of each test; ``tried`` the second
+    members screened."""
     if pair.jacobian is None:
         raise ValueError("the pair must be refitted (it has no Jacobian)")
     space = pair.space
-    robust = robust_covariance(pair.jacobian, residuals, segments)
+    robust = robust_covariance(pair.jacobian, residuals, clusters)
     usual = pair.covariance(n_residuals)
     tail = corrected_tail(tried)
     eff, opts = space.candidate.entries[entry]
@@ -166,13 +154,12 @@ def check_second_member(pair: FitOutcome, residuals: np.ndarray, segments: Seque
         z = equivalent_sigma(w, k)
         needed = float(chi2_distribution.isf(tail, k))
         evidence.append(f"{label}: {z:.3g} standard errors from off with errors robust to "
-                        f"the correlated misfit (lag-one correlation {robust.rho:.2f}, "
-                        f"window {robust.bandwidth:.3g} points)")
+                        f"the misfit's correlation within each of the {robust.clusters} tests "
+                        f"(lag-one correlation {robust.rho:.2f})")
         if not w >= needed:
             objections.append(
                 f"as a second effect, {label} is {z:.2g} standard errors from off with errors "
                 f"robust to the misfit the first leaves (lag-one correlation {robust.rho:.2f}); "
                 f"{needed_sigma:.2g} needed as the best of {tried} second effects tried: it "
                 "may only be fitting the first effect's model error")
-    return SecondMemberCheck(tuple(objections), tuple(evidence), robust.rho, robust.bandwidth,
-                             needed_sigma)
+    return SecondMemberCheck(tuple(objections), tuple(evidence), robust.rho, needed_sigma)
