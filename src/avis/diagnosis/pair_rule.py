@@ -10,7 +10,10 @@ few free parameters removes part of it, and on campaigns of tens of thousands of
 residuals the usual standard errors, which assume independent residuals, put that part
 many standard errors from off: the held-out seed 8 claimed a back-EMF (4.2 standard
 errors) beside a reaction mass and a 4 kg base frame (8.3) beside friction, both fitting
-what their first member left.
+what their first member left. (The back-EMF's residuals were white: its reaction mass had
+only stopped short, 1021 per residual alone against 1.10 in the pair. That is answered by
+refitting the first member from the pair's values, ``_Search.reconverge`` in
+:mod:`.diagnose`, not by this rule.)
 
 The second member is therefore judged by two corrections on top of the claim rules of
 :mod:`.claims` (which it must pass as well, in the pair's refit with every parameter,
@@ -27,7 +30,7 @@ the first member's included, free):
    needs no choice of a correlation length: with white residuals (a pair that explains
    the data) it estimates the usual covariance; with a smooth misfit a parameter is only
    as sure as the tests agree on it. (A Newey-West window from Andrews' AR(1) rule was
-   tried first: on held-out seed 8's friction case it gave a 5-point window and kept the
+   tried first: on held-out seed 8's friction case it gave a 7-point window and kept the
    base frame beside friction at 4.9 standard errors; the misfit there is correlated
    further than an AR(1) with its lag-one correlation of 0.42.) The robust Wald
    statistic of each claim group is never allowed to exceed the usual one (which already
