@@ -152,6 +152,12 @@ class CampaignData:
         return out
 
     @property
+    def fit_rows_per_test(self) -> list[int]:
+        """The number of rows of :meth:`residuals` ``(subset=True)`` of each test (its
+        real then its imaginary parts), in order."""
+        return [2 * len(i) for i in self.fit_index]
+
+    @property
     def has_levels(self) -> bool:
         return all(lv is not None for lv in self.levels)
 

@@ -1,0 +1,154 @@
+"""The pair rule (avis.diagnosis.pair_rule): a second effect is judged against the
+misfit its first member leaves.
+
+Constructed least-squares cases on the shape of a campaign (12 tests, each a real and an
+imaginary segment of 120 points along log-frequency): a first member g with a
+second candidate h (a time delay with a back-EMF on top, linearised: residual Jacobian
+columns a g and kappa h over the log parameters). In the *model-error* case the data are
+the first member plus a smooth misfit it cannot reproduce (a Gaussian-smoothed random
+curve, the kind an approximate first member leaves) plus white noise: h fits part of
+that misfit. In the *real* case the data hold h itself, with white noise only or with
+the same smooth misfit on top. The usual (independent-residual) standard errors put the
+spurious h several standard errors from off; the robust ones must not, and a real h
+larger than the misfit must pass either way. (A real h smaller than the misfit beside
+it, amplitude 0.4 against rms 0.6, is claimed in only some draws: 2.4-7.7 robust
+standard errors; the rule then says the data cannot tell it from model error.)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from avis.diagnosis.claims import SIGMA_TAIL, group_wald
+from avis.diagnosis.effect_fit import Candidate, FitOutcome, ParameterSpace
+from avis.diagnosis.pair_rule import check_second_member, corrected_tail, robust_covariance
+from avis.physics import reference_table
+
+N_SEG, N_PTS = 24, 120
+TESTS = [2 * N_PTS] * (N_SEG // 2)  # rows per test: its real and its imaginary segment
+X = np.linspace(0.0, 1.0, N_PTS)
+
+
+def smooth_misfit(rng, size, width=8.0):
+    """A random curve along each segment, correlated over ``width`` points (std ``size``)."""
+    kernel = np.exp(-0.5 * (np.arange(-4 * width, 4 * width + 1) / width) ** 2)
+    out = []
+    for _ in range(N_SEG):
+        c = np.convolve(rng.standard_normal(N_PTS + len(kernel) - 1), kernel, mode="valid")
+        out.append(size * c / c.std())
+    return np.concatenate(out)
+
+
+def constructed_pair(rng, kappa_true=0.0, misfit=0.6):
+    """A refitted linearised pair (time_delay + back_emf) on constructed data; returns the
+    FitOutcome and its residuals on the grid."""
+    amp = rng.uniform(0.5, 2.0, N_SEG)
+    g = np.concatenate([a * (1.0 + X) for a in amp])                     # first member
+    phase = rng.uniform(0, 2 * np.pi, N_SEG)
+    h = np.concatenate([np.cos(2.5 * X + p) for p in phase])             # second member
+    y = 3.0 * g + kappa_true * h + rng.standard_normal(N_SEG * N_PTS)
+    if misfit:
+        y = y + smooth_misfit(rng, misfit)
+    coef, *_ = np.linalg.lstsq(np.column_stack([g, h]), y, rcond=None)
+    a_hat, k_hat = coef[0], abs(coef[1])    # the effect's sign is the model's: kappa > 0
+    h = h * np.sign(coef[1])
+    residuals = a_hat * g + k_hat * h - y
+    table = reference_table()
+    space = ParameterSpace(table, (), Candidate.of("time_delay", "back_emf"), {})
+    theta = np.array([space.theta_of(0, 1e-3 * a_hat), space.theta_of(1, k_hat)])
+    J = np.column_stack([a_hat * g, k_hat * h])        # d residual / d ln(parameter)
+    chi2 = float(residuals @ residuals)
+    out = FitOutcome(space, theta, chi2, 2, J, 0, None, "refit")
+    return out, residuals
+
+
+def usual_sigma(out):
+    w, _ = group_wald(out.space, out.theta, out.covariance(len(out.jacobian)), 1, ("kappa",))
+    return math.sqrt(w)
+
+
+def test_robust_covariance_is_the_usual_one_for_independent_residuals_and_larger_for_correlated():
+    rng = np.random.default_rng(3)
+    J = np.ones((N_SEG * N_PTS, 1))
+    ratios = []
+    for _ in range(20):
+        white = rng.standard_normal(N_SEG * N_PTS)
+        rc = robust_covariance(J, white - white.mean(), TESTS)
+        ratios.append(rc.covariance[0, 0] / (white.var() / len(white)))
+        assert abs(rc.rho) < 0.1 and rc.clusters == 12
+    # unbiased for independent residuals (one draw is noisy: 12 clusters)
+    assert np.mean(ratios) == pytest.approx(1.0, abs=0.2)
+    smooth = smooth_misfit(rng, 1.0)
+    rc = robust_covariance(J, smooth - smooth.mean(), TESTS)
+    assert rc.rho > 0.9
+    # the mean of a curve correlated over ~8 points (Gaussian kernel of width 8): its
+    # variance is about 2 sqrt(pi) 8 = 28 times the independent one's
+    assert rc.covariance[0, 0] > 8.0 * smooth.var() / len(smooth)
+    with pytest.raises(ValueError, match="must agree"):
+        robust_covariance(J, smooth, TESTS[:-1])
+
+
+def test_the_look_elsewhere_tail_is_sidaks():
+    assert corrected_tail(1) == pytest.approx(SIGMA_TAIL)
+    assert corrected_tail(20) == pytest.approx(1 - (1 - SIGMA_TAIL) ** (1 / 20))
+
+
+def test_a_second_effect_fitting_only_the_first_ones_model_error_is_not_claimed():
+    usual_passes = robust_claims = 0
+    for seed in range(30):
+        out, r = constructed_pair(np.random.default_rng(seed), kappa_true=0.0, misfit=1.0)
+        check = check_second_member(out, r, TESTS, len(r), tried=20)
+        usual_passes += usual_sigma(out) >= 3.0
+        robust_claims += not check.objections
+        if usual_sigma(out) >= 4.0:  # where the usual errors make it sure, the rule objects
+            assert check.objections, (seed, check.evidence)
+            assert "model error" in check.objections[0]
+    # the usual rule would claim the spurious back-EMF often; the pair rule almost never
+    assert usual_passes >= 8
+    assert robust_claims <= 1
+
+
+@pytest.mark.parametrize("misfit", [0.0, 0.6])
+def test_a_real_second_effect_is_claimed_with_or_without_the_first_ones_model_error(misfit):
+    # h's amplitude 1 (a cosine: rms 0.7 per point) against a smooth misfit of rms 0.6
+    for seed in range(10):
+        out, r = constructed_pair(np.random.default_rng(100 + seed), kappa_true=1.0,
+                                  misfit=misfit)
+        check = check_second_member(out, r, TESTS, len(r), tried=20)
+        assert not check.objections, (seed, check.evidence)
+        assert check.needed_sigma == pytest.approx(3.9, abs=0.1)
+
+
+def test_a_pair_without_a_jacobian_is_refused():
+    out, r = constructed_pair(np.random.default_rng(0))
+    out.jacobian = None
+    with pytest.raises(ValueError, match="refitted"):
+        check_second_member(out, r, TESTS, len(r), tried=20)
+
+
+@pytest.mark.slow
+def test_a_reaction_mass_is_named_alone_not_with_a_back_emf_taking_credit_for_its_refit(tmp_path):
+    """Held-out seed 8, reaction_mass case 0 of the independent truth model (a reaction
+    mass on all eight actuators, no back-EMF): before the first member was refitted from
+    the pair's values, its own refit stopped at 1021 per residual and
+    ``reaction_mass + back_emf`` (1.10, kappa 0.016 V s/m) was claimed. A regression
+    test of that miss (this campaign was seen; it is not part of any measured rate)."""
+    from truth.campaigns import draw_truth, measure, write_campaign
+
+    from avis.diagnosis.diagnose import diagnose
+    from avis.identification.campaign_io import load_campaign
+
+    truth = draw_truth("reaction_mass", 8, 0)
+    assert [e.id for e in truth.effects] == ["reaction_mass"]
+    tests, info = measure(truth)
+    result = diagnose(load_campaign(write_campaign(tmp_path / "rm", truth, tests, info)))
+    assert result.verdict.kind == "missing_effect", result.verdict.text
+    assert result.best.label == "reaction_mass"
+    pairs = [r for r in result.ranking if r.label.startswith("reaction_mass + ")]
+    assert pairs and all(r.claim is not None for r in pairs[:2])  # pairs were refitted
+    # the single, refitted from the best pair's values, fits as well as the pair
+    assert result.best.chi2_per_point < 1.15
+    assert result.best.chi2 <= min(r.chi2 for r in pairs) * 1.01
