@@ -37,8 +37,14 @@ three glibc malloc settings: none, Dask's ``MALLOC_TRIM_THRESHOLD_=65536`` (what
 nanny sets in every worker), and that with ``MALLOC_MMAP_THRESHOLD_=33554432`` (what avis's
 local cluster adds): what a run costs in a Dask worker, without Dask.
 
-Usage: ``.venv/bin/python benchmarks/sweep_scaling.py --repeat 3 --longer 200 --write-doc docs/performance.md``
-and ``.venv/bin/python benchmarks/sweep_scaling.py --malloc --repeat 5``
+``--unzip`` instead times the 16 serial runs in this process with the FMUs unzipped once
+and reused (what run_task does, :func:`avis.harness.master.reuse_extracted_fmus`) against
+unzipped afresh for every run (the reuse switched off after each run, which removes the
+folders), interleaved.
+
+Usage: ``.venv/bin/python benchmarks/sweep_scaling.py --repeat 3 --longer 200 --write-doc docs/performance.md``,
+``.venv/bin/python benchmarks/sweep_scaling.py --malloc --repeat 5`` and
+``.venv/bin/python benchmarks/sweep_scaling.py --unzip --repeat 5``
 """
 
 from __future__ import annotations
@@ -177,6 +183,37 @@ def measure_malloc(repeat: int, log) -> list[tuple[str, list[float], list[float]
     return out
 
 
+def measure_unzip(repeat: int, log) -> dict[str, tuple[list[float], list[float]]]:
+    """The 16 serial runs with the FMUs reused and unzipped afresh for each run:
+    {label: (walls, cpus)}."""
+    from avis.harness.master import reuse_extracted_fmus
+    from avis.sweep import load_spec, plan_tasks, run_task
+    from avis.sweep.fmus import prepare_fmus
+
+    spec = load_spec(SPEC, {"cosim.duration_s": 20.0})
+    work = Path(tempfile.mkdtemp(prefix="avis_unzip_bench_"))
+    out: dict[str, tuple[list[float], list[float]]] = {"reused": ([], []), "afresh": ([], [])}
+    try:
+        fmus = prepare_fmus(spec.setup, work / "fmus", log)
+        tasks = plan_tasks(spec, fmus.sha256)
+        run_task(tasks[0], fmus.plant, fmus.controller)
+        for k in range(repeat):
+            for label in out:
+                t0, c0 = time.perf_counter(), time.process_time()
+                for t in tasks:
+                    row = run_task(t, fmus.plant, fmus.controller)
+                    assert row["status"] == "ok", row["error"]
+                    if label == "afresh":
+                        reuse_extracted_fmus(False)
+                out[label][0].append(time.perf_counter() - t0)
+                out[label][1].append(time.process_time() - c0)
+                log(f"repeat {k + 1}/{repeat}, {label}: {out[label][0][-1]:.3f} s")
+    finally:
+        reuse_extracted_fmus(False)
+        shutil.rmtree(work, ignore_errors=True)
+    return out
+
+
 def markdown_section(m: dict, machine: dict, command: str, load: tuple[str, str],
                      niceness: int = 0, longer: Sequence[tuple[float, dict]] = ()) -> str:
     rss = m.pop("rss")
@@ -251,7 +288,7 @@ def markdown_section(m: dict, machine: dict, command: str, load: tuple[str, str]
         "On paper, from these numbers: 10,000 runs of 20 s on 100 workers (one uncontended "
         f"core each) are 100 runs per worker at {per_run:.3f} s (a run's CPU time, best) + "
         f"{1e3 * best['trips']:.1f} ms (a Dask round trip) = {projected:.0f} s, about "
-        f"{projected / 60:.1f} min, plus the cluster's start and the FMU bytes' scatter to "
+        f"{projected / 60:.1f} min, plus the cluster's start and the FMU bytes' transfer to "
         f"the workers; serially on one core they are {serial_10k:.0f} s "
         f"({serial_10k / 3600:.1f} h). Assumptions: the workers' cores are as fast as this "
         "one; the scheduler keeps up (it handles some thousands of tasks per second, while "
@@ -294,6 +331,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="runs per Dask task in the 2-worker sweep (default: avis's rule)")
     parser.add_argument("--malloc", action="store_true",
                         help="only time the serial runs under three malloc settings (see above)")
+    parser.add_argument("--unzip", action="store_true",
+                        help="only time the serial runs with the FMUs reused against unzipped "
+                             "for every run (see above)")
     parser.add_argument("--serial-child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.serial_child:
@@ -308,6 +348,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(message, file=sys.stderr, flush=True)
 
     load_start = load_average()
+    if args.unzip:
+        found = measure_unzip(args.repeat, log)
+        print(f"16 serial runs of 20 s in one process, {args.repeat} repeat(s); load average "
+              f"{load_start} at start, {load_average()} at end")
+        print("| FMUs | wall, best (s) | wall, median (s) | CPU, median (s) |")
+        print("| --- | ---: | ---: | ---: |")
+        for label, (walls, cpus) in found.items():
+            print(f"| {label} | {min(walls):.3f} | {statistics.median(walls):.3f} | "
+                  f"{statistics.median(cpus):.3f} |")
+        return 0
     if args.malloc:
         results = measure_malloc(args.repeat, log)
         print(f"16 serial runs of 20 s, one BLAS thread, {args.repeat} fresh process(es) per "

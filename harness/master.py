@@ -174,8 +174,7 @@ def reuse_extracted_fmus(enabled: bool = True) -> None:
     modification time are the key); ``False`` stops it and removes the folders, as does
     the process's exit. For a process that runs many co-simulations of the same FMUs
     (a sweep worker runs with it on): a 20 s closed loop of the native FMUs spends about
-    a fifth of its time unzipping them, and far more when the disk is busy
-    (docs/performance.md). An FMU with ``canBeInstantiatedOnlyOncePerProcess`` is still
+    a fifth of its time unzipping them (docs/performance.md). An FMU with ``canBeInstantiatedOnlyOncePerProcess`` is still
     unzipped for each master. Two masters running at once in one process share the
     loaded binary of a reused FMU, as two instances in one process do anyway."""
     if enabled and not _REUSED:
