@@ -28,3 +28,13 @@ def fmi2_slave(fmu: Path, instance_name: str, messages: list | None = None):
         slave.instantiate(callbacks=callbacks)
         slave._callbacks = callbacks  # keep the logger alive as long as the slave
     return slave, {v.name: v.valueReference for v in md.modelVariables}
+
+
+def default_sigint() -> None:
+    """``preexec_fn`` for a child that a test interrupts with SIGINT: a shell without job
+    control starts background commands with SIGINT ignored, and an ignored signal stays
+    ignored across exec (Python then installs no KeyboardInterrupt handler), so a suite
+    run as ``cmd &`` would see the child ignore the test's Ctrl-C."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

@@ -33,6 +33,7 @@ from avis.harness.transmissibility import closed_loop_system, vertical_test_moti
 from fmu_toys import build_all_toys, probe_loop
 from test_master import RECORD as TOY_RECORD
 from test_master import closed_loop
+from support import default_sigint
 from test_reference_fmus import (SHARED, keep_all_inputs, reference_fmu,
                                  stair_feedthrough_system)
 
@@ -422,7 +423,8 @@ def test_ctrl_c_in_the_compiled_loop_ends_the_run_at_once(natives, pythonfmu_pai
     fmus = ((natives[("plant", 2)], natives[("siso", 2)]) if backend == "native"
             else pythonfmu_pair)
     proc = subprocess.Popen([sys.executable, str(script), *map(str, fmus)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=default_sigint)
     assert proc.stdout.readline().strip() == "running"
     time.sleep(4.0)
     sent = time.perf_counter()

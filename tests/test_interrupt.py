@@ -16,6 +16,7 @@ from avis.build_scripts.build_plant import build_plant_fmu
 from avis.identification.campaign_io import load_campaign, save_campaign
 from avis.identification.synthetic import analytic_campaign
 from avis.physics import reference_table
+from support import default_sigint
 
 
 @pytest.mark.slow
@@ -31,7 +32,8 @@ def test_ctrl_c_during_measure_keeps_the_old_campaign(tmp_path):
     env = dict(os.environ, PYTHONUNBUFFERED="1", AVIS_FAST_LOOP="0")
     proc = subprocess.Popen([sys.executable, "-m", "avis.cli", "measure", "--fmu", str(fmu),
                              "--tests", "1,2,3", "--duration", "600", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=default_sigint)
     time.sleep(8.0)  # start-up, then well into the first test's co-simulation
     proc.send_signal(signal.SIGINT)
     try:

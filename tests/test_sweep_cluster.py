@@ -25,6 +25,7 @@ import pytest
 from avis.sweep import load_spec, read_results, run, spec_from_dict
 from avis.sweep.fmus import prepare_fmus
 from avis.sweep.store import Journal
+from support import default_sigint
 
 pytestmark = pytest.mark.slow
 
@@ -33,6 +34,9 @@ EXAMPLES = ROOT / "examples"
 #: short runs for CI: 8 s simulated (6 s analysed); third-octave bands from 4 Hz, whose
 #: resolution a 6 s record allows (the 1 Hz band needs 17 s)
 SHORT = {"cosim.duration_s": 8.0, "outputs.vc_bands_hz": [4.0, 80.0]}
+#: runs long enough (about 0.1 s each) that a sweep interrupted after its first runs is
+#: still running when the signal arrives
+INTERRUPTED = {"cosim.duration_s": 60.0, "outputs.vc_bands_hz": [4.0, 80.0]}
 
 
 @pytest.fixture(scope="module")
@@ -172,14 +176,15 @@ def _processes_in_group(pgid: int) -> list[int]:
 
 
 def _start_sweep(siso_fmus, out: Path, cwd: Path) -> tuple[subprocess.Popen, Journal]:
-    """`avis sweep` of the SISO gains example (short runs, one worker) into ``out``, in its
-    own process group; with the journal it writes."""
+    """`avis sweep` of the SISO gains example (short runs, one worker, one run per task, so
+    that the runs finish one by one while the test interrupts it) into ``out``, in its own
+    process group; with the journal it writes."""
     _seed_fmus(siso_fmus, out)
     cmd = [sys.executable, "-m", "avis.cli", "sweep", str(EXAMPLES / "sweep-siso-gains.toml"),
-           "--out", str(out), "--workers", "1", "--no-report"]
-    cmd += [f"--set={k}={json.dumps(v)}" for k, v in SHORT.items()]
+           "--out", str(out), "--workers", "1", "--no-report", "--batch", "1"]
+    cmd += [f"--set={k}={json.dumps(v)}" for k, v in INTERRUPTED.items()]
     process = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                               start_new_session=True, cwd=cwd)
+                               start_new_session=True, cwd=cwd, preexec_fn=default_sigint)
     return process, Journal(out / "runs.jsonl")
 
 
@@ -217,8 +222,8 @@ def test_resume_after_a_killed_sweep(client, siso_fmus, tmp_path):
     assert 3 <= len(before) < 16
     assert not (out / "results.parquet").exists()
 
-    outcome = run(EXAMPLES / "sweep-siso-gains.toml", client=client, out=out, overrides=SHORT,
-                  report=False, say=lambda _m: None)
+    outcome = run(EXAMPLES / "sweep-siso-gains.toml", client=client, out=out,
+                  overrides=INTERRUPTED, report=False, say=lambda _m: None)
     assert outcome.skipped == len(before) and outcome.ran == 16 - len(before)
     rows, _ = read_results(out / "results.parquet")
     assert len(rows) == 16 and {r["status"] for r in rows} == {"ok"}
