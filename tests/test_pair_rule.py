@@ -152,3 +152,27 @@ def test_a_reaction_mass_is_named_alone_not_with_a_back_emf_taking_credit_for_it
     # the single, refitted from the best pair's values, fits as well as the pair
     assert result.best.chi2_per_point < 1.15
     assert result.best.chi2 <= min(r.chi2 for r in pairs) * 1.01
+
+
+def test_evidence_of_a_pair_of_one_kind_is_told_apart_by_position():
+    """Two time delays as a pair: check_claim's evidence lines carry their entry, so the
+    report's "how sure each member is" gives each delay its own line (the lines start
+    with the same effect id, so the name alone cannot tell them apart)."""
+    from avis.diagnosis.claims import check_claim
+
+    rng = np.random.default_rng(5)
+    g = rng.standard_normal(N_SEG * N_PTS)
+    h = rng.standard_normal(N_SEG * N_PTS)
+    space = ParameterSpace(reference_table(), (), Candidate.of("time_delay", "time_delay"), {})
+    theta = np.array([space.theta_of(0, 2e-3), space.theta_of(1, 5e-4)])
+    # the first delay well determined (small errors), the second barely
+    J = np.column_stack([40.0 * g, 0.5 * h])
+    residuals = rng.standard_normal(N_SEG * N_PTS)
+    out = FitOutcome(space, theta, float(residuals @ residuals), 2, J, 0, None, "refit")
+    check = check_claim(out, len(J), space.table)
+    assert check.evidence_entries == (0, 1)
+    first, second = check.evidence_of(range(0, 1)), check.evidence_of(range(1, 2))
+    assert len(first) == len(second) == 1 and first != second
+    assert first[0].startswith("time_delay:") and second[0].startswith("time_delay:")
+    z = [float(text.split(": ")[2].split(" ")[0]) for text in (first[0], second[0])]
+    assert z[0] > 10 * z[1]  # each line is its own delay's distance from off

@@ -46,6 +46,16 @@ class ClaimCheck:
     objections: tuple[str, ...] = ()
     evidence: tuple[str, ...] = field(default=())
     significance: tuple[float, ...] = ()  # per claim group: equivalent standard errors
+    #: the candidate's entry (0: first effect, 1: second of a pair) each evidence line is
+    #: about; empty when not known
+    evidence_entries: tuple[int, ...] = ()
+
+    def evidence_of(self, entries: range) -> tuple[str, ...]:
+        """The evidence lines about the candidate's ``entries`` (a pair of two effects of
+        one kind, two plate modes, is told apart by position, not by name)."""
+        if len(self.evidence_entries) != len(self.evidence):
+            return ()
+        return tuple(e for e, i in zip(self.evidence, self.evidence_entries) if i in entries)
 
     @property
     def claimable(self) -> bool:
@@ -100,6 +110,7 @@ def check_claim(outcome: FitOutcome, n_residuals: int, table) -> ClaimCheck:
     space = outcome.space
     objections: list[str] = []
     evidence: list[str] = []
+    entries: list[int] = []
     sig: list[float] = []
     if outcome.stage != "refit":
         return ClaimCheck(("ranked from its screening fit only (no standard errors)",))
@@ -132,8 +143,9 @@ def check_claim(outcome: FitOutcome, n_residuals: int, table) -> ClaimCheck:
             needed = float(chi2_distribution.isf(SIGMA_TAIL, k))
             words = f"{label}: {z:.3g} standard errors from off"
             evidence.append(words)
+            entries.append(i)
             if not w >= needed:
                 objections.append(f"{label} not significantly away from off ({z:.2g} standard "
                                   "errors, 3 needed)")
         objections += [f"{eff.id}: {r}" for r in eff.implausible(values[i], space.table)]
-    return ClaimCheck(tuple(objections), tuple(evidence), tuple(sig))
+    return ClaimCheck(tuple(objections), tuple(evidence), tuple(sig), tuple(entries))

@@ -714,8 +714,11 @@ class _Search:
         data = self.engine.data
         check = check_second_member(out, data.residuals(out.model, subset=True),
                                     data.fit_rows_per_test, data.n_residuals, tried, entry=entry)
+        known = len(r.claim.evidence_entries) == len(r.claim.evidence)
         r.claim = ClaimCheck(r.claim.objections + check.objections,
-                             r.claim.evidence + check.evidence, r.claim.significance)
+                             r.claim.evidence + check.evidence, r.claim.significance,
+                             r.claim.evidence_entries + (entry,) * len(check.evidence)
+                             if known else ())
 
     def ranking(self) -> list[CandidateResult]:
         return [self.results.get(k) or candidate_result(self.engine, self.final[k],
@@ -741,10 +744,15 @@ class _Search:
                              "second effect would only be fitting the first one's model error")
                 return self.best_claimable([k for k in self.results if " + " not in k]), []
         support = []
-        for member, other in ((first, second), (second, first)):
+        lead, both = self.by_label.get(first), self.by_label.get(label)
+        n_first = len(lead.entries) if lead is not None else 1
+        n_all = len(both.entries) if both is not None else n_first + 1
+        for span, (member, other) in zip((range(n_first), range(n_first, n_all)),
+                                         ((first, second), (second, first))):
             alone = self.results.get(other)
-            mine = "; ".join(e for e in pair.claim.evidence
-                             if e.startswith(member.split("[")[0] + ":"))
+            lines = pair.claim.evidence_of(span) or tuple(
+                e for e in pair.claim.evidence if e.startswith(member.split("[")[0] + ":"))
+            mine = "; ".join(lines)
             if alone is not None:
                 d = alone.score - pair.score
                 support.append(f"{member}: without it the {o.criterion.upper()} rises by "
