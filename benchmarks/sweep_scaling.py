@@ -314,6 +314,17 @@ def _table(m: dict) -> list[str]:
             f"{min(m['overheads']):.3f} s best."]
 
 
+def _print_timings(title: str, what: str, rows) -> None:
+    """A Markdown table of ``rows`` (label, wall times, CPU times): best and median wall,
+    median CPU."""
+    print(title)
+    print(f"| {what} | wall, best (s) | wall, median (s) | CPU, median (s) |")
+    print("| --- | ---: | ---: | ---: |")
+    for label, walls, cpus in rows:
+        print(f"| {label} | {min(walls):.3f} | {statistics.median(walls):.3f} | "
+              f"{statistics.median(cpus):.3f} |")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeat", type=int, default=1, help="repeats (best and worst kept)")
@@ -350,23 +361,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     load_start = load_average()
     if args.unzip:
         found = measure_unzip(args.repeat, log)
-        print(f"16 serial runs of 20 s in one process, {args.repeat} repeat(s); load average "
-              f"{load_start} at start, {load_average()} at end")
-        print("| FMUs | wall, best (s) | wall, median (s) | CPU, median (s) |")
-        print("| --- | ---: | ---: | ---: |")
-        for label, (walls, cpus) in found.items():
-            print(f"| {label} | {min(walls):.3f} | {statistics.median(walls):.3f} | "
-                  f"{statistics.median(cpus):.3f} |")
+        _print_timings(f"16 serial runs of 20 s in one process, {args.repeat} repeat(s); "
+                       f"load average {load_start} at start, {load_average()} at end", "FMUs",
+                       [(label, walls, cpus) for label, (walls, cpus) in found.items()])
         return 0
     if args.malloc:
         results = measure_malloc(args.repeat, log)
-        print(f"16 serial runs of 20 s, one BLAS thread, {args.repeat} fresh process(es) per "
-              f"setting; load average {load_start} at start, {load_average()} at end")
-        print("| malloc setting | wall, best (s) | wall, median (s) | CPU, median (s) |")
-        print("| --- | ---: | ---: | ---: |")
-        for name, walls, cpus in results:
-            print(f"| {name} | {min(walls):.3f} | {statistics.median(walls):.3f} | "
-                  f"{statistics.median(cpus):.3f} |")
+        _print_timings(f"16 serial runs of 20 s, one BLAS thread, {args.repeat} fresh "
+                       f"process(es) per setting; load average {load_start} at start, "
+                       f"{load_average()} at end", "malloc setting", results)
         return 0
     m = measure(args.repeat, log, batch=args.batch)
     longer = [(d, measure(args.repeat, log, d, args.batch)) for d in args.longer]

@@ -271,10 +271,9 @@ def _stop(processes: list[subprocess.Popen]) -> None:
             p.wait(timeout=30)
 
 
-def test_scheduler_path_with_a_scheduler_and_two_worker_processes(tmp_path):
-    """A scheduler and two workers (no nanny, one thread each) are started here on
-    127.0.0.1; `avis sweep --scheduler` runs the Monte Carlo example (4 draws, 6 s) on
-    them: every row names one of those two worker processes."""
+def _start_scheduler(tmp_path: Path) -> tuple[list[subprocess.Popen], str]:
+    """A Dask scheduler started on 127.0.0.1 (any free port) as a process of its own;
+    returns ``([process], address)`` once its scheduler file names the address."""
     scheduler_file = tmp_path / "scheduler.json"
     processes = [_start([sys.executable, "-m", "distributed.cli.dask_scheduler",
                          "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
@@ -285,7 +284,18 @@ def test_scheduler_path_with_a_scheduler_and_two_worker_processes(tmp_path):
             assert processes[0].poll() is None, (tmp_path / "scheduler.log").read_text()
             assert time.monotonic() < deadline, "the scheduler did not start in 120 s"
             time.sleep(0.2)
-        address = json.loads(scheduler_file.read_text())["address"]
+    except BaseException:
+        _stop(processes)
+        raise
+    return processes, json.loads(scheduler_file.read_text())["address"]
+
+
+def test_scheduler_path_with_a_scheduler_and_two_worker_processes(tmp_path):
+    """A scheduler and two workers (no nanny, one thread each) are started here on
+    127.0.0.1; `avis sweep --scheduler` runs the Monte Carlo example (4 draws, 6 s) on
+    them: every row names one of those two worker processes."""
+    processes, address = _start_scheduler(tmp_path)
+    try:
         assert address.startswith("tcp://127.0.0.1:")
         for i in range(2):
             processes.append(_start([sys.executable, "-m", "distributed.cli.dask_worker",
@@ -328,17 +338,8 @@ def test_worker_malloc_setting_on_local_and_own_workers(client, tmp_path):
         return (os.environ.get("MALLOC_MMAP_THRESHOLD_"), os.environ.get("MALLOC_TRIM_THRESHOLD_"))
 
     assert set(client.run(malloc_environ).values()) == {(str(WORKER_MMAP_THRESHOLD), "65536")}
-    scheduler_file = tmp_path / "scheduler.json"
-    processes = [_start([sys.executable, "-m", "distributed.cli.dask_scheduler",
-                         "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                         "--scheduler-file", str(scheduler_file)], tmp_path / "scheduler.log")]
+    processes, address = _start_scheduler(tmp_path)
     try:
-        deadline = time.monotonic() + 120
-        while not scheduler_file.exists() or not scheduler_file.read_text():
-            assert processes[0].poll() is None, (tmp_path / "scheduler.log").read_text()
-            assert time.monotonic() < deadline, "the scheduler did not start in 120 s"
-            time.sleep(0.2)
-        address = json.loads(scheduler_file.read_text())["address"]
         env = {**os.environ, "MALLOC_MMAP_THRESHOLD_": "33554432"}
         processes.append(subprocess.Popen(
             [sys.executable, "-m", "distributed.cli.dask_worker", address, "--host",
