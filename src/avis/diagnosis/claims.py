@@ -12,11 +12,14 @@ the objections (none: the candidate may be claimed):
   effect is standing in for something else; a nominal parameter at its bound (a
   factor 10 from the table) says the same;
 * **not significant**: each of the effect's claim groups (``Effect.claim_groups``:
-  the parameters whose off values mean the effect is absent, e.g. a reaction mass's
-  mass, and the spring that holds it) must lie, jointly, at least 3 standard errors
-  from its off values: a Wald statistic d^T C^-1 d above the chi-square quantile of
-  the two-sided 3-sigma tail (9 for one parameter, 11.8 for two, 14.2 for three);
-  a group the data do not determine at all is not significant either;
+  the parameters whose off values mean the effect is absent, e.g. a centre-of-mass
+  offset's dx, dy, dz) must lie, jointly, at least 3 standard errors from its off
+  values: a Wald statistic d^T C^-1 d above the chi-square quantile of the two-sided
+  3-sigma tail (9 for one parameter, 11.8 for two, 14.2 for three); a group the data
+  do not determine at all is not significant either. A group may be a quantity
+  derived from several parameters (:class:`~avis.physics.effects.ClaimQuantity`, a
+  reaction mass's own resonance sqrt((k_a + k_c) / m_a)), judged by the delta method:
+  there the data fix the combination, not its parts;
 * **implausible**: the effect's own physical checks (``Effect.implausible``: a centre
   of mass outside the springs, a plate mode with an effective mass of a few grams, a
   length off by more than it is known to).
@@ -30,9 +33,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.stats import chi2 as chi2_distribution
 
+from ..physics.effects import ClaimQuantity
 from .effect_fit import FitOutcome
 
-__all__ = ["ClaimCheck", "check_claim", "SIGMA_TAIL", "equivalent_sigma", "group_wald"]
+__all__ = ["ClaimCheck", "check_claim", "SIGMA_TAIL", "equivalent_sigma", "group_wald",
+           "group_label"]
 
 #: Two-sided tail probability of 3 standard errors of a normal variable.
 SIGMA_TAIL = 2.0 * (1.0 - 0.9986501019683699)
@@ -66,6 +71,14 @@ class ClaimCheck:
                 "evidence": list(self.evidence)}
 
 
+def group_label(group) -> str:
+    """A claim group in words: its parameters, or a derived quantity's name with what it
+    is made of."""
+    if isinstance(group, ClaimQuantity):
+        return f"{group.name} (from {', '.join(group.parameters)})"
+    return ", ".join(group)
+
+
 def equivalent_sigma(w: float, k: int) -> float:
     """The one-parameter number of standard errors with the same tail as a Wald
     statistic w with k degrees of freedom."""
@@ -89,6 +102,8 @@ def group_wald(space, theta: np.ndarray, cov: np.ndarray, entry: int,
     index = {p.name: k for k, p in enumerate(space.params)
              if p.kind == "effect" and p.entry == entry}
     eff = space.candidate.entries[entry][0]
+    if isinstance(group, ClaimQuantity):
+        return _quantity_wald(space, theta, cov, entry, group, index)
     seen = [index[n] for n in group if n in index and math.isfinite(cov[index[n], index[n]])]
     if not seen:
         return 0.0, 0
@@ -103,6 +118,48 @@ def group_wald(space, theta: np.ndarray, cov: np.ndarray, entry: int,
     except np.linalg.LinAlgError:
         w = float(d @ np.linalg.pinv(c) @ d)
     return w, len(seen)
+
+
+def _quantity_wald(space, theta, cov, entry: int, quantity: ClaimQuantity,
+                   index: dict[str, int]) -> tuple[float, int]:
+    """:func:`group_wald` for a derived quantity: (q - off)^2 / var q, var q = g^T C g
+    with g = dq / dtheta by central differences (first order: the delta method)."""
+    eff = space.candidate.entries[entry][0]
+    base = {p.name: p.default for p in eff.parameters} | {
+        k: v for k, v in space.split(theta)[1][entry].items() if k in index}
+
+    def q(values) -> float:
+        with np.errstate(all="ignore"):
+            return float(quantity.value(values))
+
+    value = q(base)
+    if not math.isfinite(value):
+        return 0.0, 0
+    used, grad = [], []
+    for name in quantity.parameters:
+        if name not in index:
+            continue
+        k = index[name]
+        h = 1e-6
+        up, down = dict(base), dict(base)
+        up[name] = space.value(k, theta[k] + h)
+        down[name] = space.value(k, theta[k] - h)
+        g = (q(up) - q(down)) / (2 * h)
+        if not math.isfinite(g):
+            return 0.0, 0
+        if not math.isfinite(cov[k, k]):
+            if abs(g) > 1e-9 * max(abs(value), 1e-300):
+                return 0.0, 0       # the quantity depends on a parameter the data leave open
+            continue
+        used.append(k)
+        grad.append(g)
+    if not used:
+        return 0.0, 0
+    g = np.array(grad)
+    var = float(g @ cov[np.ix_(used, used)] @ g)
+    if not (math.isfinite(var) and var > 0.0):
+        return 0.0, 0
+    return (value - quantity.off) ** 2 / var, 1
 
 
 def check_claim(outcome: FitOutcome, n_residuals: int, table) -> ClaimCheck:
@@ -132,7 +189,7 @@ def check_claim(outcome: FitOutcome, n_residuals: int, table) -> ClaimCheck:
                               f"ended on a bound of its range [{spec.bounds[0]:g}, {spec.bounds[1]:g}]")
     for i, (eff, opts) in enumerate(space.candidate.entries):
         for group in eff.claim_parameter_groups(opts):
-            label = f"{eff.id}: {', '.join(group)}"
+            label = f"{eff.id}: {group_label(group)}"
             w, k = group_wald(space, theta, cov, i, group)
             if k == 0:
                 objections.append(f"{label} not determined by the data")
@@ -141,6 +198,9 @@ def check_claim(outcome: FitOutcome, n_residuals: int, table) -> ClaimCheck:
             z = equivalent_sigma(w, k)
             sig.append(z)
             needed = float(chi2_distribution.isf(SIGMA_TAIL, k))
+            if isinstance(group, ClaimQuantity):
+                q = group.value({p.name: p.default for p in eff.parameters} | values[i])
+                label += f" = {q:.4g} {group.unit}"
             words = f"{label}: {z:.3g} standard errors from off"
             evidence.append(words)
             entries.append(i)

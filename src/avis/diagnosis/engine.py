@@ -96,6 +96,12 @@ def plate_mode_starts(table: TableDescription,
             for shape in shapes]
 
 
+def weak_mode(start: Mapping[str, float], share: float = 0.1) -> dict[str, float]:
+    """A plate-mode start with its shape scaled by ``share``: a second mode that starts
+    weak leaves a pair where the single mode ended, and grows where the data want it."""
+    return {k: v * share if k in SHAPE_NODES else v for k, v in start.items()}
+
+
 def mount_damping_starts(table: TableDescription) -> list[dict[str, float]]:
     """Dashpots that reproduce the table's translational damping (d1, d2 and d3 shared by
     the mounts), and half of it."""

@@ -58,7 +58,7 @@ from typing import Sequence
 import numpy as np
 from scipy.stats import chi2 as chi2_distribution
 
-from .claims import SIGMA_TAIL, equivalent_sigma, group_wald
+from .claims import SIGMA_TAIL, equivalent_sigma, group_label, group_wald
 from .effect_fit import FitOutcome
 
 __all__ = ["RobustCovariance", "robust_covariance", "corrected_tail",
@@ -149,7 +149,7 @@ def check_second_member(pair: FitOutcome, residuals: np.ndarray, clusters: Seque
     for group in eff.claim_parameter_groups(opts):
         w_usual, k = group_wald(space, pair.theta, usual, entry, group)
         w_robust, _ = group_wald(space, pair.theta, robust.covariance, entry, group)
-        label = f"{eff.id}: {', '.join(group)}"
+        label = f"{eff.id}: {group_label(group)}"
         if k == 0:
             objections.append(f"{label} not determined by the data")
             continue

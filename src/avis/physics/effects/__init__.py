@@ -15,7 +15,7 @@ frequency responses (for fitting) and a time-domain model (for the plant FMU).
 See docs/effects.md for the catalog and how to write an effect of your own.
 """
 
-from .base import (Effect, EffectError, OptionSpec, ParameterSpec, Stage, available_effects,
+from .base import (ClaimQuantity, Effect, EffectError, OptionSpec, ParameterSpec, Stage, available_effects,
                    get_effect, load_effect, register_effect, resolve_effect)
 from .system import (ExtendedSystem, FlexibleShape, FrictionContact, OutputFilter,
                      SensorRotation, nominal_system)
@@ -30,7 +30,7 @@ from .signal_path import (ActuatorLag, SensorHighpass, TimeDelay,
 from .structure import PlateMode, ReactionMass, plate_shape, twist_shape, twist_values
 
 __all__ = [
-    "Effect", "EffectError", "OptionSpec", "ParameterSpec", "Stage", "available_effects",
+    "ClaimQuantity", "Effect", "EffectError", "OptionSpec", "ParameterSpec", "Stage", "available_effects",
     "get_effect", "load_effect", "register_effect", "resolve_effect",
     "ExtendedSystem", "FlexibleShape", "FrictionContact", "OutputFilter", "SensorRotation",
     "nominal_system",

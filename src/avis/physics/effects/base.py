@@ -23,7 +23,7 @@ import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar, Mapping
+from typing import TYPE_CHECKING, Any, Callable, ClassVar, Mapping
 
 from ..errors import EffectError
 
@@ -31,7 +31,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..table import TableDescription
     from .system import ExtendedSystem
 
-__all__ = ["EffectError", "ParameterSpec", "OptionSpec", "Effect", "Stage", "register_effect",
+__all__ = ["EffectError", "ParameterSpec", "OptionSpec", "ClaimQuantity", "Effect", "Stage",
+           "register_effect",
            "get_effect", "available_effects", "load_effect", "resolve_effect"]
 
 
@@ -46,6 +47,23 @@ class Stage:
     BASE = 50        # the lower plate as a body (base_compliance)
     DRIVE = 60       # voltage -> force path (actuator_lag)
     SIGNAL = 70      # delays and sensor filters (time_delay, sensor_highpass)
+
+
+@dataclass(frozen=True)
+class ClaimQuantity:
+    """A quantity derived from an effect's parameters whose ``off`` value means the
+    effect is absent: one claim group (``Effect.claim_groups``) judged by how many
+    standard errors ``value(parameters)`` lies from ``off`` (its variance from the fit's
+    covariance, to first order). For effects whose parameters the data fix only in a
+    combination: an inertial reaction mass of 0.1 kg at 1.8 Hz is seen as its
+    resonance, s^2 / (s^2 + 2 zeta w s + w^2) on the force, while its mass and its
+    spring may each be anything in a ratio."""
+
+    name: str
+    unit: str
+    parameters: tuple[str, ...]
+    value: Callable[[Mapping[str, float]], float]
+    off: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -180,11 +198,14 @@ class Effect:
             raise EffectError(problems, source=where)
         return out
 
-    #: Groups of parameters whose values say the effect is there at all (e.g. a reaction
-    #: mass needs both its mass and its spring): a diagnosis claims the effect only when
-    #: each group is, jointly, at least three standard errors away from its off values
-    #: (``ParameterSpec.default``). Empty: every fitted parameter is one group.
-    claim_groups: ClassVar[tuple[tuple[str, ...], ...]] = ()
+    #: Groups of parameters whose values say the effect is there at all (e.g. a centre
+    #: of mass offset's dx, dy, dz): a diagnosis claims the effect only when each group
+    #: is, jointly, at least three standard errors away from its off values
+    #: (``ParameterSpec.default``). A group may instead be one :class:`ClaimQuantity`, a
+    #: quantity derived from several parameters, where the data fix that quantity and
+    #: not the parameters apart (a reaction mass's own resonance frequency). Empty:
+    #: every fitted parameter is one group.
+    claim_groups: ClassVar[tuple[tuple[str, ...] | "ClaimQuantity", ...]] = ()
 
     def fitted_parameters(self, options: Mapping[str, Any] | None = None) -> tuple[ParameterSpec, ...]:
         """The parameters a fit varies for these options (default: every ``fitted``
@@ -192,11 +213,20 @@ class Effect:
         first-order high-pass has no damping ratio)."""
         return tuple(p for p in self.parameters if p.fitted)
 
-    def claim_parameter_groups(self, options: Mapping[str, Any] | None = None) -> tuple[tuple[str, ...], ...]:
-        """:attr:`claim_groups` restricted to the parameters fitted with ``options``."""
+    def claim_parameter_groups(self, options: Mapping[str, Any] | None = None
+                               ) -> tuple[tuple[str, ...] | "ClaimQuantity", ...]:
+        """:attr:`claim_groups` restricted to the parameters fitted with ``options`` (a
+        :class:`ClaimQuantity` is kept while any of its parameters is fitted)."""
         fitted = {p.name for p in self.fitted_parameters(options)}
         groups = self.claim_groups or (tuple(sorted(fitted)),)
-        return tuple(g for g in (tuple(n for n in grp if n in fitted) for grp in groups) if g)
+        out: list = []
+        for grp in groups:
+            if isinstance(grp, ClaimQuantity):
+                if fitted & set(grp.parameters):
+                    out.append(grp)
+            elif kept := tuple(n for n in grp if n in fitted):
+                out.append(kept)
+        return tuple(out)
 
     def implausible(self, values: Mapping[str, Any], table: "TableDescription") -> list[str]:
         """Reasons why fitted ``values`` are not a physical instance of the effect (beyond

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..rigid_body import point_jacobian
-from .base import Effect, OptionSpec, ParameterSpec, Stage, register_effect
+from .base import ClaimQuantity, Effect, OptionSpec, ParameterSpec, Stage, register_effect
 from .system import FlexibleShape
 
 __all__ = ["PlateMode", "ReactionMass", "twist_shape", "twist_values", "plate_shape",
@@ -168,6 +168,11 @@ def check_actuator_spec(table, spec: str):
     return []
 
 
+def actuator_resonance_hz(values) -> float:
+    """A reaction mass's own resonance on its springs, sqrt((k_a + k_c) / m_a) / 2 pi."""
+    return float(np.sqrt((values["k_a"] + values["k_c"]) / values["m_a"]) / (2 * np.pi))
+
+
 @register_effect
 class ReactionMass(Effect):
     """The full actuator of the paper's Fig. 2: a reaction mass on a spring and damper.
@@ -210,10 +215,14 @@ class ReactionMass(Effect):
         ParameterSpec("d_c", "N s/m", 0.0, (0.0, 1e4), "damping between reaction mass and "
                       "lower plate", typical=2.0),
     )
-    # the mass, and a spring that holds it (to the plate or to the lower plate): a mass
-    # on a dashpot alone high-passes every drive at first order, which these tests cannot
-    # tell from a first-order sensor high-pass
-    claim_groups = (("m_a",), ("k_a", "k_c"))
+    # Present when a spring holds the mass (to the plate or to the lower plate): the
+    # actuator's own resonance sqrt((k_a + k_c) / m_a) away from zero, its off value (no
+    # spring: the mass floats and the plate takes the nominal force). A mass on a dashpot
+    # alone high-passes every drive at first order, which these tests cannot tell from a
+    # first-order sensor high-pass. The resonance, not the mass and the spring apart: a
+    # light inertial mass (0.1 kg at 1.8 Hz on a 19 kg plate) adds too little mass for
+    # the data to fix m_a, while the force's roll-off fixes the resonance to 0.1 %.
+    claim_groups = (ClaimQuantity("f_a", "Hz", ("m_a", "k_a", "k_c"), actuator_resonance_hz),)
     options = (OptionSpec("actuators", "all", "which actuators: all, vertical, horizontal "
                           "or names separated by commas"),)
 
