@@ -68,3 +68,32 @@ def test_a_resonance_the_data_do_not_fix_is_not_significant():
     names = [p.name for p in space.params]
     cov[names.index("k_a"), names.index("k_a")] = np.inf
     assert group_wald(space, theta, cov, 0, get_effect("reaction_mass").claim_groups[0]) == (0.0, 0)
+
+
+def test_a_group_the_tests_see_only_in_combination_gets_the_wald_of_what_they_see():
+    """dx and dy of a centre-of-mass offset seen only as their sum (a covariance of rank
+    one in those two): the Wald statistic is the determined combination's, (dx + dy)^2 /
+    var(dx + dy), with fewer degrees of freedom; solving the singular matrix gave any
+    number, negative too (twelve mount dashpots of a dev-seed campaign: -6.5e6, so the
+    right effect was refused as "0 standard errors from off")."""
+    space = ParameterSpace(reference_table(), (), Candidate.of("cm_offset"), {})
+    names = [p.name for p in space.params]
+    values = {"dx": 2e-3, "dy": 2.0001e-3, "dz": 1e-3}
+    theta = np.array([space.theta_of(k, values[n]) for k, n in enumerate(names)])
+    g = np.array([space.derivative(k, theta[k]) for k in range(len(names))])
+    s_xy, s_z = 1e-4, 2e-4                           # standard errors in SI
+    cov_si = np.diag([s_z ** 2] * 3)
+    ix, iy, iz = names.index("dx"), names.index("dy"), names.index("dz")
+    # correlated to round-off: rank one, and (as a fit's covariance can be) a shade
+    # indefinite, so that solving it gives a large negative statistic
+    cov_si[np.ix_([ix, iy], [ix, iy])] = s_xy ** 2 * np.array([[1.0, 1.0 + 1e-12],
+                                                                [1.0 + 1e-12, 1.0]])
+    cov = cov_si / np.outer(g, g)
+    w, k = group_wald(space, theta, cov, 0, ("dx", "dy", "dz"))
+    # by hand: along (1, 1)/sqrt 2 the variance is 2 s_xy^2, d projects to (dx + dy)/sqrt 2
+    want = ((values["dx"] + values["dy"]) / math.sqrt(2)) ** 2 / (2 * s_xy ** 2) + (1e-3 / s_z) ** 2
+    c = cov_si[np.ix_([ix, iy, iz], [ix, iy, iz])]
+    d = np.array([values["dx"], values["dy"], values["dz"]])
+    assert d @ np.linalg.solve(c, d) < 0                # what solving gave
+    assert k == 2
+    assert w == pytest.approx(want, rel=1e-6)

@@ -176,3 +176,31 @@ def test_evidence_of_a_pair_of_one_kind_is_told_apart_by_position():
     assert first[0].startswith("time_delay:") and second[0].startswith("time_delay:")
     z = [float(text.split(": ")[2].split(" ")[0]) for text in (first[0], second[0])]
     assert z[0] > 10 * z[1]  # each line is its own delay's distance from off
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("klass, case, named", [
+    ("reaction_mass", 1, {"reaction_mass"}),
+    ("pair", 0, {"mount_damping", "back_emf"}),
+    ("plate_mode_above_band", 0, {"plate_mode"}),
+])
+def test_the_three_misses_of_held_out_seed_9_are_named(tmp_path, klass, case, named):
+    """Held-out seed 9's three misses (seen campaigns: regression tests, not part of any
+    measured rate). reaction_mass 1: an inertial mass of 0.11 kg at 1.8 Hz on every
+    actuator, refused while its claim groups were the mass and the springs apart (1.5
+    and 0.96 standard errors), named by its resonance. pair 0: a back-EMF beside mount
+    damping, never refitted while five reaction masses beside the damping took the
+    refits. plate_mode_above_band 0: modes at 198 and 231 Hz, fitted as one mode at
+    515 Hz whose shape failed the effective-mass rule; the second mode screened with
+    the first held fitted nothing (1449 per residual)."""
+    from truth.campaigns import draw_truth, measure, write_campaign
+
+    from avis.diagnosis.diagnose import diagnose
+    from avis.identification.campaign_io import load_campaign
+
+    truth = draw_truth(klass, 9, case)
+    tests, info = measure(truth)
+    result = diagnose(load_campaign(write_campaign(tmp_path / klass, truth, tests, info)))
+    assert result.verdict.kind in ("missing_effect", "missing_effects"), result.verdict.text
+    assert set(e for e in result.best.effects) == named, result.verdict.text
+    assert result.best.chi2_per_point < 1.5

@@ -113,11 +113,24 @@ def group_wald(space, theta: np.ndarray, cov: np.ndarray, entry: int,
     c = cov[np.ix_(seen, seen)] * np.outer(g, g)
     if not np.all(np.isfinite(c)):
         return 0.0, len(seen)
-    try:
-        w = float(d @ np.linalg.solve(c, d))
-    except np.linalg.LinAlgError:
-        w = float(d @ np.linalg.pinv(c) @ d)
-    return w, len(seen)
+    return _wald(d, c)
+
+
+def _wald(d: np.ndarray, c: np.ndarray) -> tuple[float, int]:
+    """d^T C^+ d over the directions C determines, and their number (the rank). Parameters
+    the tests see only in combinations (the dashpots of two mounts a symmetry of the
+    table makes alike) leave C singular; solving it then gives any number, negative too
+    (a dev-seed campaign's twelve mount dashpots: -6.5e6). The generalised inverse keeps
+    the eigen-directions above 1e-10 of the largest, and the test has that many degrees
+    of freedom."""
+    scale = np.sqrt(np.abs(np.diag(c)))
+    scale[scale == 0.0] = 1.0
+    lam, vec = np.linalg.eigh(c / np.outer(scale, scale))   # the correlation's eigens
+    keep = lam > 1e-10 * max(float(lam.max()), 0.0)
+    if not keep.any():
+        return 0.0, 0
+    z = vec[:, keep].T @ (d / scale)
+    return float(np.sum(z * z / lam[keep])), int(keep.sum())
 
 
 def _quantity_wald(space, theta, cov, entry: int, quantity: ClaimQuantity,

@@ -715,7 +715,7 @@ class _Search:
         # a second mode of one kind is always refitted: its screening (the first mode
         # moving too) ends short, and a single mode fitted to two may be neither
         for label in [lbl for lbl in pair_out if lbl not in labels
-                      and set(self.by_label[lbl].ids) & set(lead_cand.ids)]:
+                      and self.by_label[lbl].entries[-1][0].id in lead_cand.ids]:
             refit_pair(label)
         if labels:
             self.reconverge(lead, min(labels, key=lambda k: self.score(self.final[k])))

@@ -148,18 +148,18 @@ def check_second_member(pair: FitOutcome, residuals: np.ndarray, clusters: Seque
     needed_sigma = equivalent_sigma(float(chi2_distribution.isf(tail, 1)), 1)
     for group in eff.claim_parameter_groups(opts):
         w_usual, k = group_wald(space, pair.theta, usual, entry, group)
-        w_robust, _ = group_wald(space, pair.theta, robust.covariance, entry, group)
+        w_robust, k_robust = group_wald(space, pair.theta, robust.covariance, entry, group)
         label = f"{eff.id}: {group_label(group)}"
-        if k == 0:
+        if k == 0 or k_robust == 0:
             objections.append(f"{label} not determined by the data")
             continue
-        w = min(w_usual, w_robust)
-        z = equivalent_sigma(w, k)
-        needed = float(chi2_distribution.isf(tail, k))
+        # the smaller of the two distances (each with its own rank: parameters seen in
+        # combinations only leave a singular covariance), as a tail of one parameter
+        z = min(equivalent_sigma(w_usual, k), equivalent_sigma(w_robust, k_robust))
         evidence.append(f"{label}: {z:.3g} standard errors from off with errors robust to "
                         f"the misfit's correlation within each of the {robust.clusters} tests "
                         f"(lag-one correlation {robust.rho:.2f})")
-        if not w >= needed:
+        if not z >= needed_sigma:
             objections.append(
                 f"as a second effect, {label} is {z:.2g} standard errors from off with errors "
                 f"robust to the misfit the first leaves (lag-one correlation {robust.rho:.2f}); "
