@@ -15,8 +15,10 @@ the objections (none: the candidate may be claimed):
   the parameters whose off values mean the effect is absent, e.g. a centre-of-mass
   offset's dx, dy, dz) must lie, jointly, at least 3 standard errors from its off
   values: a Wald statistic d^T C^-1 d above the chi-square quantile of the two-sided
-  3-sigma tail (9 for one parameter, 11.8 for two, 14.2 for three); a group the data
-  do not determine at all is not significant either. A group may be a quantity
+  3-sigma tail (9 for one parameter, 11.8 for two, 14.2 for three), over the
+  directions the covariance determines (parameters seen only in combinations leave it
+  singular: a generalised inverse, with its rank as the degrees of freedom); a group
+  the data do not determine at all is not significant either. A group may be a quantity
   derived from several parameters (:class:`~avis.physics.effects.ClaimQuantity`, a
   reaction mass's own resonance sqrt((k_a + k_c) / m_a)), judged by the delta method:
   there the data fix the combination, not its parts;
