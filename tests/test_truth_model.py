@@ -296,3 +296,25 @@ def test_identify_recovers_the_independent_truths_table(seed, tmp_path):
     z = {n: (result.values[n] - truth.params[n]) / result.standard_errors[n]
          for n in result.parameter_names}
     assert max(abs(v) for v in z.values()) < 3.0, z
+
+
+def test_combined_seeds_count_each_class_and_list_each_miss(tmp_path):
+    """tests.truth.combine: the per-class table over seeds the docs' held-out figures come
+    from (two made-up score files, counted by hand)."""
+    import json
+
+    from truth.combine import load, table
+
+    rows_a = [{"class": "clean", "case": 0, "effects": [], "outcome": "right", "said": "no"},
+              {"class": "pair", "case": 0, "effects": ["back_emf", "mount_damping"],
+               "outcome": "partial", "said": "mount_damping"}]
+    rows_b = [{"class": "clean", "case": 0, "effects": [], "outcome": "wrong", "said": "cm_offset"},
+              {"class": "pair", "case": 0, "effects": ["time_delay", "plate_modes"],
+               "outcome": "right", "said": "plate_mode + time_delay"}]
+    for name, rows in (("s10", rows_a), ("s11", rows_b)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "score.json").write_text(json.dumps(rows))
+    text = table(load([tmp_path / "s10", tmp_path / "s11"]))
+    assert "| clean | 1 of 2 (50 %) | s11 0: clean -> cm_offset (wrong) |" in text
+    assert "| pair | 1 of 2 (50 %) | s10 0: back_emf+mount_damping -> mount_damping (partial) |" in text
+    assert "| **all** | **2 of 4** | |" in text
