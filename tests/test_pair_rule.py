@@ -179,26 +179,29 @@ def test_evidence_of_a_pair_of_one_kind_is_told_apart_by_position():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("klass, case, named", [
-    ("reaction_mass", 1, {"reaction_mass"}),
-    ("pair", 0, {"mount_damping", "back_emf"}),
-    ("plate_mode_above_band", 0, {"plate_mode"}),
+@pytest.mark.parametrize("klass, seed, case, named", [
+    ("reaction_mass", 9, 1, {"reaction_mass"}),
+    ("pair", 9, 0, {"mount_damping", "back_emf"}),
+    ("plate_mode_above_band", 9, 0, {"plate_mode"}),
+    ("pair", 12, 1, {"sensor_highpass", "reaction_mass"}),
 ])
-def test_the_three_misses_of_held_out_seed_9_are_named(tmp_path, klass, case, named):
-    """Held-out seed 9's three misses (seen campaigns: regression tests, not part of any
-    measured rate). reaction_mass 1: an inertial mass of 0.11 kg at 1.8 Hz on every
+def test_misses_of_held_out_seeds_9_and_12_are_named(tmp_path, klass, seed, case, named):
+    """Held-out misses (seen campaigns: regression tests, not part of any measured rate).
+    Seed 9's three: reaction_mass 1: an inertial mass of 0.11 kg at 1.8 Hz on every
     actuator, refused while its claim groups were the mass and the springs apart (1.5
     and 0.96 standard errors), named by its resonance. pair 0: a back-EMF beside mount
     damping, never refitted while five reaction masses beside the damping took the
     refits. plate_mode_above_band 0: modes at 198 and 231 Hz, fitted as one mode at
     515 Hz whose shape failed the effective-mass rule; the second mode screened with
-    the first held fitted nothing (1449 per residual)."""
+    the first held fitted nothing (1449 per residual). And held-out seed 12's pair 1 (a
+    reaction mass on A8 beside a sensor high-pass): the pairs were searched from a
+    reaction mass on every actuator only, claimable when they began."""
     from truth.campaigns import draw_truth, measure, write_campaign
 
     from avis.diagnosis.diagnose import diagnose
     from avis.identification.campaign_io import load_campaign
 
-    truth = draw_truth(klass, 9, case)
+    truth = draw_truth(klass, seed, case)
     tests, info = measure(truth)
     result = diagnose(load_campaign(write_campaign(tmp_path / klass, truth, tests, info)))
     assert result.verdict.kind in ("missing_effect", "missing_effects"), result.verdict.text
