@@ -10,9 +10,13 @@ from avis.main_job import run_main_job
 pytestmark = pytest.mark.slow
 
 
-def test_main_job_quick(tmp_path, monkeypatch):
+def test_main_job_quick(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)  # the job builds into ./dist
     assert run_main_job(tmp_path / "out", quick=True) == 0
+    # every path it prints names the final output folder, not the one it worked in
+    said = capsys.readouterr().out
+    assert ".partial" not in said, said
+    assert f"the hidden-effect report: {tmp_path / 'out' / 'hidden_effect' / 'diagnose.html'}" in said
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["status"] == "complete"
     assert not (tmp_path / "out.partial").exists()

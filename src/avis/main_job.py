@@ -56,6 +56,13 @@ from avis.plots import Curve, bode_figure
 __all__ = ["run_main_job"]
 
 
+def _in_output(path: Path, stage_out: Path) -> str:
+    """``path`` of a stage (whose folder is ``stage_out``) as it will be named in the
+    output folder: the job works in ``<out>.partial/`` and moves it to ``<out>/`` only when
+    every stage is done, so a printed path names the final place."""
+    return f"<output folder>/{Path(path).relative_to(stage_out.parent)}"
+
+
 def _say(message: str) -> None:
     print(message, flush=True)
 
@@ -84,7 +91,8 @@ def _identification(plant_fmu: Path, out: Path, quick: bool) -> dict:
     worst = max(errors, key=lambda p: abs(errors[p]))
     _say(f"      identified {len(errors)} parameters from starts 30 % off; largest difference to "
          f"Table 1: {worst} {errors[worst]:+.2f} %; reduced chi^2 {result.reduced_chi2:.2f}")
-    _say(f"      Table 1 beside the paper: {out / 'report.txt'}; Figures 4-7: {out / 'figures'}")
+    _say(f"      Table 1 beside the paper: {_in_output(out / 'report.txt', out)}; Figures 4-7: "
+         f"{_in_output(out / 'figures', out)}")
     return {"parameters_percent_vs_paper": {p: round(e, 4) for p, e in errors.items()},
             "reduced_chi2": float(result.reduced_chi2),
             "warnings": [str(w) for w in result.warnings],
@@ -121,7 +129,8 @@ def _hidden_effect_demo(out: Path, effect: str = "reaction_mass", seed: int = 1)
     files = write_diagnosis_report(out, f"Hidden effect: compare, diagnose, add ({campaign.name})",
                                    diagnosis, refit, extra_files={"truth (hidden from diagnose)": truth})
     result["report"] = str(files["html"])
-    _say(f"      report: {files['html']}")
+    # (the job works in <out>.partial/ and moves it to <out>/ at the end: name the final place)
+    _say(f"      report: {_in_output(files['html'], out)}")
     return result
 
 
@@ -188,6 +197,8 @@ def run_main_job(out: Path, quick: bool = False) -> int:
     os.replace(work, out)
     shutil.rmtree(old, ignore_errors=True)
     _say(f"wrote {out}/ (summary.json, PNG figures, run results) in {summary['wall_time_s']} s")
+    if report := summary.get("hidden_effect", {}).get("report"):
+        _say(f"the hidden-effect report: {report}")
     return 0
 
 
