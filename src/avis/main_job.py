@@ -129,7 +129,6 @@ def _hidden_effect_demo(out: Path, effect: str = "reaction_mass", seed: int = 1)
     files = write_diagnosis_report(out, f"Hidden effect: compare, diagnose, add ({campaign.name})",
                                    diagnosis, refit, extra_files={"truth (hidden from diagnose)": truth})
     result["report"] = str(files["html"])
-    # (the job works in <out>.partial/ and moves it to <out>/ at the end: name the final place)
     _say(f"      report: {_in_output(files['html'], out)}")
     return result
 

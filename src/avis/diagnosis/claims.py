@@ -105,7 +105,7 @@ def group_wald(space, theta: np.ndarray, cov: np.ndarray, entry: int,
              if p.kind == "effect" and p.entry == entry}
     eff = space.candidate.entries[entry][0]
     if isinstance(group, ClaimQuantity):
-        return _quantity_wald(space, theta, cov, entry, group, index)
+        return _quantity_wald(space, theta, cov, entry, eff, group, index)
     seen = [index[n] for n in group if n in index and math.isfinite(cov[index[n], index[n]])]
     if not seen:
         return 0.0, 0
@@ -135,13 +135,12 @@ def _wald(d: np.ndarray, c: np.ndarray) -> tuple[float, int]:
     return float(np.sum(z * z / lam[keep])), int(keep.sum())
 
 
-def _quantity_wald(space, theta, cov, entry: int, quantity: ClaimQuantity,
+def _quantity_wald(space, theta, cov, entry: int, eff, quantity: ClaimQuantity,
                    index: dict[str, int]) -> tuple[float, int]:
     """:func:`group_wald` for a derived quantity: (q - off)^2 / var q, var q = g^T C g
     with g = dq / dtheta by central differences (first order: the delta method)."""
-    eff = space.candidate.entries[entry][0]
-    base = {p.name: p.default for p in eff.parameters} | {
-        k: v for k, v in space.split(theta)[1][entry].items() if k in index}
+    base = eff.defaults() | space.split(theta)[1][entry]
+    h = 1e-6
 
     def q(values) -> float:
         with np.errstate(all="ignore"):
@@ -155,7 +154,6 @@ def _quantity_wald(space, theta, cov, entry: int, quantity: ClaimQuantity,
         if name not in index:
             continue
         k = index[name]
-        h = 1e-6
         up, down = dict(base), dict(base)
         up[name] = space.value(k, theta[k] + h)
         down[name] = space.value(k, theta[k] - h)
@@ -214,7 +212,7 @@ def check_claim(outcome: FitOutcome, n_residuals: int, table) -> ClaimCheck:
             sig.append(z)
             needed = float(chi2_distribution.isf(SIGMA_TAIL, k))
             if isinstance(group, ClaimQuantity):
-                q = group.value({p.name: p.default for p in eff.parameters} | values[i])
+                q = group.value(eff.defaults() | values[i])
                 label += f" = {q:.4g} {group.unit}"
             words = f"{label}: {z:.3g} standard errors from off"
             evidence.append(words)

@@ -693,28 +693,32 @@ class _Search:
             self.tried_pairs.add(frozenset((lead, cand.label)))
             combo = lead_cand.combined(cand)
             listed = candidate_starts(cand, engine.table, peaks=peaks)
-            if repeated:  # ... and from a weak second mode: the pair starts at the single
-                listed = [[weak_mode(s[0])] for s in listed] + listed
-            starts = [list(lead_values) + [s[0]] for s in listed]
-            # A second mode of one kind is screened with the first one free too: a single
-            # mode fitted to two (two modes above the band seen by their static compliance,
-            # a rank-two term) sits at a frequency and shape neither has, and a second mode
-            # added to it with the first held fits nothing (held-out seed 9: one mode at
-            # 515 Hz for the truth's 198 and 231 Hz; the pair screened at 1449 per residual
-            # against the single's 3.6, and was never refitted).
-            # (against the misfit projected off the nominal parameters only: off the
-            # first mode's own columns too, the first mode could wander along them freely)
             if repeated:
+                # A second mode of one kind is screened with the first one free too, and
+                # from a weak second mode (the pair starts where the single ended): a single
+                # mode fitted to two (two modes above the band seen by their static
+                # compliance, a rank-two term) sits at a frequency and shape neither has,
+                # and a second mode added to it with the first held fits nothing (held-out
+                # seed 9: one mode at 515 Hz for the truth's 198 and 231 Hz; the pair
+                # screened at 1449 per residual against the single's 3.6). The misfit is
+                # projected off the nominal parameters only: off the first mode's own
+                # columns too, the first mode could wander along them freely.
+                listed = [[weak_mode(s[0])] for s in listed] + listed
+                starts = [list(lead_values) + [s[0]] for s in listed]
                 n_lead = sum(p.kind == "effect" for p in lead_fit.space.params)
                 out = engine.screen(combo, lead_fit, _nominal_projector(lead_fit),
                                     lead_fit.n_parameters - n_lead, starts=starts)
             else:
+                starts = [list(lead_values) + [s[0]] for s in listed]
                 out = engine.screen(combo, lead_fit, projector, lead_fit.n_parameters,
                                     starts=starts, free_from_entry=len(lead_cand.entries))
             if out is not None:
                 pair_out[combo.label] = out
                 self.by_label[combo.label] = combo
         labels: list[str] = []
+
+        def second_kind(label: str) -> str:
+            return self.by_label[label].entries[-1][0].id
 
         def refit_pair(label: str) -> None:
             labels.append(label)
@@ -735,14 +739,13 @@ class _Search:
             # reaction mass on one actuator beside the first effect was refused, the same
             # on another actuator says nothing new (held-out seed 9: five reaction masses
             # beside mount damping refused, the back-EMF of the truth never refitted)
-            kinds = {self.by_label[lbl].entries[-1][0].id for lbl in labels}
-            if len(labels) >= o.pair_refit_top and self.by_label[label].entries[-1][0].id in kinds:
+            if len(labels) >= o.pair_refit_top and second_kind(label) in map(second_kind, labels):
                 continue
             refit_pair(label)
         # a second mode of one kind is always refitted: its screening (the first mode
         # moving too) ends short, and a single mode fitted to two may be neither
-        for label in [lbl for lbl in pair_out if lbl not in labels
-                      and self.by_label[lbl].entries[-1][0].id in lead_cand.ids]:
+        for label in [lbl for lbl in pair_out
+                      if lbl not in labels and second_kind(lbl) in lead_cand.ids]:
             refit_pair(label)
         if labels:
             self.reconverge(lead, min(labels, key=lambda k: self.score(self.final[k])))

@@ -15,8 +15,8 @@ frequency responses (for fitting) and a time-domain model (for the plant FMU).
 See docs/effects.md for the catalog and how to write an effect of your own.
 """
 
-from .base import (ClaimQuantity, Effect, EffectError, OptionSpec, ParameterSpec, Stage, available_effects,
-                   get_effect, load_effect, register_effect, resolve_effect)
+from .base import (ClaimQuantity, Effect, EffectError, OptionSpec, ParameterSpec, Stage,
+                   available_effects, get_effect, load_effect, register_effect, resolve_effect)
 from .system import (ExtendedSystem, FlexibleShape, FrictionContact, OutputFilter,
                      SensorRotation, nominal_system)
 from . import signal_path, geometry, structure, damping, base_compliance  # noqa: F401  (register)
@@ -30,8 +30,8 @@ from .signal_path import (ActuatorLag, SensorHighpass, TimeDelay,
 from .structure import PlateMode, ReactionMass, plate_shape, twist_shape, twist_values
 
 __all__ = [
-    "ClaimQuantity", "Effect", "EffectError", "OptionSpec", "ParameterSpec", "Stage", "available_effects",
-    "get_effect", "load_effect", "register_effect", "resolve_effect",
+    "ClaimQuantity", "Effect", "EffectError", "OptionSpec", "ParameterSpec", "Stage",
+    "available_effects", "get_effect", "load_effect", "register_effect", "resolve_effect",
     "ExtendedSystem", "FlexibleShape", "FrictionContact", "OutputFilter", "SensorRotation",
     "nominal_system",
     "EffectEntry", "effect_parameter_names", "effects_to_table", "parse_effects", "table_effects",
