@@ -279,3 +279,45 @@ def test_a_user_effect_loaded_by_path_is_a_candidate_and_found(tmp_path, capsys)
     best = result["ranking"][0]
     fitted = {p["name"]: p["value"] for p in best["parameters"]}
     assert fitted["m_p"] == pytest.approx(0.8, rel=0.02)
+
+
+def test_a_start_is_moved_along_its_effects_directions_to_the_lowest_projected_misfit(monkeypatch):
+    """engine.RefitEngine.refine on a made-up projected chi-square (a bowl in the log of
+    the base frame's floor stiffness k_z and its mass, its minimum at 3.0 and 2.2 times
+    the start's: within the search's reach, 1.4^3 x 1.15 = 3.2): the pattern search
+    walks there along REFINE_DIRECTIONS only (the radii and the depth, in no direction,
+    stay), skips moves past a bound, and leaves an entry before ``from_entry`` alone."""
+    import math
+
+    from avis.diagnosis.effect_fit import Candidate
+    from avis.diagnosis.engine import RefitEngine, START_VALUES
+
+    class Space:
+        candidate = Candidate.of("time_delay", "base_compliance")
+
+        @staticmethod
+        def start(base, effects):
+            return [dict(e) for e in effects]
+
+    start = dict(START_VALUES["base_compliance"][40])
+    k_z, m_b = 3.0 * start["k_z"], 2.2 * start["m_b"]
+
+    def bowl(space, theta, projector):
+        b = theta[1]
+        return (math.log(b["k_z"] / k_z) ** 2 + math.log(b["m_b"] / m_b) ** 2
+                + 10.0 * (theta[0]["tau"] - 1e-3) ** 2)
+
+    engine = RefitEngine.__new__(RefitEngine)
+    monkeypatch.setattr(engine, "_projected_chi2", bowl)
+    first = {"tau": 2e-3}
+    moved, value = engine.refine(Space, {}, [first, start], None, from_entry=1)
+    assert moved[0] == first                                   # before from_entry: untouched
+    b = moved[1]
+    assert value < 0.1 * bowl(None, [first, start], None)
+    step = math.log(1.15)  # the finest step: the search ends within one of the minimum
+    assert abs(math.log(b["k_z"] / k_z)) < step and abs(math.log(b["m_b"] / m_b)) < step
+    assert all(b[k] == start[k] for k in ("r_x", "r_y", "r_z", "depth", "h_e"))
+    # at a bound the move past it is skipped: a frame at the lightest mass allowed
+    light = {**start, "m_b": 0.5}
+    moved, _ = engine.refine(Space, {}, [first, light], None, from_entry=1)
+    assert moved[1]["m_b"] >= 0.5

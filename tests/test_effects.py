@@ -171,6 +171,28 @@ def test_time_delay_and_actuator_lag_are_analytic_factors(table, nominal):
                                rtol=1e-12)
 
 
+def test_a_lag_per_coil_is_each_coils_own_factor_and_zero_is_no_lag(table, nominal):
+    """coils = each: a drive of two actuators is the sum of each one's response times its
+    own 1 / (1 + s tau_k); tau = 0 on a coil leaves it unlagged (no state)."""
+    s = 2j * np.pi * FREQS
+    names = list(table.actuator_names)
+    taus = {f"tau_{k + 1}": 1e-4 * (k + 1) for k in range(len(names))}
+    taus[f"tau_{names.index('A7') + 1}"] = 0.0
+    lagged = TableModel(table, [("actuator_lag", {"coils": "each", **taus})])
+    tau_a5 = taus[f"tau_{names.index('A5') + 1}"]
+    for r in RESPONSES:
+        h5 = nominal.frequency_response(FREQS, {"A5": 1}, r)
+        h7 = nominal.frequency_response(FREQS, {"A7": 1}, r)
+        np.testing.assert_allclose(lagged.frequency_response(FREQS, {"A5": 1, "A7": 1}, r),
+                                   h5 / (1 + s * tau_a5) + h7, rtol=1e-9, atol=1e-15)
+    # one value on every coil is the shared lag
+    same = TableModel(table, [("actuator_lag", {"coils": "each", **{k: 2e-3 for k in taus}})])
+    shared = TableModel(table, [("actuator_lag", {"tau": 2e-3})])
+    np.testing.assert_allclose(same.frequency_response(FREQS, {"A6": 1}, RESPONSES[0]),
+                               shared.frequency_response(FREQS, {"A6": 1}, RESPONSES[0]),
+                               rtol=1e-12)
+
+
 # --------------------------------------------------------------------------- geometry
 def test_cm_offset_equals_the_table_with_every_point_moved(table):
     dx, dy, dz = 0.012, -0.007, 0.009

@@ -184,8 +184,10 @@ def test_evidence_of_a_pair_of_one_kind_is_told_apart_by_position():
     ("pair", 9, 0, {"mount_damping", "back_emf"}),
     ("plate_mode_above_band", 9, 0, {"plate_mode"}),
     ("pair", 12, 1, {"sensor_highpass", "reaction_mass"}),
+    ("compliant_base", 16, 1, {"base_compliance"}),
+    ("compliant_base", 17, 0, {"base_compliance"}),
 ])
-def test_misses_of_held_out_seeds_9_and_12_are_named(tmp_path, klass, seed, case, named):
+def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named):
     """Held-out misses (seen campaigns: regression tests, not part of any measured rate).
     Seed 9's three: reaction_mass 1: an inertial mass of 0.11 kg at 1.8 Hz on every
     actuator, refused while its claim groups were the mass and the springs apart (1.5
@@ -195,7 +197,11 @@ def test_misses_of_held_out_seeds_9_and_12_are_named(tmp_path, klass, seed, case
     515 Hz whose shape failed the effective-mass rule; the second mode screened with
     the first held fitted nothing (1449 per residual). And held-out seed 12's pair 1 (a
     reaction mass on A8 beside a sensor high-pass): the pairs were searched from a
-    reaction mass on every actuator only, claimable when they began."""
+    reaction mass on every actuator only, claimable when they began. Seeds 16 and 17's
+    base frames (2.6 kg swaying at 15 Hz; 16.7 kg rocking below its bounce), left at
+    48-575 per residual: no start of the grid lay in their basins (the grid began at
+    5 kg), found by the lighter grid and the starts moved along the frame's mode
+    families (engine.REFINE_DIRECTIONS)."""
     from truth.campaigns import draw_truth, measure, write_campaign
 
     from avis.diagnosis.diagnose import diagnose

@@ -26,7 +26,7 @@ from ..physics.effects.structure import SHAPE_NODES, plate_shape, twist_values
 from .effect_fit import Candidate, CampaignData, FitOutcome, ParameterSpace, fit_parameters
 from .parameters import parameter_candidates_for
 
-__all__ = ["RefitEngine", "candidate_starts", "default_candidates", "START_VALUES",
+__all__ = ["RefitEngine", "candidate_starts", "default_candidates", "START_VALUES", "REFINE_DIRECTIONS",
            "plate_mode_starts", "misfit_peaks", "resonance_starts"]
 
 
@@ -39,14 +39,17 @@ def _rm(m, f, zeta, contact):
 
 
 def _base(m, f_z, shear, rocking, torsion):
-    """A frame of mass m on a floor: bounce at f_z, sway at ``shear`` f_z, rocking and
-    torsion at ``rocking`` and ``torsion`` f_z (radii of gyration of a frame the size of
-    the reference springs' pattern)."""
+    """A frame of mass m on a floor: bounce at f_z, sway at ``shear`` f_z, rocking at
+    ``rocking`` f_z and torsion at ``torsion`` times the sway (radii of gyration of a
+    frame the size of the reference springs' pattern). A frame on feet near its corners
+    rocks above its bounce and twists above its sway, by about the feet's distance over
+    the radius of gyration (sqrt 3 for a uniform slab on corner feet)."""
     w = 2 * math.pi * f_z
+    wh = shear * w
     r = (0.1, 0.12, 0.15)
     return {"m_b": m, "r_x": r[0], "r_y": r[1], "r_z": r[2], "depth": 0.02,
-            "k_h": m * (shear * w) ** 2, "k_z": m * w * w, "k_rx": m * (r[0] * rocking * w) ** 2,
-            "k_ry": m * (r[1] * rocking * w) ** 2, "k_rz": m * (r[2] * torsion * w) ** 2,
+            "k_h": m * wh ** 2, "k_z": m * w * w, "k_rx": m * (r[0] * rocking * w) ** 2,
+            "k_ry": m * (r[1] * rocking * w) ** 2, "k_rz": m * (r[2] * torsion * wh) ** 2,
             "h_e": 0.02, "beta_h": 0.1 / w, "beta_v": 0.1 / w}
 
 
@@ -64,9 +67,11 @@ START_VALUES: Mapping[str, tuple[Mapping[str, float], ...]] = {
     "reaction_mass": tuple(_rm(m, f, z, contact) for m in (0.05, 0.2, 0.6)
                            for f in (2.0, 4.0, 8.0, 15.0, 30.0, 60.0, 120.0)
                            for z in (0.05, 0.2) for contact in (False, True)),
-    "base_compliance": tuple(_base(m, f, sh, ro, to) for m in (5.0, 20.0, 60.0)
-                             for f in (20.0, 40.0, 80.0, 150.0) for sh in (0.4, 0.8)
-                             for ro in (1.0, 1.8) for to in (0.5, 1.0)),
+    # frames from a light welded one to more than the plate's mass; the frame's own
+    # bounce on the floor from 15 to 150 Hz
+    "base_compliance": tuple(_base(m, f, sh, ro, to) for m in (1.5, 5.0, 15.0, 45.0)
+                             for f in (15.0, 22.0, 32.0, 46.0, 68.0, 100.0, 150.0)
+                             for sh in (0.45, 0.8) for ro in (1.2, 1.8) for to in (1.2, 1.9)),
     "cm_offset": tuple({"dx": sx * a, "dy": sy * a, "dz": sz * a}
                        for sx, sy, sz in _SIGNS3 for a in (4e-3, 12e-3)),
     "misalignment": tuple({"tilt_a": a, "tilt_b": b, "tilt_c": c} for a in (-0.03, 0.0, 0.03)
@@ -120,7 +125,9 @@ def mount_damping_starts(table: TableDescription) -> list[dict[str, float]]:
 def default_candidates(table: TableDescription, effects: Sequence[Any] | None = None,
                        fitted: Sequence[str] = (), uncertain: bool = True) -> list[Candidate]:
     """The candidates of a diagnosis: every catalog effect (or ``effects``: ids, specs
-    ``path.py:Class`` or Effects); a first- and a second-order sensor high-pass; a
+    ``path.py:Class`` or Effects); a first- and a second-order sensor high-pass; an
+    actuator lag shared by every coil and one per coil (coils differ by their
+    tolerances: with one lag for all, the differences are left as misfit); a
     reaction mass on all actuators and on each one alone; a misalignment of the
     external accelerometer (an actuator's or a built-in sensor's tilt is not seen by the
     Table 1 tests, see docs/diagnosis.md: name it in ``effects`` as
@@ -138,6 +145,8 @@ def default_candidates(table: TableDescription, effects: Sequence[Any] | None = 
             out.append(Candidate(((eff, {"target": "external"}),)))
         elif eff.id == "sensor_highpass":
             out += [Candidate(((eff, {"order": "1"}),)), Candidate(((eff, {}),))]
+        elif eff.id == "actuator_lag":
+            out += [Candidate(((eff, {}),)), Candidate(((eff, {"coils": "each"}),))]
         elif eff.id == "reaction_mass":
             out.append(Candidate(((eff, {}),)))
             out += [Candidate(((eff, {"actuators": a}),)) for a in table.actuator_names]
@@ -190,9 +199,26 @@ def resonance_starts(effect_id: str, peaks: Sequence[float], table: TableDescrip
         elif effect_id == "reaction_mass":
             out += [_rm(m, f, 0.1, contact) for m in (0.05, 0.3) for contact in (False, True)]
         elif effect_id == "base_compliance":
-            out += [_base(m, f, sh, ro, to) for m in (5.0, 20.0, 60.0) for sh in (0.4, 0.8)
-                    for ro in (1.0, 1.8) for to in (0.5, 1.0)]
+            # the peak as the frame's bounce or sway, or as its rocking or torsion
+            out += [_base(m, f / ratio, 0.8, ratio, ratio) for m in (3.0, 15.0)
+                    for ratio in (1.0, 1.7)]
     return out
+
+
+#: Directions in which the best starts of an effect are moved before they are fitted
+#: (:meth:`RefitEngine.refine`): each scales its parameters together, by a factor to
+#: the power given. A base frame has five mode families the grid meets only roughly
+#: (its mass and the floor's bounce, sway, rocking and torsion), and thirteen
+#: parameters whose fit from a start a mode off ends in another minimum.
+REFINE_DIRECTIONS: Mapping[str, tuple[Mapping[str, float], ...]] = {
+    "base_compliance": (
+        {"m_b": 1, "k_h": 1, "k_z": 1, "k_rx": 1, "k_ry": 1, "k_rz": 1},  # heavier, same modes
+        {"k_z": 2, "k_rx": 2, "k_ry": 2, "beta_v": -1},   # bounce and rocking, same ratio
+        {"k_h": 2, "k_rz": 2, "beta_h": -1},              # sway and torsion, same ratio
+        {"k_rx": 2, "k_ry": 2},                           # rocking alone
+        {"k_rz": 2},                                      # torsion alone
+    ),
+}
 
 
 #: Effects whose resonance can be so lightly damped that one evaluation at a start near
@@ -202,7 +228,7 @@ PROBED = ("plate_mode",)
 
 
 def candidate_starts(candidate: Candidate, table: TableDescription | None = None,
-                     cap: int = 160, peaks: Sequence[float] = (),
+                     cap: int = 320, peaks: Sequence[float] = (),
                      probes: bool = False) -> list[list[dict[str, float]]]:
     """Start values per entry: the effect's START_VALUES (plate modes and mount dampers
     from the table) and starts at the nominal misfit's ``peaks`` for resonances, else
@@ -220,6 +246,9 @@ def candidate_starts(candidate: Candidate, table: TableDescription | None = None
             listed = plate_mode_starts(table)
         elif eff.id == "mount_damping" and table is not None:
             listed = mount_damping_starts(table)
+        elif eff.id == "actuator_lag" and opts.get("coils") == "each":
+            listed = [{p.name: s["tau"] for p in eff.fitted_parameters(opts)}
+                      for s in START_VALUES["actuator_lag"]]
         else:
             listed = START_VALUES.get(eff.id)
         if listed is not None and eff.id not in PROBED:
@@ -305,10 +334,17 @@ class RefitEngine:
         # to them, e.g. back-EMF damping on top of the mounts' damping).
         bases = [nominal_values] + ([dict(table_values)] if table_values else [])
         pairs = [(b, st) for st in starts for b in range(len(bases))]
-        if len(pairs) > keep:
+        refined = any(REFINE_DIRECTIONS.get(e.id) for e, _ in candidate.entries[free_from_entry:])
+        # a refined effect's best starts are moved first, then the best of them fitted
+        chosen = 2 * keep if refined else keep
+        if len(pairs) > chosen:
             trial = [self._projected_chi2(space, space.start(bases[b], st), projector)
                      for b, st in pairs]
-            pairs = [pairs[i] for i in np.argsort(trial)[:keep]]
+            pairs = [pairs[i] for i in np.argsort(trial)[:chosen]]
+        if refined:
+            moved = [(b, *self.refine(space, bases[b], st, projector, free_from_entry))
+                     for b, st in pairs]
+            pairs = [(b, st) for b, st, _ in sorted(moved, key=lambda m: m[2])[:keep]]
 
         def run(base, start, nfev=None):
             theta0 = space.start(base, start)
@@ -349,6 +385,41 @@ class RefitEngine:
         if best is not None:
             best.fit_cost = min(best.fit_cost, lowest_cost)
         return best
+
+    def refine(self, space: ParameterSpace, base: Mapping[str, float],
+               start: Sequence[Mapping[str, float]], projector: np.ndarray,
+               from_entry: int = 0, steps: Sequence[tuple[float, int]] = ((1.4, 3), (1.15, 1))
+               ) -> tuple[list[dict[str, float]], float]:
+        """A start moved along its effect's :data:`REFINE_DIRECTIONS` while the projected
+        chi-square falls (a pattern search: each direction tried up and down by each
+        step, up to the given number of sweeps per step; a move past a parameter's
+        bounds is skipped). One evaluation per move, so a few dozen per start. Returns
+        the start and its projected chi-square."""
+        current = [dict(e) for e in start]
+        best = self._projected_chi2(space, space.start(base, current), projector)
+        for step, sweeps in steps:
+            for _ in range(sweeps):
+                moved = False
+                for i, (eff, _opts) in enumerate(space.candidate.entries):
+                    if i < from_entry:
+                        continue
+                    for direction in REFINE_DIRECTIONS.get(eff.id, ()):
+                        for factor in (step, 1.0 / step):
+                            trial = dict(current[i])
+                            for name, power in direction.items():
+                                trial[name] = trial[name] * factor ** power
+                            if any(not (lo <= trial[n] <= hi) for n in direction
+                                   for lo, hi in [eff.parameter(n).bounds]):
+                                continue
+                            moved_start = current[:i] + [trial] + current[i + 1:]
+                            value = self._projected_chi2(space, space.start(base, moved_start),
+                                                         projector)
+                            if value < best:
+                                best, current, moved = value, moved_start, True
+                                break
+                if not moved:
+                    break
+        return current, best
 
     def _with_nominal_step(self, out: FitOutcome, nominal: FitOutcome,
                            iterations: int = 4) -> FitOutcome:

@@ -90,6 +90,11 @@ class SensorHighpass(Effect):
         return system.marked(self.id, output_filters=system.output_filters + (f,))
 
 
+#: The coils a per-coil lag has a time constant for (``tau_1`` .. ``tau_8``: the
+#: actuators in the table's order); the reference table has eight.
+MAX_LAGGED_COILS = 8
+
+
 @register_effect
 class ActuatorLag(Effect):
     """First-order lag between voltage and force.
@@ -98,29 +103,66 @@ class ActuatorLag(Effect):
     time constant, and the power amplifier has a finite bandwidth; both appear as a
     first-order lag tau on each actuator's force, F_r = e_r v_r / (1 + s tau): a
     magnitude loss and a phase lag growing with frequency (-45 degrees at
-    1 / (2 pi tau)).
+    1 / (2 pi tau)). Coils and amplifier channels of one table differ by their
+    tolerances (a tenth is usual), so ``coils = "each"`` gives every actuator its own
+    time constant ``tau_1`` .. ``tau_8`` (in the table's order; 0: no lag on that one).
 
-    Model change: one drive state per actuator, z' = (v - z) / tau, force e_r z_r.
+    Model change: one drive state per lagged actuator, z' = (v - z) / tau, force e_r z_r.
     """
 
     id = "actuator_lag"
     title = "coil inductance / amplifier bandwidth (first-order lag)"
     stage = Stage.DRIVE
     parameters = (ParameterSpec("tau", "s", 0.0, (1e-5, 0.05), "time constant of the lag "
-                                "(0: none)", typical=1e-3),)
+                                "(0: none)", typical=1e-3),
+                  *(ParameterSpec(f"tau_{k}", "s", 0.0, (1e-5, 0.05),
+                                  f"time constant of the lag of the table's actuator {k} "
+                                  "(coils = each; 0: none)", typical=1e-3)
+                    for k in range(1, MAX_LAGGED_COILS + 1)))
+    options = (OptionSpec("coils", "shared", "shared: one time constant for every actuator; "
+                          "each: one per actuator (tau_1 .. tau_8)", ("shared", "each")),)
+
+    def fitted_parameters(self, options=None):
+        if (options or {}).get("coils", "shared") == "each":
+            return self.parameters[1:]
+        return self.parameters[:1]
+
+    def is_off(self, values) -> bool:
+        return all(float(values[p.name]) == 0.0 for p in self.fitted_parameters(values))
+
+    def check_table(self, table, values):
+        n = len(table.actuators)
+        if values.get("coils") == "each" and n > MAX_LAGGED_COILS:
+            return [("coils", f"a lag per coil covers {MAX_LAGGED_COILS} actuators; the "
+                              f"table has {n}")]
+        return []
+
+    def time_constants(self, values, n_actuators: int) -> np.ndarray:
+        """Each actuator's tau (s), in the table's order."""
+        if values.get("coils", "shared") == "each":
+            return np.array([float(values[f"tau_{k + 1}"]) for k in range(n_actuators)])
+        return np.full(n_actuators, float(values["tau"]))
 
     def apply(self, system, table, values):
-        tau = values["tau"]
         nv, nz = system.n_actuators, system.n_drive_states
-        # New states z_new' = (u_old - z_new) / tau with u_old = C z + D v; u_new = z_new.
-        A = np.zeros((nz + nv, nz + nv))
+        tau = self.time_constants(values, nv)
+        lagged = np.flatnonzero(tau > 0.0)
+        other = np.flatnonzero(tau <= 0.0)
+        nl, t = len(lagged), tau[lagged]
+        # New states z_new' = (u_old - z_new) / tau with u_old = C z + D v for the lagged
+        # actuators; u_new = z_new there and u_old elsewhere.
+        A = np.zeros((nz + nl, nz + nl))
         A[:nz, :nz] = system.drive_A
-        A[nz:, :nz] = system.drive_C / tau
-        A[nz:, nz:] = -np.eye(nv) / tau
-        B = np.vstack([system.drive_B, system.drive_D / tau])
-        C = np.hstack([np.zeros((nv, nz)), np.eye(nv)])
-        names = tuple(f"lag_{a}" for a in table.actuator_names)
-        return system.marked(self.id, drive_A=A, drive_B=B, drive_C=C, drive_D=np.zeros((nv, nv)),
+        A[nz:, :nz] = system.drive_C[lagged] / t[:, None]
+        A[nz:, nz:] = -np.diag(1.0 / t)
+        B = np.vstack([system.drive_B, system.drive_D[lagged] / t[:, None]])
+        C = np.zeros((nv, nz + nl))
+        C[other, :nz] = system.drive_C[other]
+        C[lagged, nz + np.arange(nl)] = 1.0
+        D = np.zeros((nv, nv))
+        D[other] = system.drive_D[other]
+        names = tuple(f"lag_{table.actuator_names[i]}" for i in lagged)
+        return system.marked(self.id, drive_A=A, drive_B=B, drive_C=C, drive_D=D,
                              drive_states=system.drive_states + names)
 
 
