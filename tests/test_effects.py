@@ -193,6 +193,35 @@ def test_a_lag_per_coil_is_each_coils_own_factor_and_zero_is_no_lag(table, nomin
                                rtol=1e-12)
 
 
+def test_inertial_reaction_masses_on_every_actuator_tend_to_a_sensor_highpass_on_the_table1_tests():
+    """An inertial reaction mass (the coil on a spring k_a, dashpot d_a, hanging on the
+    plate) puts F m_a s^2 / (m_a s^2 + d_a s + k_a) on the plate: the drive through a
+    second-order high-pass at f_a = sqrt(k_a / m_a) / 2 pi. On every actuator, every
+    Table 1 test (actuators in, the external sensor out) is then the sensor high-pass's
+    response but for the masses' own inertia on the plate: the difference falls in
+    proportion to m_a. Floor motion does not pass through the actuators, so the
+    transmissibility tells them apart at any mass."""
+    from avis.identification.table1 import TABLE1_TESTS
+
+    table = reference_table()
+    freqs = np.linspace(0.5, 100.0, 200)
+    f_a, zeta = 2.0, 0.3
+    highpass = TableModel(table, [("sensor_highpass", {"f_hp": f_a, "zeta_hp": zeta})])
+    table1, floor = [], []
+    for m in (0.05, 0.005):
+        k = m * (2 * np.pi * f_a) ** 2
+        masses = TableModel(table, [("reaction_mass", {"m_a": m, "k_a": k, "k_c": 0.0,
+                                                        "d_a": 2 * zeta * np.sqrt(k * m)})])
+        table1.append(max(np.max(np.abs(
+            masses.frequency_response(freqs, dict(t.drive), Response(t.point, t.direction))
+            / highpass.frequency_response(freqs, dict(t.drive), Response(t.point, t.direction))
+            - 1.0)) for t in TABLE1_TESTS))
+        floor.append(np.max(np.abs(masses.transmissibility(freqs)
+                                   / highpass.transmissibility(freqs) - 1.0)))
+    assert table1[0] < 0.2 and 8.0 < table1[0] / table1[1] < 12.0   # in proportion to m_a
+    assert min(floor) > 5.0                                          # the floor tells
+
+
 # --------------------------------------------------------------------------- geometry
 def test_cm_offset_equals_the_table_with_every_point_moved(table):
     dx, dy, dz = 0.012, -0.007, 0.009

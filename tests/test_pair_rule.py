@@ -213,3 +213,27 @@ def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named):
     assert result.verdict.kind in ("missing_effect", "missing_effects"), result.verdict.text
     assert set(e for e in result.best.effects) == named, result.verdict.text
     assert result.best.chi2_per_point < 1.5
+
+
+@pytest.mark.slow
+def test_other_physics_that_also_fits_within_the_noise_is_listed(tmp_path):
+    """Held-out seed 11, pair 0 (a second-order sensor high-pass at 2.27 Hz and a 1
+    degree tilt of the external sensor; seen, a regression test): inertial reaction
+    masses on every actuator are named (1.18 per residual) and the high-pass fits to
+    1.19, 15 worse in BIC, outside the near-equivalence margin of 10. The two tend to
+    each other on the Table 1 tests (tests/test_effects.py), so the diagnosis must say
+    that the high-pass also explains the data within the noise."""
+    from truth.campaigns import draw_truth, measure, write_campaign
+
+    from avis.diagnosis.diagnose import diagnose
+    from avis.identification.campaign_io import load_campaign
+
+    truth = draw_truth("pair", 11, 0)
+    assert {e.id for e in truth.effects} == {"sensor_highpass", "misalignment"}
+    tests, info = measure(truth)
+    result = diagnose(load_campaign(write_campaign(tmp_path / "pair", truth, tests, info)))
+    assert result.best is not None and result.best.chi2_per_point < 1.5
+    named = {result.best.label} | {w.split(" (")[0] for w in result.within_noise}
+    assert {"reaction_mass", "sensor_highpass"} <= named, (result.best.label, result.within_noise)
+    assert "also explains the data within the noise" in result.summary()
+    assert result.to_dict()["within_noise"] == result.within_noise

@@ -285,6 +285,7 @@ class Diagnosis:
     fit_set: FitSet | None = None
     not_claimed: list[tuple[str, list[str]]] = field(default_factory=list)
     pair_support: list[str] = field(default_factory=list)
+    within_noise: list[str] = field(default_factory=list)
 
     def summary(self) -> str:
         """The diagnosis in plain words."""
@@ -303,6 +304,10 @@ class Diagnosis:
         if self.near_equivalent:
             lines.append("Near-equivalent alternatives (the data cannot tell them apart from "
                          f"the claimed one): {', '.join(self.near_equivalent)}.")
+        if self.within_noise:
+            lines.append("Other physics that also explains the data within the noise (its "
+                         "score is worse, but the tests do not rule it out; a test the two "
+                         f"predict differently decides): {'; '.join(self.within_noise)}.")
         if self.not_claimed:
             lines += ["", "Candidates that scored well but were not claimed:"]
             lines += [f"  - {label}: {'; '.join(reasons)}" for label, reasons in self.not_claimed]
@@ -352,6 +357,7 @@ class Diagnosis:
             "best": None if self.best is None else self.best.to_dict(),
             "pair_support": list(self.pair_support),
             "near_equivalent": list(self.near_equivalent),
+            "within_noise": list(self.within_noise),
             "not_claimed": [{"label": lbl, "objections": list(r)} for lbl, r in self.not_claimed],
             "error_before": {"chi2_per_point": _num(self.nominal.chi2_per_point),
                              "score": _num(self.nominal.score)},
@@ -505,12 +511,13 @@ def _diagnose(campaign, table, effects, candidates, pairs, band, criterion, para
                               coherence_floor=options.coherence_floor, weights=weights)
     data_quality = [f"test {t}: coherence below {options.coherence_floor:g} in {a:.3g}-{b:.3g} Hz "
                     f"(down to {c:.2f})" for t, a, b, c in before.unreliable]
-    after, explained, remaining, near = None, [], _regions_text(before), []
+    after, explained, remaining, near, within = None, [], _regions_text(before), [], []
     if best is not None:
         after = compare_campaign(campaign, best.model, band=band,
                                  coherence_floor=options.coherence_floor, weights=weights)
         explained, remaining = _vanished(before, after)
         near = _near_equivalent(data, ranking, best, options)
+        within = _within_noise(ranking, best, near, options)
     tried = (f"{len(cands)} candidates tried ({len(search.results)} refitted with every "
              f"parameter{', and pairs' if pair_labels else ''})")
     verdict = _verdict(search.nominal, best, ranking, not_claimed, tried, bool(data_quality),
@@ -518,7 +525,8 @@ def _diagnose(campaign, table, effects, candidates, pairs, band, criterion, para
     return Diagnosis(campaign.name, (float(band[0]), float(band[1])), options.criterion,
                      data.n_points, data.n_residuals, search.nominal, ranking, best, verdict,
                      near, explained, remaining, data_quality, list(dict.fromkeys(notes)),
-                     time.perf_counter() - t0, before, after, fitset, not_claimed, pair_support)
+                     time.perf_counter() - t0, before, after, fitset, not_claimed, pair_support,
+                     within)
 
 
 # ----------------------------------------------------------------------------- phases
@@ -863,6 +871,25 @@ def _near_equivalent(data, ranking, best, options) -> list[str]:
         if close:
             near.append(c.label)
     return near
+
+
+def _within_noise(ranking, best, near, options) -> list[str]:
+    """Refitted, claimable candidates of other physics (no effect in common with the
+    finding) that also explain the data within the noise (``explained_chi2``), with
+    their chi-square and score: the criterion prefers the finding, but where two models
+    both fit within the noise the weights' accuracy decides, not the physics (held-out
+    seed 11: a sensor high-pass at 1.19 per residual, 15 worse in BIC than the inertial
+    reaction masses named at 1.18; see docs/diagnosis.md, Limits)."""
+    mine = set(best.effects)
+    out = []
+    for c in ranking:
+        if (c.label == best.label or c.label in near or c.stage != "refit"
+                or c.claim is None or not c.claim.claimable or set(c.effects) & mine
+                or c.chi2_per_point > options.explained_chi2):
+            continue
+        out.append(f"{c.label} (chi-square per residual {c.chi2_per_point:.3g}, "
+                   f"{options.criterion.upper()} {c.score - best.score:+.3g})")
+    return out
 
 
 # ----------------------------------------------------------------------------- the verdict
