@@ -186,6 +186,8 @@ def test_evidence_of_a_pair_of_one_kind_is_told_apart_by_position():
     ("pair", 12, 1, {"sensor_highpass", "reaction_mass"}),
     ("compliant_base", 16, 1, {"base_compliance"}),
     ("compliant_base", 17, 0, {"base_compliance"}),
+    ("pair", 11, 0, {"sensor_highpass", "misalignment"}),
+    ("pair", 15, 1, {"mount_damping", "misalignment"}),
 ])
 def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named):
     """Held-out misses (seen campaigns: regression tests, not part of any measured rate).
@@ -201,7 +203,9 @@ def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named):
     base frames (2.6 kg swaying at 15 Hz; 16.7 kg rocking below its bounce), left at
     48-575 per residual: no start of the grid lay in their basins (the grid began at
     5 kg), found by the lighter grid and the starts moved along the frame's mode
-    families (engine.REFINE_DIRECTIONS)."""
+    families (engine.REFINE_DIRECTIONS). Seeds 11 and 15's pairs with a sensor tilt of a
+    degree beside a first member that left 1.18 and 1.26 per residual: no pair was
+    searched below 1.5 (now ``pair_above`` = 1.15)."""
     from truth.campaigns import draw_truth, measure, write_campaign
 
     from avis.diagnosis.diagnose import diagnose
@@ -218,11 +222,12 @@ def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named):
 @pytest.mark.slow
 def test_other_physics_that_also_fits_within_the_noise_is_listed(tmp_path):
     """Held-out seed 11, pair 0 (a second-order sensor high-pass at 2.27 Hz and a 1
-    degree tilt of the external sensor; seen, a regression test): inertial reaction
-    masses on every actuator are named (1.18 per residual) and the high-pass fits to
-    1.19, 15 worse in BIC, outside the near-equivalence margin of 10. The two tend to
-    each other on the Table 1 tests (tests/test_effects.py), so the diagnosis must say
-    that the high-pass also explains the data within the noise."""
+    degree tilt of the external sensor; seen, a regression test), single effects only
+    (``pairs=False``): inertial reaction masses on every actuator are named (1.18 per
+    residual) and the high-pass fits to 1.19, 15 worse in BIC, outside the
+    near-equivalence margin of 10. The two tend to each other on the Table 1 tests
+    (tests/test_effects.py), so the diagnosis must say that the high-pass also explains
+    the data within the noise."""
     from truth.campaigns import draw_truth, measure, write_campaign
 
     from avis.diagnosis.diagnose import diagnose
@@ -231,7 +236,8 @@ def test_other_physics_that_also_fits_within_the_noise_is_listed(tmp_path):
     truth = draw_truth("pair", 11, 0)
     assert {e.id for e in truth.effects} == {"sensor_highpass", "misalignment"}
     tests, info = measure(truth)
-    result = diagnose(load_campaign(write_campaign(tmp_path / "pair", truth, tests, info)))
+    result = diagnose(load_campaign(write_campaign(tmp_path / "pair", truth, tests, info)),
+                      pairs=False)
     assert result.best is not None and result.best.chi2_per_point < 1.5
     named = {result.best.label} | {w.split(" (")[0] for w in result.within_noise}
     assert {"reaction_mass", "sensor_highpass"} <= named, (result.best.label, result.within_noise)

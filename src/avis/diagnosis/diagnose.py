@@ -20,7 +20,7 @@ parameters; with the measurement weighting the cost is a chi-square, so
 3. *refit*: the best candidates fitted again with every nominal parameter free, and
    further ones while none of the refitted may be claimed;
 4. *pairs*: when the best single candidate leaves the chi-square per residual above
-   ``explained_chi2``, a second effect is screened on top of it and the best pairs are
+   ``pair_above``, a second effect is screened on top of it and the best pairs are
    refitted the same way; the single is refitted again from the best pair's values (a
    pair is judged against its first member at its optimum), and each pair's second
    member must pass the pair rule (:mod:`.pair_rule`: standard errors robust to the
@@ -117,6 +117,9 @@ class DiagnoseOptions:
                      e.g. friction's linearisation, or a second, smaller effect)
     pair_gain        a pair is the finding only if it removes at least this share of the
                      misfit its best member leaves above the noise
+    pair_above       pairs are searched on a first member that leaves more than this
+                     chi-square per residual (a second effect is then judged by the
+                     pair rule and ``pair_gain``)
     hot_sigma        frequencies where the nominal fit misses some test by more than this
                      many standard deviations join the fit subset (a lightly damped
                      resonance can fall between thinned points) ...
@@ -143,6 +146,7 @@ class DiagnoseOptions:
     coherence_floor: float = 0.8
     most_of_misfit: float = 0.9
     pair_gain: float = 0.5
+    pair_above: float = 1.15
     hot_sigma: float = 5.0
     hot_share: float = 0.5
 
@@ -668,13 +672,13 @@ class _Search:
     def pair_lead(self, used: set[str]) -> str | None:
         """The best refitted single not in ``used`` that may be claimed, else the best
         significant one; None when there is none or it leaves the chi-square at or below
-        ``explained_chi2`` (nothing left for a second effect)."""
+        ``pair_above`` (nothing left for a second effect)."""
         singles = [lbl for lbl in self.ranked() if lbl in self.results and " + " not in lbl
                    and lbl not in used]
         lead = self.best_claimable(singles) or next(
             (lbl for lbl in singles if self.significant(self.final[lbl])), None)
         if (lead is None or self.final[lead].jacobian is None
-                or self.final[lead].chi2 / self.engine.data.n_residuals <= self.options.explained_chi2):
+                or self.final[lead].chi2 / self.engine.data.n_residuals <= self.options.pair_above):
             return None
         return lead
 
@@ -737,8 +741,11 @@ class _Search:
             if second in self.final and second not in self.results:
                 self.refit(second)  # alone, it says how much the first one adds
 
+        # a refit with an amplitude-dependent member solves a linearisation per test and
+        # level at every evaluation: friction's pairs stop at the best pair_refit_top
+        most = o.pair_refit_top if lead_cand.amplitude_dependent else o.pair_refit_max
         for label in self.ranked(pair_out):
-            if len(labels) >= o.pair_refit_max or (
+            if len(labels) >= most or (
                     len(labels) >= o.pair_refit_top
                     and (any(self.claimable(lbl) for lbl in labels)
                          or not self.score(pair_out[label]) <= self.score(lead_fit) - o.significance)):

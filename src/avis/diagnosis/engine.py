@@ -221,6 +221,11 @@ REFINE_DIRECTIONS: Mapping[str, tuple[Mapping[str, float], ...]] = {
 }
 
 
+#: Starts evaluated at most for a candidate with an amplitude-dependent effect (each
+#: evaluation solves an equivalent linearisation per test and drive level).
+AMPLITUDE_DEPENDENT_STARTS = 20
+
+
 #: Effects whose resonance can be so lightly damped that one evaluation at a start near
 #: it says nothing (a start a bandwidth off misses the peak): their starts at the
 #: misfit's peaks are each fitted briefly before the best is chosen.
@@ -327,14 +332,18 @@ class RefitEngine:
             starts = [list(fitted) + list(s[len(fitted):]) for s in starts]
 
         keep = self.options.screen_starts if n_fitted_starts is None else n_fitted_starts
-        if candidate.amplitude_dependent:  # one evaluation solves a linearisation per test
-            keep = min(keep, 2)
+        refined = any(REFINE_DIRECTIONS.get(e.id) for e, _ in candidate.entries[free_from_entry:])
+        if candidate.amplitude_dependent:
+            # one evaluation solves a linearisation per test and level (friction beside
+            # a base frame: its 250 starts and their moves took minutes): every k-th
+            # start, unmoved; a second member beside it fitted from its best start only
+            keep, refined = min(keep, 1 if free_from_entry else 2), False
+            starts = starts[:: max(1, math.ceil(len(starts) / AMPLITUDE_DEPENDENT_STARTS))]
         # Two nominal bases: the nominal fit's values (which may have bent to mimic the
         # effect) and the table's own (right when the effect undoes that bending, or adds
         # to them, e.g. back-EMF damping on top of the mounts' damping).
         bases = [nominal_values] + ([dict(table_values)] if table_values else [])
         pairs = [(b, st) for st in starts for b in range(len(bases))]
-        refined = any(REFINE_DIRECTIONS.get(e.id) for e, _ in candidate.entries[free_from_entry:])
         # a refined effect's best starts are moved first, then the best of them fitted
         chosen = 2 * keep if refined else keep
         if len(pairs) > chosen:
