@@ -885,8 +885,8 @@ def _within_noise(ranking, best, near, options) -> list[str]:
     finding) that also explain the data within the noise (``explained_chi2``), with
     their chi-square and score: the criterion prefers the finding, but where two models
     both fit within the noise the weights' accuracy decides, not the physics (held-out
-    seed 11: a sensor high-pass at 1.19 per residual, 15 worse in BIC than the inertial
-    reaction masses named at 1.18; see docs/diagnosis.md, Limits)."""
+    seed 11, single effects only: a sensor high-pass at 1.19 per residual, 15 worse in
+    BIC than the inertial reaction masses named at 1.18; see docs/diagnosis.md, Limits)."""
     mine = set(best.effects)
     out = []
     for c in ranking:

@@ -26,8 +26,8 @@ from ..physics.effects.structure import SHAPE_NODES, plate_shape, twist_values
 from .effect_fit import Candidate, CampaignData, FitOutcome, ParameterSpace, fit_parameters
 from .parameters import parameter_candidates_for
 
-__all__ = ["RefitEngine", "candidate_starts", "default_candidates", "START_VALUES", "REFINE_DIRECTIONS",
-           "plate_mode_starts", "misfit_peaks", "resonance_starts"]
+__all__ = ["RefitEngine", "candidate_starts", "default_candidates", "START_VALUES",
+           "REFINE_DIRECTIONS", "plate_mode_starts", "misfit_peaks", "resonance_starts"]
 
 
 def _rm(m, f, zeta, contact):
@@ -271,6 +271,19 @@ def candidate_starts(candidate: Candidate, table: TableDescription | None = None
     return combos[:cap]
 
 
+def _scaled(eff, values: Mapping[str, float], direction: Mapping[str, float],
+            factor: float) -> dict[str, float] | None:
+    """``values`` with each parameter of ``direction`` times ``factor`` to its power; None
+    when one leaves its bounds."""
+    out = dict(values)
+    for name, power in direction.items():
+        out[name] = values[name] * factor ** power
+        lo, hi = eff.parameter(name).bounds
+        if not lo <= out[name] <= hi:
+            return None
+    return out
+
+
 class RefitEngine:
     """Fits of one campaign for one fit set (see the module docstring)."""
 
@@ -406,26 +419,22 @@ class RefitEngine:
         the start and its projected chi-square."""
         current = [dict(e) for e in start]
         best = self._projected_chi2(space, space.start(base, current), projector)
+        moves = [(i, eff, direction) for i, (eff, _) in enumerate(space.candidate.entries)
+                 if i >= from_entry for direction in REFINE_DIRECTIONS.get(eff.id, ())]
         for step, sweeps in steps:
             for _ in range(sweeps):
                 moved = False
-                for i, (eff, _opts) in enumerate(space.candidate.entries):
-                    if i < from_entry:
-                        continue
-                    for direction in REFINE_DIRECTIONS.get(eff.id, ()):
-                        for factor in (step, 1.0 / step):
-                            trial = dict(current[i])
-                            for name, power in direction.items():
-                                trial[name] = trial[name] * factor ** power
-                            if any(not (lo <= trial[n] <= hi) for n in direction
-                                   for lo, hi in [eff.parameter(n).bounds]):
-                                continue
-                            moved_start = current[:i] + [trial] + current[i + 1:]
-                            value = self._projected_chi2(space, space.start(base, moved_start),
-                                                         projector)
-                            if value < best:
-                                best, current, moved = value, moved_start, True
-                                break
+                for i, eff, direction in moves:
+                    for factor in (step, 1.0 / step):
+                        trial = _scaled(eff, current[i], direction, factor)
+                        if trial is None:
+                            continue
+                        moved_start = current[:i] + [trial] + current[i + 1:]
+                        value = self._projected_chi2(space, space.start(base, moved_start),
+                                                     projector)
+                        if value < best:
+                            best, current, moved = value, moved_start, True
+                            break
                 if not moved:
                     break
         return current, best
