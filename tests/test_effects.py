@@ -626,6 +626,10 @@ FMU_CASES = {
     **{effect: ([(effect, ON_VALUES[effect])], *case) for effect, case in ONE_EFFECT_CASES.items()},
     "pair": ([("reaction_mass", ON_VALUES["reaction_mass"]), ("time_delay", ON_VALUES["time_delay"])],
              {"A1": 1}, "disp_M1_z", Response("M1", "z"), (6.0, 20.0)),
+    # a lag per coil, two coils driven: tau_1 and tau_3 differ, A2's coil is unlagged
+    "actuator_lag_each": ([("actuator_lag", {"coils": "each", **{f"tau_{k}": 1e-3 for k in range(1, 9)},
+                                             "tau_1": 2e-3, "tau_2": 0.0, "tau_3": 5e-4})],
+                          {"A1": 1, "A2": 1, "A3": 1}, "disp_M1_z", Response("M1", "z"), (5.0, 40.0)),
 }
 FRICTION_LEVEL = 1.0  # V rms of the dwell in the friction case
 
