@@ -321,3 +321,38 @@ def test_a_start_is_moved_along_its_effects_directions_to_the_lowest_projected_m
     light = {**start, "m_b": 0.5}
     moved, _ = engine.refine(Space, {}, [first, light], None, from_entry=1)
     assert moved[1]["m_b"] >= 0.5
+
+
+def test_a_line_scan_crosses_the_ridge_small_steps_do_not(monkeypatch):
+    """engine.RefitEngine.refine on a made-up projected chi-square in the base frame's
+    bounce: a shallow well at the start and a deep narrow one at 0.6 times its frequency
+    (the seed 26 frame, found at 58 Hz from a start at 100 Hz), with a ridge between them
+    that every step of the pattern search (1.4 and 1.15) climbs. Without the line scans
+    the start stays; with them it ends in the deep well."""
+    import math
+
+    from avis.diagnosis.effect_fit import Candidate
+    from avis.diagnosis.engine import RefitEngine, SCAN_FACTORS, START_VALUES
+
+    class Space:
+        candidate = Candidate.of("base_compliance")
+
+        @staticmethod
+        def start(base, effects):
+            return [dict(e) for e in effects]
+
+    start = dict(START_VALUES["base_compliance"][40])
+    deep = math.log(0.6)
+    assert 0.6 in SCAN_FACTORS
+
+    def wells(space, theta, projector):
+        x = 0.5 * math.log(theta[0]["k_z"] / start["k_z"])  # log of the bounce's factor
+        return 1.0 - 0.5 * math.exp(-(x / 0.1) ** 2) - math.exp(-((x - deep) / 0.05) ** 2)
+
+    engine = RefitEngine.__new__(RefitEngine)
+    monkeypatch.setattr(engine, "_projected_chi2", wells)
+    stayed, value = engine.refine(Space, {}, [start], None, scan=())
+    assert stayed[0]["k_z"] == start["k_z"] and value == wells(None, [start], None)
+    moved, value = engine.refine(Space, {}, [start], None)
+    assert value < 0.05
+    assert abs(math.sqrt(moved[0]["k_z"] / start["k_z"]) - 0.6) < 0.01

@@ -188,6 +188,8 @@ def test_evidence_of_a_pair_of_one_kind_is_told_apart_by_position():
     ("compliant_base", 17, 0, {"base_compliance"}),
     ("pair", 11, 0, {"sensor_highpass", "misalignment"}),
     ("pair", 15, 1, {"mount_damping", "misalignment"}),
+    ("compliant_base", 26, 1, {"base_compliance"}),
+    ("reaction_mass", 26, 1, {"reaction_mass"}),
 ])
 def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named):
     """Held-out misses (seen campaigns: regression tests, not part of any measured rate).
@@ -205,7 +207,12 @@ def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named):
     5 kg), found by the lighter grid and the starts moved along the frame's mode
     families (engine.REFINE_DIRECTIONS). Seeds 11 and 15's pairs with a sensor tilt of a
     degree beside a first member that left 1.18 and 1.26 per residual: no pair was
-    searched below 1.5 (now ``pair_above`` = 1.15)."""
+    searched below 1.5 (now ``pair_above`` = 1.15). Seed 26's base frame (9.6 kg,
+    bouncing at 58 Hz, swaying at 45 Hz): the best starts swayed right and bounced at
+    100 Hz, and the pattern search's steps climbed away from 58 Hz (851 per residual);
+    the line scans of ``refine`` cross to it. Seed 26's reaction mass on A8 (0.36 kg,
+    26.5 Hz, 84 % of its suspension on the lower plate): the half-and-half starts
+    screened to 50 per residual (a plate mode was named); engine.RM_CONTACT."""
     from truth.campaigns import draw_truth, measure, write_campaign
 
     from avis.diagnosis.diagnose import diagnose
