@@ -97,3 +97,95 @@ def test_a_group_the_tests_see_only_in_combination_gets_the_wald_of_what_they_se
     assert d @ np.linalg.solve(c, d) < 0                # what solving gave
     assert k == 2
     assert w == pytest.approx(want, rel=1e-6)
+
+
+def test_errors_are_given_the_parameters_resting_at_their_off_value():
+    """A constrained fit's covariance: an inertial reaction mass whose contact damper d_c
+    rests on zero (its off value, the lower bound of the search) and whose Jacobian
+    column is nearly k_a's (held-out seed 26, pair 0: correlation 0.999, the resonance
+    0.54 standard errors from off). claims.held_at_off holds d_c (and only it: k_c is off
+    its bound, m_a, k_a belong to the claim quantity), and the covariance given it is
+    (J_f^T J_f)^-1 over the other columns, by hand; the resonance is then far from off."""
+    from avis.diagnosis.claims import check_claim, held_at_off
+    from avis.diagnosis.effect_fit import FitOutcome
+
+    space = ParameterSpace(reference_table(), (), Candidate.of("reaction_mass"), {})
+    names = [p.name for p in space.params]
+    values = dict(VALUES, d_c=0.0)
+    theta = np.array([space.theta_of(k, values[n]) for k, n in enumerate(names)])
+    theta[names.index("d_c")] = space.params[names.index("d_c")].lo     # on its bound
+    assert held_at_off(space, theta) == [names.index("d_c")]
+    rng = np.random.default_rng(3)
+    J = rng.normal(size=(400, len(names)))
+    m, k, dc = names.index("m_a"), names.index("k_a"), names.index("d_c")
+    J[:, m] = -J[:, k] + 1e-3 * rng.normal(size=400)      # the data fix k_a / m_a ...
+    J[:, dc] = J[:, k] + 1e-4 * rng.normal(size=400)      # ... and d_c mimics k_a
+    fit = FitOutcome(space, theta, chi2=100.0, n_parameters=len(names), jacobian=J,
+                     n_evaluations=1, model=None, stage="refit")
+    free = [i for i in range(len(names)) if i != dc]
+    want = np.linalg.inv(J[:, free].T @ J[:, free])
+    cov = fit.covariance(400, held=[dc])
+    assert np.allclose(cov[np.ix_(free, free)], want, rtol=1e-6)
+    assert np.all(cov[dc] == 0.0) and np.all(cov[:, dc] == 0.0)
+    f_a = get_effect("reaction_mass").claim_groups[0]
+    loose = equivalent_sigma(*group_wald(space, theta, fit.covariance(400), 0, f_a))
+    given = equivalent_sigma(*group_wald(space, theta, cov, 0, f_a))
+    assert loose < 3.0 < given
+    assert not [o for o in check_claim(fit, 400, None).objections if "from off" in o]
+
+
+def test_a_fit_on_a_physical_floor_is_not_taken_as_off():
+    """A reaction mass of 5 g (the floor of its search: ParameterSpec.floor) on a spring
+    still takes the actuator's force, so a fit that ends there is standing in for
+    something else (held-out seed 26, pair 0: m_a = 5 g with k_a = 1410 N/m and a
+    contact damper of 10 N s/m, a dashpot on A7's line fitted as a reaction mass); a
+    lag of 10 us, the lower end of its search, tends to no lag and is not objected to."""
+    from avis.diagnosis.claims import check_claim
+    from avis.diagnosis.effect_fit import FitOutcome
+
+    def fit_at_lower_bound(effect, name, values):
+        space = ParameterSpace(reference_table(), (), Candidate.of(effect), {})
+        names = [p.name for p in space.params]
+        theta = np.array([space.theta_of(k, values[n]) for k, n in enumerate(names)])
+        k = names.index(name)
+        theta[k] = space.params[k].lo
+        J = np.random.default_rng(5).normal(size=(200, len(names)))   # all determined
+        return space, k, FitOutcome(space, theta, chi2=100.0, n_parameters=len(names),
+                                    jacobian=J, n_evaluations=1, model=None, stage="refit")
+
+    space, k, fit = fit_at_lower_bound("reaction_mass", "m_a", dict(VALUES, m_a=0.005))
+    assert get_effect("reaction_mass").parameter("m_a").floor
+    assert not space.bound_is_off(k, fit.theta[k])
+    assert any("reaction_mass.m_a = 0.005 kg ended on a bound" in o
+               for o in check_claim(fit, 200, None).objections)
+    space, k, fit = fit_at_lower_bound("actuator_lag", "tau", {"tau": 1e-5})
+    assert space.bound_is_off(k, fit.theta[k])
+    assert not [o for o in check_claim(fit, 200, None).objections if "bound" in o]
+
+
+def test_distance_from_off_is_from_the_nearest_bound_when_off_lies_outside_the_search():
+    """Eight coil lags at 10 us, the lower end of their search (which stands for no lag),
+    each known to 2 us: held-out seed 26's pair 0 claimed them 14.4 standard errors from
+    a zero the search cannot reach (claims.off_reference). At the bound they are off as
+    far as the fit can tell (distance 0); one coil's lag of 0.49 ms beside them is judged
+    by its distance from 10 us. A reaction mass's floor (5 g) is not its off value: its
+    distance is from zero."""
+    from avis.diagnosis.claims import off_reference
+
+    assert off_reference(get_effect("actuator_lag").parameter("tau")) == 1e-5
+    assert off_reference(get_effect("reaction_mass").parameter("m_a")) == 0.0
+    assert off_reference(get_effect("reaction_mass").parameter("d_c")) == 0.0
+    space = ParameterSpace(reference_table(), (), Candidate.of(("actuator_lag", {"coils": "each"})), {})
+    names = [p.name for p in space.params]
+    theta = np.array([space.params[k].lo for k in range(len(names))])
+    g = np.array([space.derivative(k, theta[k]) for k in range(len(names))])
+    cov = np.diag(np.full(len(names), 2e-6 ** 2)) / np.outer(g, g)
+    group = get_effect("actuator_lag").claim_parameter_groups({"coils": "each"})[0]
+    w, _ = group_wald(space, theta, cov, 0, group)
+    assert w == pytest.approx(0.0, abs=1e-12)
+    k5 = names.index("tau_5")
+    theta[k5] = space.theta_of(k5, 4.9e-4)
+    g5 = space.derivative(k5, theta[k5])
+    cov[k5, k5] = (1.6e-5 / g5) ** 2
+    w, _ = group_wald(space, theta, cov, 0, group)
+    assert math.sqrt(w) == pytest.approx((4.9e-4 - 1e-5) / 1.6e-5, rel=1e-6)

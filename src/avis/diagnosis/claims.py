@@ -21,7 +21,12 @@ the objections (none: the candidate may be claimed):
   the data do not determine at all is not significant either. A group may be a quantity
   derived from several parameters (:class:`~avis.physics.effects.ClaimQuantity`, a
   reaction mass's own resonance sqrt((k_a + k_c) / m_a)), judged by the delta method:
-  there the data fix the combination, not its parts;
+  there the data fix the combination, not its parts. The errors are those given the
+  effect parameters that rest on the bound standing for their off value and belong to
+  no claim group (:func:`held_at_off`): the fit is constrained there, and the direction
+  it cannot enter must not widen the others' errors (held-out seed 26: a contact damper
+  d_c of zero beside an inertial reaction mass on A7, correlated 0.999 with k_a, left
+  the mass's resonance 0.54 standard errors from off; 19 with d_c held);
 * **implausible**: the effect's own physical checks (``Effect.implausible``: a centre
   of mass outside the springs, a plate mode with an effective mass of a few grams, a
   length off by more than it is known to).
@@ -39,7 +44,7 @@ from ..physics.effects import ClaimQuantity
 from .effect_fit import FitOutcome
 
 __all__ = ["ClaimCheck", "check_claim", "SIGMA_TAIL", "equivalent_sigma", "group_wald",
-           "group_label"]
+           "group_label", "held_at_off", "off_reference"]
 
 #: Two-sided tail probability of 3 standard errors of a normal variable.
 SIGMA_TAIL = 2.0 * (1.0 - 0.9986501019683699)
@@ -109,13 +114,27 @@ def group_wald(space, theta: np.ndarray, cov: np.ndarray, entry: int,
     seen = [index[n] for n in group if n in index and math.isfinite(cov[index[n], index[n]])]
     if not seen:
         return 0.0, 0
-    d = np.array([space.value(k, theta[k]) - eff.parameter(space.params[k].name).default
+    d = np.array([space.value(k, theta[k]) - off_reference(eff.parameter(space.params[k].name))
                   for k in seen])
     g = np.array([space.derivative(k, theta[k]) for k in seen])
     c = cov[np.ix_(seen, seen)] * np.outer(g, g)
     if not np.all(np.isfinite(c)):
         return 0.0, len(seen)
     return _wald(d, c)
+
+
+def off_reference(spec) -> float:
+    """Where a parameter's distance from off is measured: its off value (``default``), or
+    the bound nearest it when it lies outside the search range and the effect tends to
+    off there (not a ``floor``): a fit cannot tell a lag of 10 us, the end of its search,
+    from none, so eight coil lags of 11 +- 2 us are not 14 standard errors from off, as
+    they were measured from zero (held-out seed 26, pair 0)."""
+    lo, hi = spec.bounds
+    if spec.default < lo and not spec.floor:
+        return lo
+    if spec.default > hi:
+        return hi
+    return spec.default
 
 
 def _wald(d: np.ndarray, c: np.ndarray) -> tuple[float, int]:
@@ -175,6 +194,20 @@ def _quantity_wald(space, theta, cov, entry: int, eff, quantity: ClaimQuantity,
     return (value - quantity.off) ** 2 / var, 1
 
 
+def held_at_off(space, theta: np.ndarray) -> list[int]:
+    """Effect parameters on the bound that stands for their off value (a damping of
+    zero) that are in no claim group of their effect: taken as known for the errors of
+    the others (a constrained fit's covariance)."""
+    claimed: dict[int, set[str]] = {}
+    for i, (eff, opts) in enumerate(space.candidate.entries):
+        names: set[str] = set()
+        for group in eff.claim_parameter_groups(opts):
+            names |= set(group.parameters if isinstance(group, ClaimQuantity) else group)
+        claimed[i] = names
+    return [k for k in space.at_bound(theta) if space.bound_is_off(k, theta[k])
+            and space.params[k].name not in claimed[space.params[k].entry]]
+
+
 def check_claim(outcome: FitOutcome, n_residuals: int, table) -> ClaimCheck:
     """The objections to claiming ``outcome``'s candidate (see the module docstring)."""
     space = outcome.space
@@ -186,7 +219,7 @@ def check_claim(outcome: FitOutcome, n_residuals: int, table) -> ClaimCheck:
         return ClaimCheck(("ranked from its screening fit only (no standard errors)",))
     theta = outcome.theta
     _, values = space.split(theta)
-    cov = outcome.covariance(n_residuals)
+    cov = outcome.covariance(n_residuals, held=held_at_off(space, theta))
     for k in space.at_bound(theta):
         p = space.params[k]
         if p.kind == "nominal":

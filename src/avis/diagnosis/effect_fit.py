@@ -368,7 +368,7 @@ class ParameterSpace:
         spec = self.candidate.entries[p.entry][0].parameter(p.name)
         lo, hi = spec.bounds
         if theta_k <= p.lo + tol:
-            return spec.default <= lo or (p.log and lo <= 0.0)
+            return not spec.floor and (spec.default <= lo or (p.log and lo <= 0.0))
         return spec.default >= hi
 
     def _table_with(self, nominal: Mapping[str, float]) -> TableDescription:
@@ -422,15 +422,20 @@ class FitOutcome:
     fit_residuals: int = 0  # residuals of the subset the Jacobian was computed on
     fit_cost: float = float("nan")  # the minimised sum of squares (projected, on the subset)
 
-    def covariance(self, n_residuals: int) -> np.ndarray | None:
+    def covariance(self, n_residuals: int, held: Sequence[int] = ()) -> np.ndarray | None:
         """Covariance of theta from (J^T J)^-1 (J on the fit subset), inflated by chi2 / dof when the model does not explain the data (chi2 /
         dof > 1); rows and columns of parameters the data do not see are infinite on the
-        diagonal. None without a Jacobian (a screened fit)."""
+        diagonal. ``held``: parameters taken as known where they are (the covariance of
+        the others given them: their rows and columns are zero). None without a
+        Jacobian (a screened fit)."""
         if self.jacobian is None:
             return None
         J = self.jacobian
         norms = np.linalg.norm(J, axis=0)
         live = norms > 1e-12 * max(norms.max(initial=0.0), 1e-300)
+        held_mask = np.zeros(len(norms), bool)
+        held_mask[list(held)] = True
+        live &= ~held_mask
         cov = np.zeros((len(norms), len(norms)))
         if live.any():
             Jl = J[:, live] / norms[live]
@@ -442,7 +447,7 @@ class FitOutcome:
         cov *= max(1.0, self.chi2 / dof)
         cov[~live, :] = 0.0
         cov[:, ~live] = 0.0
-        cov[~live, ~live] = np.inf
+        cov[~live & ~held_mask, ~live & ~held_mask] = np.inf
         return cov
 
     def standard_errors(self, n_residuals: int) -> np.ndarray:

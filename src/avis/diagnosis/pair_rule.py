@@ -58,7 +58,7 @@ from typing import Sequence
 import numpy as np
 from scipy.stats import chi2 as chi2_distribution
 
-from .claims import SIGMA_TAIL, equivalent_sigma, group_label, group_wald
+from .claims import SIGMA_TAIL, equivalent_sigma, group_label, group_wald, held_at_off
 from .effect_fit import FitOutcome
 
 __all__ = ["RobustCovariance", "robust_covariance", "corrected_tail",
@@ -140,8 +140,12 @@ def check_second_member(pair: FitOutcome, residuals: np.ndarray, clusters: Seque
     if pair.jacobian is None:
         raise ValueError("the pair must be refitted (it has no Jacobian)")
     space = pair.space
-    robust = robust_covariance(pair.jacobian, residuals, clusters)
-    usual = pair.covariance(n_residuals)
+    # errors given the parameters resting at their off value (as in check_claim)
+    held = held_at_off(space, pair.theta)
+    jacobian = pair.jacobian.copy()
+    jacobian[:, held] = 0.0
+    robust = robust_covariance(jacobian, residuals, clusters)
+    usual = pair.covariance(n_residuals, held=held)
     tail = corrected_tail(tried)
     eff, opts = space.candidate.entries[entry]
     objections, evidence = [], []

@@ -74,7 +74,12 @@ class ParameterSpec:
     as a damping ratio); ``bounds`` (lower, upper) is the physically sensible range a
     fit may explore, ``typical`` a realistic magnitude to start a fit from. A value
     must lie within ``bounds`` or equal ``default``. ``fitted`` is False for numerical
-    settings (a smoothing scale) that a fit should leave alone.
+    settings (a smoothing scale) that a fit should leave alone. ``floor`` is True when
+    the lower bound is a physical floor and not the way to off: an off value below the
+    bounds that the effect does not tend to as the parameter falls (a reaction mass of
+    a few grams on its spring still takes the actuator's force; a fit that ends there
+    is standing in for something else). Otherwise a fit that ends on the bound nearest
+    an off value outside the bounds is taken as tending to off (a lag of 10 us).
     """
     name: str
     unit: str
@@ -83,6 +88,7 @@ class ParameterSpec:
     description: str
     typical: float | None = None
     fitted: bool = True
+    floor: bool = False
 
     @property
     def start_value(self) -> float:

@@ -48,8 +48,9 @@ class BaseCompliance(Effect):
     title = "lower plate as a rigid body on a compliant floor"
     stage = Stage.BASE
     parameters = (
+        # 0.5 kg is a floor: a massless frame on the floor is a softer suspension (not off)
         ParameterSpec("m_b", "kg", 0.0, (0.5, 2000.0), "mass of the base frame (0: given motion)",
-                      typical=20.0),
+                      typical=20.0, floor=True),
         *(ParameterSpec(f"r_{axis}", "m", r, (0.01, 1.0),
                         f"radius of gyration of the frame about {axis}", typical=r)
           for axis, r in (("x", 0.1), ("y", 0.12), ("z", 0.15))),

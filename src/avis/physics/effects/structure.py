@@ -100,8 +100,9 @@ class PlateMode(Effect):
     title = "an elastic mode of the upper plate (shape fitted)"
     stage = Stage.FLEXIBLE
     parameters = (
+        # 20 Hz is a floor: a rigid plate is a mode far above the band, not at 0 Hz
         ParameterSpec("f_p", "Hz", 0.0, (20.0, 3000.0), "free-plate frequency of the mode "
-                      "(0: rigid plate)", typical=150.0),
+                      "(0: rigid plate)", typical=150.0, floor=True),
         ParameterSpec("zeta_p", "1", 0.02, (0.001, 0.3), "modal damping ratio", typical=0.02),
         *(ParameterSpec(name, "1", 0.0, (-4.0, 4.0),
                         f"mode shape at the node ({x:+g} a, {y:+g} b)", typical=0.3)
@@ -204,8 +205,9 @@ class ReactionMass(Effect):
     title = "actuator reaction mass on a spring and damper (paper Fig. 2)"
     stage = Stage.STRUCTURE
     parameters = (
+        # 5 g is a floor: a massless reaction on k_a shunts the actuator's force (not off)
         ParameterSpec("m_a", "kg", 0.0, (0.005, 5.0), "reaction mass of each actuator (0: none)",
-                      typical=0.3),
+                      typical=0.3, floor=True),
         ParameterSpec("k_a", "N/m", 0.0, (0.0, 1e10), "stiffness between plate and reaction mass",
                       typical=2000.0),
         ParameterSpec("d_a", "N s/m", 0.0, (0.0, 1e4), "damping between plate and reaction mass",
