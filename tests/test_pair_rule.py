@@ -190,6 +190,7 @@ def test_evidence_of_a_pair_of_one_kind_is_told_apart_by_position():
     ("pair", 15, 1, {"mount_damping", "misalignment"}),
     ("compliant_base", 26, 1, {"base_compliance"}),
     ("reaction_mass", 26, 1, {"reaction_mass"}),
+    ("reaction_mass", 30, 0, {"reaction_mass"}),
 ])
 def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named):
     """Held-out misses (seen campaigns: regression tests, not part of any measured rate).
@@ -212,7 +213,10 @@ def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named):
     100 Hz, and the pattern search's steps climbed away from 58 Hz (851 per residual);
     the line scans of ``refine`` cross to it. Seed 26's reaction mass on A8 (0.36 kg,
     26.5 Hz, 84 % of its suspension on the lower plate): the half-and-half starts
-    screened to 50 per residual (a plate mode was named); engine.RM_CONTACT."""
+    screened to 50 per residual (a plate mode was named); engine.RM_CONTACT. Seed 30's
+    reaction masses at 43 Hz on every actuator (1.2e4 per residual): the three starts
+    fitted all stood on the nominal fit's values, bent far to mimic them; the best start
+    on the table's own values is now fitted too."""
     from truth.campaigns import draw_truth, measure, write_campaign
 
     from avis.diagnosis.diagnose import diagnose

@@ -375,7 +375,23 @@ class RefitEngine:
         if len(pairs) > chosen:
             trial = [self._projected_chi2(space, space.start(bases[b], st), projector)
                      for b, st in pairs]
-            pairs = [pairs[i] for i in np.argsort(trial)[:chosen]]
+            order = [int(i) for i in np.argsort(trial)]
+            picked = order[:chosen]
+            # the best start from each nominal base is among them: where the effect is
+            # strong the nominal fit's values bend far to mimic it, and starts on them
+            # all screen well projected and fit badly (held-out seed 30: a reaction mass
+            # at 43 Hz on every actuator, 1.2e4 per residual; its best three starts on the
+            # bent values refitted to 5-1.3e4, the best on the table's to 1.08)
+            for b in range(len(bases) if chosen >= len(bases) else 0):
+                if any(pairs[i][0] == b for i in picked):
+                    continue
+                best_b = next((i for i in order if pairs[i][0] == b), None)
+                # in place of the worst pick whose base has another
+                for j in reversed(range(len(picked)) if best_b is not None else ()):
+                    if sum(pairs[i][0] == pairs[picked[j]][0] for i in picked) > 1:
+                        picked[j] = best_b
+                        break
+            pairs = [pairs[i] for i in picked]
         if refined:
             moved = [(b, *self.refine(space, bases[b], st, projector, free_from_entry))
                      for b, st in pairs]
