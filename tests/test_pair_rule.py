@@ -135,16 +135,24 @@ def test_a_reaction_mass_is_named_alone_not_with_a_back_emf_taking_credit_for_it
     mass on all eight actuators, no back-EMF): before the first member was refitted from
     the pair's values, its own refit stopped at 1021 per residual and
     ``reaction_mass + back_emf`` (1.10, kappa 0.016 V s/m) was claimed. A regression
-    test of that miss (this campaign was seen; it is not part of any measured rate)."""
+    test of that miss (this campaign was seen; it is not part of any measured rate).
+    Since the screening fits the best start on the table's own values too, the single
+    reaches 1.10 per residual on its own and no pair is searched by default; the pairs
+    are searched here from any single above the noise floor (``pair_above`` = 1.0), so
+    that the refit of the first member from the pair's values is still what is tested."""
+    from dataclasses import replace
+
     from truth.campaigns import draw_truth, measure, write_campaign
 
-    from avis.diagnosis.diagnose import diagnose
+    from avis.diagnosis.diagnose import DiagnoseOptions, diagnose
     from avis.identification.campaign_io import load_campaign
 
     truth = draw_truth("reaction_mass", 8, 0)
     assert [e.id for e in truth.effects] == ["reaction_mass"]
     tests, info = measure(truth)
-    result = diagnose(load_campaign(write_campaign(tmp_path / "rm", truth, tests, info)))
+    campaign = load_campaign(write_campaign(tmp_path / "rm", truth, tests, info))
+    assert diagnose(campaign).best.label == "reaction_mass"      # the default options
+    result = diagnose(campaign, options=replace(DiagnoseOptions(), pair_above=1.0))
     assert result.verdict.kind == "missing_effect", result.verdict.text
     assert result.best.label == "reaction_mass"
     pairs = [r for r in result.ranking if r.label.startswith("reaction_mass + ")]
