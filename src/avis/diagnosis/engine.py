@@ -455,11 +455,14 @@ class RefitEngine:
         best = self._projected_chi2(space, space.start(base, current), projector)
         moves = [(i, eff, direction) for i, (eff, _) in enumerate(space.candidate.entries)
                  if i >= from_entry for direction in REFINE_DIRECTIONS.get(eff.id, ())]
-        for _ in range(scan_sweeps if scan else 0):
+        def sweep(factors, first: bool) -> bool:
+            """Each direction scaled from where it stands by each factor; the lowest point
+            kept (``first``: the first that lowers the chi-square). True when one did."""
+            nonlocal current, best
             moved = False
             for i, eff, direction in moves:
                 origin = current[i]
-                for factor in scan:
+                for factor in factors:
                     trial = _scaled(eff, origin, direction, factor)
                     if trial is None:
                         continue
@@ -468,23 +471,16 @@ class RefitEngine:
                                                  projector)
                     if value < best:
                         best, current, moved = value, moved_start, True
-            if not moved:
+                        if first:
+                            break
+            return moved
+
+        for _ in range(scan_sweeps if scan else 0):
+            if not sweep(scan, first=False):
                 break
         for step, sweeps in steps:
             for _ in range(sweeps):
-                moved = False
-                for i, eff, direction in moves:
-                    for factor in (step, 1.0 / step):
-                        trial = _scaled(eff, current[i], direction, factor)
-                        if trial is None:
-                            continue
-                        moved_start = current[:i] + [trial] + current[i + 1:]
-                        value = self._projected_chi2(space, space.start(base, moved_start),
-                                                     projector)
-                        if value < best:
-                            best, current, moved = value, moved_start, True
-                            break
-                if not moved:
+                if not sweep((step, 1.0 / step), first=True):
                     break
         return current, best
 
