@@ -189,3 +189,38 @@ def test_distance_from_off_is_from_the_nearest_bound_when_off_lies_outside_the_s
     cov[k5, k5] = (1.6e-5 / g5) ** 2
     w, _ = group_wald(space, theta, cov, 0, group)
     assert math.sqrt(w) == pytest.approx((4.9e-4 - 1e-5) / 1.6e-5, rel=1e-6)
+
+
+def test_the_criterion_counts_parameters_resting_at_off_as_not_fitted():
+    """The degrees of freedom of a bound-constrained fit are its free parameters: an
+    inertial reaction mass whose contact spring k_c and damper d_c rest on zero (their off
+    value, the lower end of the search) is a mass on a spring, three numbers, and BIC
+    must charge it three, not five (held-out seeds 29 and 34: such masses fitted 8-21
+    below a second-order sensor high-pass of two parameters and lost by BIC's charge
+    for the two contact parameters that fitted nothing). A parameter at off that the
+    data do not see at all is already out of ``n_parameters`` and is not taken twice;
+    a parameter away from its bound, or on a bound that is not its off value (the
+    floor of m_a), still counts."""
+    from avis.diagnosis.claims import counted_parameters
+    from avis.diagnosis.effect_fit import FitOutcome
+
+    space = ParameterSpace(reference_table(), (), Candidate.of("reaction_mass"), {})
+    names = [p.name for p in space.params]
+    away = dict(VALUES, k_c=50.0, d_c=1.0)
+    theta = np.array([space.theta_of(k, away[n]) for k, n in enumerate(names)])
+    J = np.random.default_rng(5).normal(size=(50, len(names)))
+
+    def counted(at_lower=(), unseen=()):
+        th, jac = theta.copy(), J.copy()
+        for n in at_lower:
+            th[names.index(n)] = space.params[names.index(n)].lo
+        for n in unseen:
+            jac[:, names.index(n)] = 0.0
+        n_seen = int(np.sum(np.linalg.norm(jac, axis=0) > 0))
+        return counted_parameters(FitOutcome(space, th, 1.0, n_seen, jac, 1, None, "refit"))
+
+    assert counted() == 5
+    assert counted(at_lower=("k_c", "d_c")) == 3
+    assert counted(at_lower=("k_c", "d_c"), unseen=("d_c",)) == 3
+    assert counted(at_lower=("d_c",)) == 4
+    assert counted(at_lower=("m_a",)) == 5          # a floor, not the off value

@@ -44,7 +44,7 @@ from ..physics.effects import ClaimQuantity
 from .effect_fit import FitOutcome
 
 __all__ = ["ClaimCheck", "check_claim", "SIGMA_TAIL", "equivalent_sigma", "group_wald",
-           "group_label", "held_at_off", "off_reference"]
+           "group_label", "held_at_off", "off_reference", "counted_parameters"]
 
 #: Two-sided tail probability of 3 standard errors of a normal variable.
 SIGMA_TAIL = 2.0 * (1.0 - 0.9986501019683699)
@@ -206,6 +206,24 @@ def held_at_off(space, theta: np.ndarray) -> list[int]:
         claimed[i] = names
     return [k for k in space.at_bound(theta) if space.bound_is_off(k, theta[k])
             and space.params[k].name not in claimed[space.params[k].entry]]
+
+
+def counted_parameters(outcome: FitOutcome) -> int:
+    """The parameters the information criterion counts: those the fit sees
+    (``outcome.n_parameters``) less the effect parameters resting on the bound that
+    stands for their off value. A parameter held by an active bound is not estimated
+    (the degrees of freedom of a bound-constrained least-squares fit are its free
+    parameters, as a lasso's are its non-zero coefficients): an inertial reaction mass
+    whose contact spring and damper rest at zero is a three-parameter mass on a spring,
+    not five. Unlike :func:`held_at_off` this counts the parameters of claim groups
+    too: the criterion asks how many numbers were fitted, not which are claimed."""
+    space, theta = outcome.space, outcome.theta
+    off = [k for k in space.at_bound(theta) if space.bound_is_off(k, theta[k])]
+    if outcome.jacobian is not None:
+        norms = np.linalg.norm(outcome.jacobian, axis=0)
+        seen = norms > 1e-9 * max(norms.max(initial=0.0), 1e-300)
+        off = [k for k in off if seen[k]]
+    return outcome.n_parameters - len(off)
 
 
 def check_claim(outcome: FitOutcome, n_residuals: int, table) -> ClaimCheck:

@@ -70,7 +70,7 @@ from ..identification.residuals import MeasurementWeights
 from ..identification.table1 import IDENTIFIED_PARAMETERS
 from ..physics import TableDescription
 from .blas_threads import single_threaded_blas
-from .claims import ClaimCheck, check_claim
+from .claims import ClaimCheck, check_claim, counted_parameters
 from .compare import Comparison, compare_campaign
 from .effect_fit import Candidate, CampaignData, FitOutcome, fit_parameters
 from .engine import (RefitEngine, START_VALUES, candidate_starts, default_candidates, weak_mode,
@@ -400,13 +400,14 @@ def candidate_result(engine: RefitEngine, outcome: FitOutcome,
     for tied, source in space.ties.items():
         if source in nominal_values:
             nominal_values[tied] = nominal_values[source]
-    score = engine.score(outcome.chi2, outcome.n_parameters)
+    k = counted_parameters(outcome)
+    score = engine.score(outcome.chi2, k)
     cand = space.candidate
     claim = (check_claim(outcome, engine.data.n_residuals, engine.table)
              if cand.entries and outcome.stage == "refit" else None)
     return CandidateResult(cand.label, cand.ids, tuple(dict(o) for _, o in cand.entries),
                            outcome.stage, outcome.chi2, outcome.chi2 / engine.data.n_residuals,
-                           outcome.n_parameters, score,
+                           k, score,
                            score - (nominal_score if nominal_score is not None else score),
                            params, nominal_values, engine.data.chi2_per_test(outcome.model),
                            outcome, claim)
@@ -592,7 +593,7 @@ class _Search:
         self.tried_pairs: set[frozenset[str]] = set()
 
     def score(self, out: FitOutcome) -> float:
-        return self.engine.score(out.chi2, out.n_parameters)
+        return self.engine.score(out.chi2, counted_parameters(out))
 
     def ranked(self, pool: Mapping[str, FitOutcome] | None = None) -> list[str]:
         pool = self.final if pool is None else pool
@@ -633,8 +634,8 @@ class _Search:
             else:
                 notes.append(f"{cand.label}: every fit failed")
         scale = engine.data.n_residuals / engine.data.n_fit_residuals
-        by_projection = sorted(screened, key=lambda k: engine.score(scale * screened[k].fit_cost,
-                                                                    screened[k].n_parameters))
+        by_projection = sorted(screened, key=lambda k: engine.score(
+            scale * screened[k].fit_cost, counted_parameters(screened[k])))
         for label in by_projection[: self.options.polish_top]:
             screened[label] = engine.polish(screened[label])
         self.final = dict(screened)
