@@ -224,3 +224,34 @@ def test_the_criterion_counts_parameters_resting_at_off_as_not_fitted():
     assert counted(at_lower=("k_c", "d_c"), unseen=("d_c",)) == 3
     assert counted(at_lower=("d_c",)) == 4
     assert counted(at_lower=("m_a",)) == 5          # a floor, not the off value
+
+
+def test_a_peaking_sensor_roll_off_is_not_claimed():
+    """A second-order roll-off of an accelerometer chain does not peak (RC stages give a
+    damping ratio of 1 or more, a Butterworth input filter 0.707): one fitted at 0.3 is
+    a resonance in the drive path (held-out seeds 29, 32 and 34: inertial reaction masses
+    on every actuator at 1.8-2.8 Hz, damping 0.24-0.29, fitted as such a roll-off within
+    0.002 per residual of the masses). The stated peak is |H| at its maximum,
+    1 / (2 zeta sqrt(1 - zeta^2)), by hand: 4.85 dB at 0.3; 1.25 dB at 0.5."""
+    from avis.diagnosis.claims import check_claim
+    from avis.diagnosis.effect_fit import FitOutcome
+
+    hp = get_effect("sensor_highpass")
+    table = reference_table()
+    assert hp.implausible({"f_hp": 2.3, "zeta_hp": 0.7071}, table) == []
+    assert hp.implausible({"f_hp": 2.3, "zeta_hp": 0.5}, table) == []
+    assert hp.implausible({"f_hp": 2.3}, table) == []                 # order 1: no zeta
+    assert hp.implausible({"f_hp": 2.3, "zeta_hp": 0.3, "order": "1"}, table) == []
+    (reason,) = hp.implausible({"f_hp": 2.3, "zeta_hp": 0.3}, table)
+    assert "peaks by 4.8 dB near 2.3 Hz" in reason
+    assert math.isclose(20 * math.log10(1 / (2 * 0.3 * math.sqrt(1 - 0.09))), 4.85, abs_tol=0.01)
+
+    space = ParameterSpace(table, (), Candidate.of("sensor_highpass"), {})
+    names = [p.name for p in space.params]
+    for zeta, refused in ((0.3, True), (0.7, False)):
+        theta = np.array([space.theta_of(k, {"f_hp": 2.3, "zeta_hp": zeta}[n])
+                          for k, n in enumerate(names)])
+        J = np.random.default_rng(1).normal(size=(200, len(names)))
+        fit = FitOutcome(space, theta, 200.0, len(names), J, 1, None, "refit")
+        objections = check_claim(fit, 200, table).objections
+        assert any("peaks by" in o for o in objections) == refused

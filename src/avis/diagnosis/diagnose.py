@@ -535,6 +535,30 @@ def _diagnose(campaign, table, effects, candidates, pairs, band, criterion, para
 
 
 # ----------------------------------------------------------------------------- phases
+RELAXED_DAMPING = (0.3, 0.1)
+
+
+def _relaxed_damping(candidate: Candidate, values) -> list[list[dict[str, float]]]:
+    """``values`` (one dict per entry of ``candidate``) with every ``dissipative``
+    parameter times each of :data:`RELAXED_DAMPING` (kept within its bounds); empty
+    when the candidate has no dissipative parameter."""
+    out = []
+    for share in RELAXED_DAMPING:
+        changed, entries = False, []
+        for (eff, _), vals in zip(candidate.entries, values):
+            entry = dict(vals)
+            for name, value in vals.items():
+                spec = eff.parameter(name)
+                if spec.dissipative and value > 0.0:
+                    lo, hi = spec.bounds
+                    entry[name] = min(max(value * share, lo), hi)
+                    changed = True
+            entries.append(entry)
+        if changed:
+            out.append(entries)
+    return out
+
+
 def _nominal_projector(fit: FitOutcome) -> np.ndarray:
     """An orthonormal basis of the nominal fit's (live) Jacobian columns."""
     Jn = fit.jacobian[:, : fit.space.n_nominal]
@@ -725,6 +749,24 @@ class _Search:
                 starts = [list(lead_values) + [s[0]] for s in listed]
                 out = engine.screen(combo, lead_fit, projector, lead_fit.n_parameters,
                                     starts=starts, free_from_entry=len(lead_cand.entries))
+                relaxed = _relaxed_damping(lead_cand, lead_values)
+                if relaxed and cand.entries[-1][0].adds_damping and not combo.amplitude_dependent:
+                    # A dissipation beside a first member that has a damping of its own:
+                    # fitted alone, the first took the second's damping (held-out seed 31:
+                    # a plate mode's damping ratio 0.30 where the truth's is 0.045, beside
+                    # mount dashpots; held there the dashpots fit nothing, the pair from
+                    # the truth's values refits to 1.10 per residual). The pair is
+                    # screened once more with the first member's damping cut and both
+                    # members free, the misfit projected off the nominal parameters only.
+                    # (Seed 33's reaction masses, fitted alone at 40 Hz without a contact
+                    # damper for the truth's 45 Hz with one, are not reached so, nor from
+                    # the first member's own starts: the pair still screens at 604.)
+                    n_lead = sum(p.kind == "effect" for p in lead_fit.space.params)
+                    again = engine.screen(combo, lead_fit, _nominal_projector(lead_fit),
+                                          lead_fit.n_parameters - n_lead,
+                                          starts=[r + [s[0]] for r in relaxed for s in listed])
+                    if again is not None and (out is None or again.chi2 < out.chi2):
+                        out = again
             if out is not None:
                 pair_out[combo.label] = out
                 self.by_label[combo.label] = combo

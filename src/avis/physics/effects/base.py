@@ -80,6 +80,9 @@ class ParameterSpec:
     a few grams on its spring still takes the actuator's force; a fit that ends there
     is standing in for something else). Otherwise a fit that ends on the bound nearest
     an off value outside the bounds is taken as tending to off (a lag of 10 us).
+    ``dissipative`` is True for a damping (a modal damping ratio, a dashpot): fitted
+    alone, the effect may raise it to stand in for another dissipation of the table
+    (see ``Effect.adds_damping``).
     """
     name: str
     unit: str
@@ -89,6 +92,7 @@ class ParameterSpec:
     typical: float | None = None
     fitted: bool = True
     floor: bool = False
+    dissipative: bool = False
 
     @property
     def start_value(self) -> float:
@@ -142,6 +146,10 @@ class Effect:
     options : tuple of OptionSpec
     amplitude_dependent : bool
         True when the frequency response depends on the drive level (friction).
+    adds_damping : bool
+        True when the effect is itself a dissipation (dashpots, a coil's back-EMF,
+        friction): beside it, another effect's ``dissipative`` parameters may have
+        absorbed its damping when fitted alone.
     time_domain : str
         How the plant FMU realises the effect.
     """
@@ -152,6 +160,7 @@ class Effect:
     parameters: ClassVar[tuple[ParameterSpec, ...]] = ()
     options: ClassVar[tuple[OptionSpec, ...]] = ()
     amplitude_dependent: ClassVar[bool] = False
+    adds_damping: ClassVar[bool] = False
     time_domain: ClassVar[str] = "linear: through the extended state-space matrices"
 
     def __init_subclass__(cls, **kwargs: Any) -> None:

@@ -65,9 +65,9 @@ class BaseCompliance(Effect):
         ParameterSpec("h_e", "m", 0.0, (-0.3, 0.3), "depth of the floor's elastic centre below "
                       "the frame's centre of mass", typical=0.02),
         ParameterSpec("beta_h", "s", 0.0, (0.0, 0.02), "floor damping over stiffness in shear "
-                      "(x, y, rotation about z)", typical=3e-4),
+                      "(x, y, rotation about z)", typical=3e-4, dissipative=True),
         ParameterSpec("beta_v", "s", 0.0, (0.0, 0.02), "floor damping over stiffness in "
-                      "compression (z, rocking)", typical=3e-4),
+                      "compression (z, rocking)", typical=3e-4, dissipative=True),
     )
     # the frame's own mass must be there: a massless frame on a compliant floor is a
     # softer suspension, which the refitted stiffnesses absorb

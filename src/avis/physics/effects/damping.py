@@ -57,6 +57,7 @@ class MountDamping(Effect):
     """
 
     id = "mount_damping"
+    adds_damping = True
     title = "3-D dashpots at the mounts instead of the diagonal damping matrix"
     stage = Stage.DAMPING
     parameters = tuple(
@@ -111,6 +112,7 @@ class BackEmf(Effect):
     """
 
     id = "back_emf"
+    adds_damping = True
     title = "back-EMF damping of voltage-driven actuators"
     stage = Stage.DAMPING
     parameters = (ParameterSpec("kappa", "V s/m", 0.0, (0.01, 100.0),
@@ -166,6 +168,7 @@ class Friction(Effect):
     """
 
     id = "friction"
+    adds_damping = True
     title = "Coulomb friction at the mounts and the actuators' contacts"
     stage = Stage.CONTACT
     amplitude_dependent = True

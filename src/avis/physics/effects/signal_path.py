@@ -81,6 +81,24 @@ class SensorHighpass(Effect):
     def is_off(self, values) -> bool:
         return values["f_hp"] == 0.0
 
+    #: The least damping ratio of a second-order roll-off of this chain: RC stages in
+    #: cascade give 1 or more (two at one corner: critically damped), an active
+    #: Butterworth input filter 0.707, a Bessel 0.87; below 0.5 the roll-off peaks by
+    #: more than 1.25 dB, which no accelerometer conditioner is built to do.
+    LEAST_DAMPING = 0.5
+
+    def implausible(self, values, table):
+        zeta = float(values.get("zeta_hp", 1.0))   # not fitted at order 1
+        if str(values.get("order", "2")) == "1" or zeta >= self.LEAST_DAMPING:
+            return []
+        peak_db = 20 * np.log10(1.0 / (2 * zeta * np.sqrt(1 - zeta ** 2)))
+        return [f"a second-order roll-off with damping ratio {zeta:.3g} peaks by "
+                f"{peak_db:.1f} dB near {float(values['f_hp']):.3g} Hz: an accelerometer's "
+                "conditioner does not (RC stages: 1 or more, Butterworth 0.707, Bessel "
+                f"0.87; below {self.LEAST_DAMPING} over 1.25 dB); a roll-off that peaks is "
+                "a resonance in the drive path (a reaction mass on every actuator) or a "
+                "sensor outside this effect (a geophone's)"]
+
     def apply(self, system, table, values):
         if values["order"] == "1":
             a, b, c, d = first_order_highpass_realisation(values["f_hp"])

@@ -103,7 +103,8 @@ class PlateMode(Effect):
         # 20 Hz is a floor: a rigid plate is a mode far above the band, not at 0 Hz
         ParameterSpec("f_p", "Hz", 0.0, (20.0, 3000.0), "free-plate frequency of the mode "
                       "(0: rigid plate)", typical=150.0, floor=True),
-        ParameterSpec("zeta_p", "1", 0.02, (0.001, 0.3), "modal damping ratio", typical=0.02),
+        ParameterSpec("zeta_p", "1", 0.02, (0.001, 0.3), "modal damping ratio", typical=0.02,
+                      dissipative=True),
         *(ParameterSpec(name, "1", 0.0, (-4.0, 4.0),
                         f"mode shape at the node ({x:+g} a, {y:+g} b)", typical=0.3)
           for name, (x, y) in SHAPE_NODES.items()),
@@ -211,11 +212,11 @@ class ReactionMass(Effect):
         ParameterSpec("k_a", "N/m", 0.0, (0.0, 1e10), "stiffness between plate and reaction mass",
                       typical=2000.0),
         ParameterSpec("d_a", "N s/m", 0.0, (0.0, 1e4), "damping between plate and reaction mass",
-                      typical=5.0),
+                      typical=5.0, dissipative=True),
         ParameterSpec("k_c", "N/m", 0.0, (0.0, 1e10), "stiffness between reaction mass and "
                       "lower plate (contact-type actuator; 0: none)", typical=1000.0),
         ParameterSpec("d_c", "N s/m", 0.0, (0.0, 1e4), "damping between reaction mass and "
-                      "lower plate", typical=2.0),
+                      "lower plate", typical=2.0, dissipative=True),
     )
     # Present when a spring holds the mass (to the plate or to the lower plate): the
     # actuator's own resonance sqrt((k_a + k_c) / m_a) away from zero, its off value (no
