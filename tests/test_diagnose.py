@@ -356,3 +356,31 @@ def test_a_line_scan_crosses_the_ridge_small_steps_do_not(monkeypatch):
     moved, value = engine.refine(Space, {}, [start], None)
     assert value < 0.05
     assert abs(math.sqrt(moved[0]["k_z"] / start["k_z"]) - 0.6) < 0.01
+
+
+def test_a_first_members_damping_is_cut_for_the_pair_screen_beside_a_dissipation():
+    """diagnose._relaxed_damping: every parameter the catalog marks dissipative (a plate
+    mode's damping ratio, a reaction mass's dashpots) times 0.3 and 0.1, kept within its
+    bounds, the others as fitted; nothing for an effect without a damping of its own.
+    The effects that are themselves a dissipation are the dashpots, the back-EMF and
+    friction."""
+    from avis.diagnosis.diagnose import RELAXED_DAMPING, _relaxed_damping
+    from avis.diagnosis.effect_fit import Candidate
+    from avis.physics.effects import available_effects, get_effect
+
+    assert RELAXED_DAMPING == (0.3, 0.1)
+    mode = {"f_p": 83.0, "zeta_p": 0.296, "phi_pp": 0.7, "phi_mp": -0.7, "phi_mm": 0.7,
+            "phi_pm": -0.7, "phi_x0": 0.0, "phi_0y": 0.0}
+    cut = _relaxed_damping(Candidate.of("plate_mode"), [mode])
+    assert [c[0]["zeta_p"] for c in cut] == pytest.approx([0.0888, 0.0296])
+    assert all({k: v for k, v in c[0].items() if k != "zeta_p"}
+               == {k: v for k, v in mode.items() if k != "zeta_p"} for c in cut)
+    light = _relaxed_damping(Candidate.of("plate_mode"), [dict(mode, zeta_p=0.005)])
+    assert [c[0]["zeta_p"] for c in light] == pytest.approx([0.0015, 0.001])  # its bound
+    mass = {"m_a": 0.24, "k_a": 9052.0, "d_a": 35.2, "k_c": 6608.0, "d_c": 0.0}
+    cut = _relaxed_damping(Candidate.of("reaction_mass"), [mass])
+    assert [c[0]["d_a"] for c in cut] == pytest.approx([10.56, 3.52])
+    assert all(c[0]["d_c"] == 0.0 and c[0]["k_a"] == 9052.0 for c in cut)
+    assert _relaxed_damping(Candidate.of("time_delay"), [{"tau": 1e-3}]) == []
+    assert {e for e in available_effects() if get_effect(e).adds_damping} == {
+        "mount_damping", "back_emf", "friction"}

@@ -199,6 +199,8 @@ def test_evidence_of_a_pair_of_one_kind_is_told_apart_by_position():
     ("compliant_base", 26, 1, {"base_compliance"}),
     ("reaction_mass", 26, 1, {"reaction_mass"}),
     ("reaction_mass", 30, 0, {"reaction_mass"}),
+    ("reaction_mass", 29, 1, {"reaction_mass"}),
+    ("pair", 31, 1, {"plate_mode", "mount_damping"}),
 ])
 def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named):
     """Held-out misses (seen campaigns: regression tests, not part of any measured rate).
@@ -224,7 +226,13 @@ def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named):
     screened to 50 per residual (a plate mode was named); engine.RM_CONTACT. Seed 30's
     reaction masses at 43 Hz on every actuator (1.2e4 per residual): the three starts
     fitted all stood on the nominal fit's values, bent far to mimic them; the best start
-    on the table's own values is now fitted too."""
+    on the table's own values is now fitted too. Seed 29's inertial masses of 0.19 kg at
+    2.28 Hz on every actuator (damping ratio 0.24): named as a sensor roll-off with that
+    damping, 0.002 per residual apart; a roll-off that peaks is no accelerometer chain's
+    (SensorHighpass.LEAST_DAMPING). Seed 31's pair 1 (a plate mode at 83 Hz beside mount
+    dashpots): the mode fitted alone took the dashpots' damping (0.30 for 0.045), and
+    the dashpots beside it held there fitted nothing; the pair is screened again with
+    the mode's damping cut."""
     from truth.campaigns import draw_truth, measure, write_campaign
 
     from avis.diagnosis.diagnose import diagnose
