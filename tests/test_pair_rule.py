@@ -201,6 +201,7 @@ def test_evidence_of_a_pair_of_one_kind_is_told_apart_by_position():
     ("reaction_mass", 30, 0, {"reaction_mass"}),
     ("reaction_mass", 29, 1, {"reaction_mass"}),
     ("pair", 31, 1, {"plate_mode", "mount_damping"}),
+    ("pair", 30, 1, {"sensor_highpass", "base_compliance"}),
 ])
 def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named):
     """Held-out misses (seen campaigns: regression tests, not part of any measured rate).
@@ -232,7 +233,10 @@ def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named):
     (SensorHighpass.LEAST_DAMPING). Seed 31's pair 1 (a plate mode at 83 Hz beside mount
     dashpots): the mode fitted alone took the dashpots' damping (0.30 for 0.045), and
     the dashpots beside it held there fitted nothing; the pair is screened again with
-    the mode's damping cut."""
+    the mode's damping cut. Seed 30's pair 1 (a Butterworth high-pass beside a 2.6 kg
+    base frame): a high-pass with a lag per coil, claimable but removing a quarter of
+    what the high-pass left, ended the pair refits before the frame's pair was refitted
+    (screened sixth at 131 per residual, it refits to 1.09)."""
     from truth.campaigns import draw_truth, measure, write_campaign
 
     from avis.diagnosis.diagnose import diagnose

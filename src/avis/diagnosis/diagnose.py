@@ -634,6 +634,16 @@ class _Search:
         return (r is not None and self.significant(self.final[label]) and r.claim is not None
                 and r.claim.claimable)
 
+    def explains_more(self, pair: str, first: str) -> bool:
+        """The refitted ``pair`` may be claimed and removes at least ``pair_gain`` of the
+        misfit its ``first`` member leaves above the noise (what a pair must do to be
+        the finding)."""
+        if not self.claimable(pair):
+            return False
+        single = self.final[first].chi2
+        excess = max(single - self.engine.data.n_residuals, 1e-300)
+        return single - self.final[pair].chi2 >= self.options.pair_gain * excess
+
     def best_claimable(self, labels) -> str | None:
         return next((lbl for lbl in sorted(labels, key=lambda k: self.score(self.final[k]))
                      if self.claimable(lbl)), None)
@@ -788,9 +798,14 @@ class _Search:
         # level at every evaluation: friction's pairs stop at the best pair_refit_top
         most = o.pair_refit_top if lead_cand.amplitude_dependent else o.pair_refit_max
         for label in self.ranked(pair_out):
+            # a claimable pair that removes too little of what the first member leaves
+            # is no finding, and does not end the refits (held-out seed 30, pair 1: a
+            # high-pass with a lag per coil beside it, claimable at 106 per residual from
+            # the high-pass's 140, stopped them; the high-pass with the base frame of the
+            # truth, screened sixth at 131, refits to 1.09)
             if len(labels) >= most or (
                     len(labels) >= o.pair_refit_top
-                    and (any(self.claimable(lbl) for lbl in labels)
+                    and (any(self.explains_more(lbl, lead) for lbl in labels)
                          or not self.score(pair_out[label]) <= self.score(lead_fit) - o.significance)):
                 break
             # beyond the best pair_refit_top, one pair per kind of second member: where a
@@ -865,10 +880,8 @@ class _Search:
             return label, []
         pair = self.results[label]
         first, second = label.split(" + ", 1)
-        single = self.results.get(first)
-        if single is not None:
-            excess = max(single.chi2 - self.engine.data.n_residuals, 1e-300)
-            if single.chi2 - pair.chi2 < o.pair_gain * excess:
+        if first in self.results:
+            if not self.explains_more(label, first):
                 notes.append(f"{label} scores best but removes less than "
                              f"{100 * o.pair_gain:g} % of the misfit {first} leaves: the "
                              "second effect would only be fitting the first one's model error")
