@@ -382,5 +382,11 @@ def test_a_first_members_damping_is_cut_for_the_pair_screen_beside_a_dissipation
     assert [c[0]["d_a"] for c in cut] == pytest.approx([10.56, 3.52])
     assert all(c[0]["d_c"] == 0.0 and c[0]["k_a"] == 9052.0 for c in cut)
     assert _relaxed_damping(Candidate.of("time_delay"), [{"tau": 1e-3}]) == []
+    # the values of a candidate with options carry them (a lag per coil): left alone
+    lag = {"coils": "each", **{f"tau_{i}": 1e-4 for i in range(1, 9)}}
+    assert _relaxed_damping(Candidate.of("actuator_lag"), [lag]) == []
+    pair = _relaxed_damping(Candidate.of("actuator_lag", "plate_mode"), [lag, mode])
+    assert [(c[0], c[1]["zeta_p"]) for c in pair] == [(lag, pytest.approx(0.0888)),
+                                                      (lag, pytest.approx(0.0296))]
     assert {e for e in available_effects() if get_effect(e).adds_damping} == {
         "mount_damping", "back_emf", "friction"}

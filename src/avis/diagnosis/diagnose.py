@@ -548,8 +548,8 @@ def _relaxed_damping(candidate: Candidate, values) -> list[list[dict[str, float]
         for (eff, _), vals in zip(candidate.entries, values):
             entry = dict(vals)
             for name, value in vals.items():
-                spec = eff.parameter(name)
-                if spec.dissipative and value > 0.0:
+                spec = next((p for p in eff.parameters if p.name == name), None)
+                if spec is not None and spec.dissipative and value > 0.0:  # not options
                     lo, hi = spec.bounds
                     entry[name] = min(max(value * share, lo), hi)
                     changed = True
