@@ -630,3 +630,28 @@ def test_fmi3_errors_state_and_steps(native_fmu3):
     assert np.array_equal(np.array(again), np.array(rows[100:]))
     s.terminate()
     s.freeInstance()
+
+
+def test_the_binary_cache_key_names_zig_not_the_interpreter_that_runs_it(tmp_path, monkeypatch):
+    """The compile cache (build_scripts.native.compiler) is keyed by the command and the
+    sources. The command runs zig through the current interpreter (python -m ziglang),
+    whose path differs between virtual environments; the key names the ziglang version
+    instead, so two clones share entries, and another zig is another entry."""
+    import sys
+
+    from avis.build_scripts.native import compiler
+
+    (tmp_path / "a.c").write_text("int f(void) { return 1; }\n")
+    src, out = [tmp_path / "a.c"], tmp_path / "a.so"
+    target = next(t for t in compiler.TARGETS if t.key == "windows")
+    cmd = compiler._command(target, src, tmp_path, out, True)
+    assert cmd[0] == sys.executable
+    key = compiler._cache_key(cmd, src, tmp_path, out)
+    other_venv = ["/elsewhere/.venv/bin/python", *cmd[1:]]
+    monkeypatch.setattr(sys, "executable", "/elsewhere/.venv/bin/python")
+    assert compiler._cache_key(other_venv, src, tmp_path, out) == key
+    monkeypatch.setattr(compiler, "_zig_version", lambda: "0.0.1")
+    assert compiler._cache_key(other_venv, src, tmp_path, out) != key
+    (tmp_path / "a.c").write_text("int f(void) { return 2; }\n")
+    monkeypatch.undo()
+    assert compiler._cache_key(cmd, src, tmp_path, out) != key

@@ -91,9 +91,24 @@ def _command(target: Target, sources: Sequence[Path], include: Path, out: Path,
     return [sys.executable, "-m", "ziglang", "cc", "-target", target.zig_triple, *flags, *common]
 
 
+def _zig_version() -> str:
+    """The ziglang package's version (the compiler a cache entry was built with)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("ziglang")
+    except PackageNotFoundError:
+        return "unknown"
+
+
 def _cache_key(cmd: Sequence[str], sources: Sequence[Path], include: Path, out: Path) -> str:
     digest = hashlib.sha256()
     for part in cmd:  # the command without its file paths (temporary folders)
+        if part == sys.executable:
+            # the interpreter only runs zig: two virtual environments with the same zig
+            # share entries (keyed by the interpreter's path, a fresh clone's .venv
+            # compiled every binary again: 101 s of the main job's 185 s)
+            part = f"ziglang {_zig_version()}"
         if part not in map(str, sources) and part not in (str(include), str(out)):
             digest.update(part.encode() + b"\0")
     for path in sorted(Path(include).iterdir()):
