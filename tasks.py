@@ -4,7 +4,9 @@
     python3 tasks.py main    # install into .venv, then run the main job (writes out/)
     python3 tasks.py test    # install into .venv (with test extras), then run the test suite
 
-Extra arguments after the job name are passed on (to ``avis main`` or to pytest).
+Extra arguments after the job name are passed on (to ``avis main`` or to pytest). The
+tests run on every core (pytest-xdist, ``-n auto``) unless the arguments choose
+(``-n 0``: one process).
 """
 
 from __future__ import annotations
@@ -54,7 +56,9 @@ def main(argv: list[str]) -> int:
     if job == "main":
         cmd = [str(PYTHON), "-m", "avis.cli", "main", *rest]
     else:
-        cmd = [str(PYTHON), "-m", "pytest", *rest]
+        chosen = any(a in ("-n", "--numprocesses") or a.startswith(("-n", "--numprocesses="))
+                     for a in rest)
+        cmd = [str(PYTHON), "-m", "pytest", *([] if chosen else ["-n", "auto"]), *rest]
     return subprocess.run(cmd, cwd=ROOT).returncode
 
 

@@ -615,6 +615,7 @@ class _Search:
         self.results: dict[str, CandidateResult] = {}
         self.by_label: dict[str, Candidate] = {}
         self.tried_pairs: set[frozenset[str]] = set()
+        self.pair_findings: set[str] = set()  # refitted pairs that explain_more
 
     def score(self, out: FitOutcome) -> float:
         return self.engine.score(out.chi2, counted_parameters(out))
@@ -790,6 +791,8 @@ class _Search:
             self.final[label] = pair_out[label]
             self.refit(label)
             self.judge_second(label, len(lead_cand.entries), len(pair_out))
+            if self.explains_more(label, lead):
+                self.pair_findings.add(label)
             second = label.split(" + ", 1)[1]
             if second in self.final and second not in self.results:
                 self.refit(second)  # alone, it says how much the first one adds
@@ -802,10 +805,12 @@ class _Search:
             # is no finding, and does not end the refits (held-out seed 30, pair 1: a
             # high-pass with a lag per coil beside it, claimable at 106 per residual from
             # the high-pass's 140, stopped them; the high-pass with the base frame of the
-            # truth, screened sixth at 131, refits to 1.09)
+            # truth, screened sixth at 131, refits to 1.09), unless a pair from another
+            # first member is a finding already
             if len(labels) >= most or (
                     len(labels) >= o.pair_refit_top
-                    and (any(self.explains_more(lbl, lead) for lbl in labels)
+                    and (any(self.claimable(lbl) if self.pair_findings else
+                             self.explains_more(lbl, lead) for lbl in labels)
                          or not self.score(pair_out[label]) <= self.score(lead_fit) - o.significance)):
                 break
             # beyond the best pair_refit_top, one pair per kind of second member: where a
