@@ -100,7 +100,7 @@ class DiagnoseOptions:
     pair_leads       first members pairs are searched from (the best claimable single,
                      then the next; else the best significant ones)
     pair_refit_top   pairs refitted with every parameter after screening ...
-    pair_refit_max   ... and at most this many while none of the refitted may be claimed
+    pair_refit_max   ... and at most this many while none of the refitted is a finding
     screen_starts    starts fitted per candidate (of the listed starts, the best by one
                      evaluation each)
     probe_nfev       evaluations of the brief fits from a lightly damped resonance's
@@ -615,7 +615,7 @@ class _Search:
         self.results: dict[str, CandidateResult] = {}
         self.by_label: dict[str, Candidate] = {}
         self.tried_pairs: set[frozenset[str]] = set()
-        self.pair_findings: set[str] = set()  # refitted pairs that explain_more
+        self.pair_findings: set[str] = set()  # refitted pairs that explains_more
 
     def score(self, out: FitOutcome) -> float:
         return self.engine.score(out.chi2, counted_parameters(out))
@@ -722,8 +722,9 @@ class _Search:
         """A second effect on top of ``lead`` (forward selection: each candidate fitted
         against the misfit the lead's refit leaves); the best ``pair_refit_top`` pairs are
         refitted, and further ones (up to ``pair_refit_max``) while none of the refitted
-        may be claimed and the next screens significantly better than the first member
-        alone; each refitted pair's second member is also refitted alone."""
+        would be the finding (:meth:`explains_more`; once a pair of another first member
+        is, while none may be claimed) and the next screens significantly better than
+        the first member alone; each refitted pair's second member is also refitted alone."""
         engine, o = self.engine, self.options
         lead_fit, lead_cand = self.final[lead], self.by_label[lead]
         Jl = lead_fit.jacobian
