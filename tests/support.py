@@ -38,3 +38,25 @@ def default_sigint() -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def wait_for_cpu(proc, seconds: float, timeout: float = 120.0) -> float:
+    """Wait until the child ``proc`` has used ``seconds`` of CPU time (Linux: utime +
+    stime from /proc/PID/stat), or ``timeout`` s of wall time; returns the CPU time used.
+    A test that interrupts a run "well into its work" waits for the work, not for a wall
+    time that a loaded machine (the suite on every core) stretches: a fixed 8 s sleep
+    sent the Ctrl-C before the measurement had begun."""
+    import os
+    import time
+
+    tick = os.sysconf("SC_CLK_TCK")
+    end = time.monotonic() + timeout
+    used = 0.0
+    while time.monotonic() < end and proc.poll() is None:
+        with open(f"/proc/{proc.pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        used = (int(fields[11]) + int(fields[12])) / tick  # utime, stime (fields 14, 15)
+        if used >= seconds:
+            break
+        time.sleep(0.1)
+    return used

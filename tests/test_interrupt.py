@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -16,7 +15,7 @@ from avis.build_scripts.build_plant import build_plant_fmu
 from avis.identification.campaign_io import load_campaign, save_campaign
 from avis.identification.synthetic import analytic_campaign
 from avis.physics import reference_table
-from support import default_sigint
+from support import default_sigint, wait_for_cpu
 
 
 @pytest.mark.slow
@@ -34,7 +33,10 @@ def test_ctrl_c_during_measure_keeps_the_old_campaign(tmp_path):
                              "--tests", "1,2,3", "--duration", "600", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                             preexec_fn=default_sigint)
-    time.sleep(8.0)  # start-up, then well into the first test's co-simulation
+    # start-up (a few s of CPU), then well into the first test's co-simulation: on an
+    # idle machine 8 s of wall time, under load (the suite on every core) more
+    used = wait_for_cpu(proc, 7.0)
+    assert used >= 7.0, f"the measurement ended or stalled after {used:.1f} s of CPU"
     proc.send_signal(signal.SIGINT)
     try:
         stdout, stderr = proc.communicate(timeout=120)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import os
+from importlib.metadata import PackageNotFoundError, version
 import shutil
 import struct
 import subprocess
@@ -93,8 +94,6 @@ def _command(target: Target, sources: Sequence[Path], include: Path, out: Path,
 
 def _zig_version() -> str:
     """The ziglang package's version (the compiler a cache entry was built with)."""
-    from importlib.metadata import PackageNotFoundError, version
-
     try:
         return version("ziglang")
     except PackageNotFoundError:
