@@ -771,8 +771,8 @@ class _Search:
                     # screened once more with the first member's damping cut and both
                     # members free, the misfit projected off the nominal parameters only.
                     # (Seed 33's reaction masses, fitted alone at 40 Hz without a contact
-                    # damper for the truth's 45 Hz with one, are not reached so, nor from
-                    # the first member's own starts: the pair still screens at 604.)
+                    # damper for the truth's 45 Hz with one, are not reached so: the pair
+                    # still screens at 604; from the first member's own starts, 3339.)
                     n_lead = sum(p.kind == "effect" for p in lead_fit.space.params)
                     again = engine.screen(combo, lead_fit, _nominal_projector(lead_fit),
                                           lead_fit.n_parameters - n_lead,
