@@ -56,8 +56,7 @@ def main(argv: list[str]) -> int:
     if job == "main":
         cmd = [str(PYTHON), "-m", "avis.cli", "main", *rest]
     else:
-        chosen = any(a in ("-n", "--numprocesses") or a.startswith(("-n", "--numprocesses="))
-                     for a in rest)
+        chosen = any(a.startswith(("-n", "--numprocesses")) for a in rest)
         cmd = [str(PYTHON), "-m", "pytest", *([] if chosen else ["-n", "auto"]), *rest]
     return subprocess.run(cmd, cwd=ROOT).returncode
 

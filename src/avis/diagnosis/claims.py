@@ -41,7 +41,7 @@ import numpy as np
 from scipy.stats import chi2 as chi2_distribution
 
 from ..physics.effects import ClaimQuantity
-from .effect_fit import FitOutcome
+from .effect_fit import FitOutcome, seen_columns
 
 __all__ = ["ClaimCheck", "check_claim", "SIGMA_TAIL", "equivalent_sigma", "group_wald",
            "group_label", "held_at_off", "off_reference", "counted_parameters"]
@@ -219,9 +219,8 @@ def counted_parameters(outcome: FitOutcome) -> int:
     too: the criterion asks how many numbers were fitted, not which are claimed."""
     space, theta = outcome.space, outcome.theta
     off = [k for k in space.at_bound(theta) if space.bound_is_off(k, theta[k])]
-    if outcome.jacobian is not None:
-        norms = np.linalg.norm(outcome.jacobian, axis=0)
-        seen = norms > 1e-9 * max(norms.max(initial=0.0), 1e-300)
+    if outcome.jacobian is not None:   # unseen columns are already out of n_parameters
+        seen = seen_columns(outcome.jacobian)
         off = [k for k in off if seen[k]]
     return outcome.n_parameters - len(off)
 

@@ -547,11 +547,10 @@ def _relaxed_damping(candidate: Candidate, values) -> list[list[dict[str, float]
         changed, entries = False, []
         for (eff, _), vals in zip(candidate.entries, values):
             entry = dict(vals)
-            for name, value in vals.items():
-                spec = next((p for p in eff.parameters if p.name == name), None)
-                if spec is not None and spec.dissipative and value > 0.0:  # not options
+            for spec in eff.parameters:
+                if spec.dissipative and entry.get(spec.name, 0.0) > 0.0:
                     lo, hi = spec.bounds
-                    entry[name] = min(max(value * share, lo), hi)
+                    entry[spec.name] = min(max(entry[spec.name] * share, lo), hi)
                     changed = True
             entries.append(entry)
         if changed:
@@ -886,12 +885,11 @@ class _Search:
             return label, []
         pair = self.results[label]
         first, second = label.split(" + ", 1)
-        if first in self.results:
-            if not self.explains_more(label, first):
-                notes.append(f"{label} scores best but removes less than "
-                             f"{100 * o.pair_gain:g} % of the misfit {first} leaves: the "
-                             "second effect would only be fitting the first one's model error")
-                return self.best_claimable([k for k in self.results if " + " not in k]), []
+        if first in self.results and not self.explains_more(label, first):
+            notes.append(f"{label} scores best but removes less than "
+                         f"{100 * o.pair_gain:g} % of the misfit {first} leaves: the "
+                         "second effect would only be fitting the first one's model error")
+            return self.best_claimable([k for k in self.results if " + " not in k]), []
         support = []
         lead, both = self.by_label.get(first), self.by_label.get(label)
         n_first = len(lead.entries) if lead is not None else 1

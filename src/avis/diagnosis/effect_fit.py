@@ -458,11 +458,16 @@ class FitOutcome:
         return np.sqrt(np.clip(np.diag(cov), 0.0, None))
 
 
-def effective_parameters(J: np.ndarray) -> int:
-    """Parameters the data see: columns of J whose norm is not negligible (an effect that
-    replaces a nominal parameter, e.g. mount_damping replacing d1..d6, removes them)."""
+def seen_columns(J: np.ndarray) -> np.ndarray:
+    """Which columns of J the data see: those whose norm is not negligible (an effect
+    that replaces a nominal parameter, e.g. mount_damping replacing d1..d6, zeroes them)."""
     norms = np.linalg.norm(J, axis=0)
-    return int(np.sum(norms > 1e-9 * max(norms.max(initial=0.0), 1e-300)))
+    return norms > 1e-9 * max(norms.max(initial=0.0), 1e-300)
+
+
+def effective_parameters(J: np.ndarray) -> int:
+    """Parameters the data see (:func:`seen_columns`)."""
+    return int(np.sum(seen_columns(J)))
 
 
 def fit_parameters(data: CampaignData, space: ParameterSpace, theta0: np.ndarray, *,
