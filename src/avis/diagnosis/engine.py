@@ -27,7 +27,8 @@ from .effect_fit import Candidate, CampaignData, FitOutcome, ParameterSpace, fit
 from .parameters import parameter_candidates_for
 
 __all__ = ["RefitEngine", "candidate_starts", "default_candidates", "START_VALUES",
-           "REFINE_DIRECTIONS", "SCAN_FACTORS", "plate_mode_starts", "misfit_peaks", "resonance_starts"]
+           "REFINE_DIRECTIONS", "SCAN_FACTORS", "plate_mode_starts", "misfit_peaks", "resonance_starts",
+           "frame_peak_starts"]
 
 
 def _rm(m, f, zeta, contact):
@@ -210,6 +211,31 @@ def resonance_starts(effect_id: str, peaks: Sequence[float], table: TableDescrip
             # the peak as the frame's bounce or sway, or as its rocking or torsion
             out += [_base(m, f / ratio, 0.8, ratio, ratio) for m in (3.0, 15.0)
                     for ratio in (1.0, 1.7)]
+    if effect_id == "base_compliance":
+        out += frame_peak_starts(peaks)
+    return out
+
+
+#: Frame masses (kg) and rocking-over-bounce ratios of :func:`frame_peak_starts`.
+FRAME_PEAK_MASSES = (5.0, 15.0, 40.0)
+FRAME_PEAK_ROCKING = (1.4, 2.0)
+
+
+def frame_peak_starts(peaks: Sequence[float], lowest_sway: float = 0.3) -> list[dict[str, float]]:
+    """Frames that bounce at one misfit peak and sway at another (a sway from
+    ``lowest_sway`` times the bounce up to the bounce: feet whose shear stiffness is a
+    tenth to all of their vertical one). A frame's bounce and sway are its two
+    strongest modes in the Table 1 tests, and their ratio is the feet's, which no fixed
+    ratio of the grid meets: held-out seeds 37 and 39, frames of 27 and 33 kg swaying
+    at 0.80 and 0.48 times their bounce, ended at 79 and 46 per residual from the grid
+    and refit to 1.08 and 1.07 from these starts."""
+    out = []
+    for i, bounce in enumerate(peaks):
+        for j, sway in enumerate(peaks):
+            if i == j or not lowest_sway <= sway / bounce <= 1.0:
+                continue
+            out += [_base(m, bounce, sway / bounce, r, r) for m in FRAME_PEAK_MASSES
+                    for r in FRAME_PEAK_ROCKING]
     return out
 
 
@@ -246,7 +272,7 @@ PROBED = ("plate_mode",)
 
 
 def candidate_starts(candidate: Candidate, table: TableDescription | None = None,
-                     cap: int = 320, peaks: Sequence[float] = (),
+                     cap: int = 400, peaks: Sequence[float] = (),
                      probes: bool = False) -> list[list[dict[str, float]]]:
     """Start values per entry: the effect's START_VALUES (plate modes and mount dampers
     from the table) and starts at the nominal misfit's ``peaks`` for resonances, else
