@@ -358,6 +358,37 @@ def test_a_line_scan_crosses_the_ridge_small_steps_do_not(monkeypatch):
     assert abs(math.sqrt(moved[0]["k_z"] / start["k_z"]) - 0.6) < 0.01
 
 
+def test_frames_bounce_at_one_misfit_peak_and_sway_at_another():
+    """engine.frame_peak_starts: for every ordered pair of peaks whose second is 0.3 to 1
+    times the first, frames of each listed mass bouncing at the first (sqrt(k_z / m_b))
+    and swaying at the second (sqrt(k_h / m_b)), rocking at each listed ratio of the
+    bounce (sqrt(k_ry / (m_b r_y^2))); a pair outside the ratios gives none. These
+    starts are among the frame's screening starts."""
+    import math
+
+    from avis.diagnosis.effect_fit import Candidate
+    from avis.diagnosis.engine import (FRAME_PEAK_MASSES, FRAME_PEAK_ROCKING, candidate_starts,
+                                       frame_peak_starts)
+
+    def hz(k, m):
+        return math.sqrt(k / m) / (2 * math.pi)
+
+    peaks = [84.0, 39.5, 20.0]   # 39.5/84 = 0.47 and 20/39.5 = 0.51 pass; 20/84 = 0.24 not
+    starts = frame_peak_starts(peaks)
+    per_pair = len(FRAME_PEAK_MASSES) * len(FRAME_PEAK_ROCKING)
+    assert len(starts) == 2 * per_pair
+    modes = {(round(hz(s["k_z"], s["m_b"]), 6), round(hz(s["k_h"], s["m_b"]), 6)) for s in starts}
+    assert modes == {(84.0, 39.5), (39.5, 20.0)}
+    first = starts[:per_pair]
+    assert sorted({s["m_b"] for s in first}) == sorted(FRAME_PEAK_MASSES)
+    rocking = {round(hz(s["k_ry"], s["m_b"] * s["r_y"] ** 2) / 84.0, 6) for s in first}
+    assert rocking == set(FRAME_PEAK_ROCKING)
+    assert frame_peak_starts([84.0, 20.0]) == [] and frame_peak_starts([50.0]) == []
+    listed = candidate_starts(Candidate.of("base_compliance"), None, peaks=peaks)
+    assert all([s] in [[{k: v for k, v in c[0].items() if k in s}] for c in listed]
+               for s in starts)
+
+
 def test_a_first_members_damping_is_cut_for_the_pair_screen_beside_a_dissipation():
     """diagnose._relaxed_damping: every parameter the catalog marks dissipative (a plate
     mode's damping ratio, a reaction mass's dashpots) times 0.3 and 0.1, kept within its

@@ -202,6 +202,8 @@ def test_evidence_of_a_pair_of_one_kind_is_told_apart_by_position():
     ("reaction_mass", 29, 1, {"reaction_mass"}),
     ("pair", 31, 1, {"plate_mode", "mount_damping"}),
     ("pair", 30, 1, {"sensor_highpass", "base_compliance"}),
+    ("compliant_base", 37, 1, {"base_compliance"}),
+    ("compliant_base", 39, 0, {"base_compliance"}),
 ])
 def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named):
     """Held-out misses (seen campaigns: regression tests, not part of any measured rate).
@@ -236,7 +238,10 @@ def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named):
     the mode's damping cut. Seed 30's pair 1 (a Butterworth high-pass beside a 2.6 kg
     base frame): a high-pass with a lag per coil, claimable but removing a quarter of
     what the high-pass left, ended the pair refits before the frame's pair was refitted
-    (screened sixth at 131 per residual, it refits to 1.09)."""
+    (screened sixth at 131 per residual, it refits to 1.09). Seeds 37 and 39's base
+    frames (26.6 and 33 kg, swaying at 0.80 and 0.48 times their bounce of 44 and 81
+    Hz): from the grid's fixed sway ratios they ended at 79 and 46 per residual;
+    engine.frame_peak_starts bounces a frame at one misfit peak and sways it at another."""
     from truth.campaigns import draw_truth, measure, write_campaign
 
     from avis.diagnosis.diagnose import diagnose
