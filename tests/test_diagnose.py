@@ -363,12 +363,13 @@ def test_frames_bounce_at_one_misfit_peak_and_sway_at_another():
     times the first, frames of each listed mass bouncing at the first (sqrt(k_z / m_b))
     and swaying at the second (sqrt(k_h / m_b)), rocking at each listed ratio of the
     bounce (sqrt(k_ry / (m_b r_y^2))); a pair outside the ratios gives none. These
-    starts are among the frame's screening starts."""
+    starts are a second family of the frame's screening starts, ahead of the grid's, and
+    the grid is a family alone too (engine.start_families)."""
     import math
 
     from avis.diagnosis.effect_fit import Candidate
     from avis.diagnosis.engine import (FRAME_PEAK_MASSES, FRAME_PEAK_ROCKING, candidate_starts,
-                                       frame_peak_starts)
+                                       frame_peak_starts, start_families)
 
     def hz(k, m):
         return math.sqrt(k / m) / (2 * math.pi)
@@ -384,9 +385,14 @@ def test_frames_bounce_at_one_misfit_peak_and_sway_at_another():
     rocking = {round(hz(s["k_ry"], s["m_b"] * s["r_y"] ** 2) / 84.0, 6) for s in first}
     assert rocking == set(FRAME_PEAK_ROCKING)
     assert frame_peak_starts([84.0, 20.0]) == [] and frame_peak_starts([50.0]) == []
-    listed = candidate_starts(Candidate.of("base_compliance"), None, peaks=peaks)
-    assert all([s] in [[{k: v for k, v in c[0].items() if k in s}] for c in listed]
-               for s in starts)
+    # screened as a family of their own before the grid's starts, beside the grid alone
+    grid, mixed = start_families(Candidate.of("base_compliance"), None, peaks=peaks)
+    assert grid == candidate_starts(Candidate.of("base_compliance"), None, peaks=peaks)
+    assert mixed == [[s] for s in starts] + grid
+    assert not any([s] in grid for s in starts)
+    assert start_families(Candidate.of("base_compliance"), None, peaks=[50.0]) == [
+        candidate_starts(Candidate.of("base_compliance"), None, peaks=[50.0])]
+    assert len(start_families(Candidate.of("reaction_mass"), None, peaks=peaks)) == 1
 
 
 def test_a_first_members_damping_is_cut_for_the_pair_screen_beside_a_dissipation():

@@ -204,6 +204,7 @@ def test_evidence_of_a_pair_of_one_kind_is_told_apart_by_position():
     ("pair", 30, 1, {"sensor_highpass", "base_compliance"}),
     ("compliant_base", 37, 1, {"base_compliance"}),
     ("compliant_base", 39, 0, {"base_compliance"}),
+    ("compliant_base", 39, 1, {"base_compliance"}),
 ])
 def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named):
     """Held-out misses (seen campaigns: regression tests, not part of any measured rate).
@@ -241,7 +242,10 @@ def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named):
     (screened sixth at 131 per residual, it refits to 1.09). Seeds 37 and 39's base
     frames (26.6 and 33 kg, swaying at 0.80 and 0.48 times their bounce of 44 and 81
     Hz): from the grid's fixed sway ratios they ended at 79 and 46 per residual;
-    engine.frame_peak_starts bounces a frame at one misfit peak and sways it at another."""
+    engine.frame_peak_starts bounces a frame at one misfit peak and sways it at another.
+    Seed 39's other frame (13.5 kg, right before) is the check that those starts do not
+    crowd out the grid's: ranked with them, its best start was not fitted (54 per
+    residual for 1.07); the grid's starts are now also a family of their own."""
     from truth.campaigns import draw_truth, measure, write_campaign
 
     from avis.diagnosis.diagnose import diagnose

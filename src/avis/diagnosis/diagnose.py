@@ -74,7 +74,7 @@ from .claims import ClaimCheck, check_claim, counted_parameters
 from .compare import Comparison, compare_campaign
 from .effect_fit import Candidate, CampaignData, FitOutcome, fit_parameters
 from .engine import (RefitEngine, START_VALUES, candidate_starts, default_candidates, weak_mode,
-                     misfit_peaks)
+                     misfit_peaks, start_families)
 from .pair_rule import check_second_member
 from .parameters import describe as describe_parameter, is_parameter_effect
 
@@ -757,9 +757,10 @@ class _Search:
                 out = engine.screen(combo, lead_fit, _nominal_projector(lead_fit),
                                     lead_fit.n_parameters - n_lead, starts=starts)
             else:
-                starts = [list(lead_values) + [s[0]] for s in listed]
+                families = [[list(lead_values) + [s[0]] for s in family]
+                            for family in start_families(cand, engine.table, peaks=peaks)]
                 out = engine.screen(combo, lead_fit, projector, lead_fit.n_parameters,
-                                    starts=starts, free_from_entry=len(lead_cand.entries))
+                                    families=families, free_from_entry=len(lead_cand.entries))
                 relaxed = _relaxed_damping(lead_cand, lead_values)
                 if relaxed and cand.entries[-1][0].adds_damping and not combo.amplitude_dependent:
                     # A dissipation beside a first member that has a damping of its own:
