@@ -740,7 +740,8 @@ class _Search:
                 continue
             self.tried_pairs.add(frozenset((lead, cand.label)))
             combo = lead_cand.combined(cand)
-            listed = candidate_starts(cand, engine.table, peaks=peaks)
+            grouped = start_families(cand, engine.table, peaks=peaks)
+            listed = grouped[0]  # the candidate's own starts (candidate_starts)
             if repeated:
                 # A second mode of one kind is screened with the first one free too, and
                 # from a weak second mode (the pair starts where the single ended): a single
@@ -757,8 +758,7 @@ class _Search:
                 out = engine.screen(combo, lead_fit, _nominal_projector(lead_fit),
                                     lead_fit.n_parameters - n_lead, starts=starts)
             else:
-                families = [[list(lead_values) + [s[0]] for s in family]
-                            for family in start_families(cand, engine.table, peaks=peaks)]
+                families = [[list(lead_values) + [s[0]] for s in family] for family in grouped]
                 out = engine.screen(combo, lead_fit, projector, lead_fit.n_parameters,
                                     families=families, free_from_entry=len(lead_cand.entries))
                 relaxed = _relaxed_damping(lead_cand, lead_values)

@@ -425,10 +425,10 @@ class RefitEngine:
         # effect) and the table's own (right when the effect undoes that bending, or adds
         # to them, e.g. back-EMF damping on top of the mounts' damping).
         bases = [nominal_values] + ([dict(table_values)] if table_values else [])
-        pairs, seen = [], set()
+        pairs, seen, memo = [], set(), {}
         for family in families:
             for b, st in self._picked(space, bases, family, projector, keep, refined,
-                                      free_from_entry):
+                                      free_from_entry, memo):
                 key = (b, repr(st))  # a start two families both picked is fitted once
                 if key not in seen:
                     seen.add(key)
@@ -476,17 +476,27 @@ class RefitEngine:
 
     def _picked(self, space: ParameterSpace, bases: Sequence[Mapping[str, float]],
                 starts: Sequence[Sequence[Mapping[str, float]]], projector: np.ndarray,
-                keep: int, refined: bool, free_from_entry: int
+                keep: int, refined: bool, free_from_entry: int, memo: dict | None = None
                 ) -> list[tuple[int, Sequence[Mapping[str, float]]]]:
         """The (base, start) pairs of one family that :meth:`screen` fits: the best
         ``keep`` by one evaluation each (a refined effect's best ``2 keep`` first moved by
-        :meth:`refine`, the best ``keep`` of them kept)."""
+        :meth:`refine`, the best ``keep`` of them kept). ``memo`` keeps the evaluations and
+        moves by (base, start) across the families of one screen (a frame's second family
+        holds the grid's starts again)."""
+        memo = {} if memo is None else memo
+
+        def once(kind, b, st, compute):
+            key = (kind, b, repr(st))
+            if key not in memo:
+                memo[key] = compute()
+            return memo[key]
+
         pairs = [(b, st) for st in starts for b in range(len(bases))]
         # a refined effect's best starts are moved first, then the best of them fitted
         chosen = 2 * keep if refined else keep
         if len(pairs) > chosen:
-            trial = [self._projected_chi2(space, space.start(bases[b], st), projector)
-                     for b, st in pairs]
+            trial = [once("trial", b, st, lambda: self._projected_chi2(
+                         space, space.start(bases[b], st), projector)) for b, st in pairs]
             order = [int(i) for i in np.argsort(trial)]
             picked = order[:chosen]
             # the best start from each nominal base is among them: where the effect is
@@ -505,8 +515,8 @@ class RefitEngine:
                         break
             pairs = [pairs[i] for i in picked]
         if refined:
-            moved = [(b, *self.refine(space, bases[b], st, projector, free_from_entry))
-                     for b, st in pairs]
+            moved = [(b, *once("moved", b, st, lambda: self.refine(
+                         space, bases[b], st, projector, free_from_entry))) for b, st in pairs]
             pairs = [(b, st) for b, st, _ in sorted(moved, key=lambda m: m[2])[:keep]]
         return pairs
 
