@@ -205,6 +205,7 @@ def test_evidence_of_a_pair_of_one_kind_is_told_apart_by_position():
     ("compliant_base", 37, 1, {"base_compliance"}),
     ("compliant_base", 39, 0, {"base_compliance"}),
     ("compliant_base", 39, 1, {"base_compliance"}),
+    ("pair", 42, 1, {"plate_mode", "mount_damping"}),
 ])
 def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named):
     """Held-out misses (seen campaigns: regression tests, not part of any measured rate).
@@ -245,7 +246,13 @@ def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named):
     engine.frame_peak_starts bounces a frame at one misfit peak and sways it at another.
     Seed 39's other frame (13.5 kg, right before) is the check that those starts do not
     crowd out the grid's: ranked with them, its best start was not fitted (54 per
-    residual for 1.07); the grid's starts are now also a family of their own."""
+    residual for 1.07); the grid's starts are now also a family of their own. Seed 42's
+    pair 1 (mount dashpots beside plate modes at 54 and 245 Hz): the mode fitted alone
+    took the dashpots' damping (0.24 for 0.014) and bent its shape with it; with only
+    its damping cut and from the single's nominal values, the pair screened at 236 per
+    residual (the single: 80.8). The mode restarts from its textbook shapes at its
+    frequency, from the table's values too, and the pair refits to 5.6 (the second
+    mode, above the band, is left)."""
     from truth.campaigns import draw_truth, measure, write_campaign
 
     from avis.diagnosis.diagnose import diagnose

@@ -74,7 +74,7 @@ from .claims import ClaimCheck, check_claim, counted_parameters
 from .compare import Comparison, compare_campaign
 from .effect_fit import Candidate, CampaignData, FitOutcome, fit_parameters
 from .engine import (RefitEngine, START_VALUES, candidate_starts, default_candidates, weak_mode,
-                     misfit_peaks, start_families)
+                     misfit_peaks, plate_mode_starts, start_families)
 from .pair_rule import check_second_member
 from .parameters import describe as describe_parameter, is_parameter_effect
 
@@ -506,7 +506,7 @@ def _diagnose(campaign, table, effects, candidates, pairs, band, criterion, para
                     data, notes)
     search.screen(cands, nominal_fit, projector, start, peaks, notes)
     search.refit_best()
-    pair_labels = search.pairs(cands, peaks) if pairs else []
+    pair_labels = search.pairs(cands, peaks, start) if pairs else []
     ranking = search.ranking()
     finding_label, pair_support = search.finding(notes)
     best = search.results.get(finding_label) if finding_label else None
@@ -556,6 +556,19 @@ def _relaxed_damping(candidate: Candidate, values) -> list[list[dict[str, float]
         if changed:
             out.append(entries)
     return out
+
+
+def _reshaped_modes(candidate: Candidate, values, table: TableDescription
+                    ) -> list[list[dict[str, float]]]:
+    """For a single plate mode: its textbook shapes at its fitted frequency, lightly
+    damped (:func:`engine.plate_mode_starts`); empty for any other candidate. A mode that
+    took a dissipation's damping fitted alone bent its shape with it (held-out seed 42,
+    pair 1: fitted at 55 Hz with a damping ratio of 0.24 and its x-edge node at -0.15,
+    for the truth's bending about y at 54 Hz, 0.014 and +0.51), and cutting only its
+    damping leaves that shape."""
+    if len(candidate.entries) != 1 or candidate.entries[0][0].id != "plate_mode":
+        return []
+    return [[s] for s in plate_mode_starts(table, frequencies=(values[0]["f_p"],))]
 
 
 def _nominal_projector(fit: FitOutcome) -> np.ndarray:
@@ -688,7 +701,7 @@ class _Search:
                 break
             self.refit(label)
 
-    def pairs(self, cands, peaks) -> list[str]:
+    def pairs(self, cands, peaks, table_values: Mapping[str, float]) -> list[str]:
         """Phase 4: pairs from up to ``pair_leads`` first members (:meth:`pair_lead`), each
         by :meth:`pairs_on`. A second first member because the best single can be the
         wrong variant of the right physics (held-out seed 12: a reaction mass on every
@@ -701,7 +714,8 @@ class _Search:
             if lead is None:
                 break
             used.add(lead)
-            labels += [lbl for lbl in self.pairs_on(lead, cands, peaks) if lbl not in labels]
+            labels += [lbl for lbl in self.pairs_on(lead, cands, peaks, table_values)
+                       if lbl not in labels]
         return labels
 
     def pair_lead(self, used: set[str]) -> str | None:
@@ -717,7 +731,7 @@ class _Search:
             return None
         return lead
 
-    def pairs_on(self, lead: str, cands, peaks) -> list[str]:
+    def pairs_on(self, lead: str, cands, peaks, table_values: Mapping[str, float]) -> list[str]:
         """A second effect on top of ``lead`` (forward selection: each candidate fitted
         against the misfit the lead's refit leaves); the best ``pair_refit_top`` pairs are
         refitted, and further ones (up to ``pair_refit_max``) while none of the refitted
@@ -773,10 +787,18 @@ class _Search:
                     # (Seed 33's reaction masses, fitted alone at 40 Hz without a contact
                     # damper for the truth's 45 Hz with one, are not reached so: the pair
                     # still screens at 604; from the first member's own starts, 3339.)
+                    # A plate mode first also restarts from its textbook shapes at its
+                    # frequency (_reshaped_modes), a family of its own beside the cut
+                    # one, and both start from the table's own values too (held-out seed
+                    # 42, pair 1: a mode and dashpots screened from the single's nominal
+                    # values only, cut or reshaped, at 236 per residual for the single's
+                    # 80.8; reshaped from the table's, 14.3, refitted 5.58).
                     n_lead = sum(p.kind == "effect" for p in lead_fit.space.params)
-                    again = engine.screen(combo, lead_fit, _nominal_projector(lead_fit),
-                                          lead_fit.n_parameters - n_lead,
-                                          starts=[r + [s[0]] for r in relaxed for s in listed])
+                    again = engine.screen(
+                        combo, lead_fit, _nominal_projector(lead_fit),
+                        lead_fit.n_parameters - n_lead, table_values=table_values,
+                        families=[[r + [s[0]] for r in group for s in listed] for group in
+                                  (relaxed, _reshaped_modes(lead_cand, lead_values, engine.table))])
                     if again is not None and (out is None or again.chi2 < out.chi2):
                         out = again
             if out is not None:
