@@ -5,7 +5,8 @@
     python3 tasks.py test    # install into .venv (with test extras), then run the test suite
 
 Extra arguments after the job name are passed on (to ``avis main`` or to pytest). The
-tests run on every core (pytest-xdist, ``-n auto``) unless the arguments choose
+tests run on every core (pytest-xdist, ``-n auto --dist loadgroup``: see tests/conftest.py)
+unless the arguments choose
 (``-n 0``: one process).
 """
 
@@ -57,7 +58,9 @@ def main(argv: list[str]) -> int:
         cmd = [str(PYTHON), "-m", "avis.cli", "main", *rest]
     else:
         chosen = any(a.startswith(("-n", "--numprocesses")) for a in rest)
-        cmd = [str(PYTHON), "-m", "pytest", *([] if chosen else ["-n", "auto"]), *rest]
+        # conftest.py groups the tests that share a module fixture and puts the slow first
+        spread = ["-n", "auto", "--dist", "loadgroup", "--no-loadscope-reorder"]
+        cmd = [str(PYTHON), "-m", "pytest", *([] if chosen else spread), *rest]
     return subprocess.run(cmd, cwd=ROOT).returncode
 
 
