@@ -186,6 +186,37 @@ def test_evidence_of_a_pair_of_one_kind_is_told_apart_by_position():
     assert z[0] > 10 * z[1]  # each line is its own delay's distance from off
 
 
+def test_a_plate_mode_first_restarts_from_its_textbook_shapes_at_its_own_frequency():
+    """diagnose._reshaped_modes: beside a dashpot second member, a single plate mode
+    restarts lightly damped at its fitted frequency with the twist and the two
+    bendings, each normalised to a modal mass of 1 kg over a uniform plate spanning the
+    springs (by hand: bending about y, w = c (xi^2 - 1/3) with c = 1 / sqrt(m 4/45),
+    the mean of (xi^2 - 1/3)^2 over the square being 4/45); any other first member
+    restarts from nothing."""
+    from avis.diagnosis.diagnose import _reshaped_modes
+    from avis.physics.effects import resolve_effect
+
+    table = reference_table()
+    mode = Candidate(((resolve_effect("plate_mode"), {}),))
+    fitted = [{"f_p": 55.1, "zeta_p": 0.24, "phi_pp": 0.55, "phi_mp": 0.39, "phi_mm": 0.47,
+               "phi_pm": 0.58, "phi_x0": -0.15, "phi_0y": 0.65}]
+    starts = _reshaped_modes(mode, fitted, table)
+    assert len(starts) == 6 and all(len(s) == 1 for s in starts)
+    assert {s[0]["f_p"] for s in starts} == {55.1}
+    assert sorted({s[0]["zeta_p"] for s in starts}) == [0.01, 0.04]
+    c = 1.0 / math.sqrt(table.inertia.m * 4.0 / 45.0)
+    bend_y = {"phi_pp": 2 * c / 3, "phi_mp": 2 * c / 3, "phi_mm": 2 * c / 3,
+              "phi_pm": 2 * c / 3, "phi_x0": 2 * c / 3, "phi_0y": -c / 3}
+    assert any(all(math.isclose(s[0][k], v) for k, v in bend_y.items()) for s in starts)
+    # the twist: opposite corners alike, the edge midpoints on its nodal lines
+    assert any(s[0]["phi_pp"] == s[0]["phi_mm"] == -s[0]["phi_mp"] > 0 and s[0]["phi_x0"] == 0
+               for s in starts)
+    damping = Candidate(((resolve_effect("mount_damping"), {}),))
+    assert _reshaped_modes(damping, [{}], table) == []
+    two = mode.combined(mode)
+    assert _reshaped_modes(two, fitted * 2, table) == []
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("klass, seed, case, named", [
     ("reaction_mass", 9, 1, {"reaction_mass"}),
