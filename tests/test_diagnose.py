@@ -386,13 +386,52 @@ def test_frames_bounce_at_one_misfit_peak_and_sway_at_another():
     assert rocking == set(FRAME_PEAK_ROCKING)
     assert frame_peak_starts([84.0, 20.0]) == [] and frame_peak_starts([50.0]) == []
     # screened as a family of their own before the grid's starts, beside the grid alone
-    grid, mixed = start_families(Candidate.of("base_compliance"), None, peaks=peaks)
+    grid, mixed, modes = start_families(Candidate.of("base_compliance"), None, peaks=peaks)
     assert grid == candidate_starts(Candidate.of("base_compliance"), None, peaks=peaks)
     assert mixed == [[s] for s in starts] + grid
+    assert grid.moved and mixed.moved and not modes.moved
     assert not any([s] in grid for s in starts)
     assert start_families(Candidate.of("base_compliance"), None, peaks=[50.0]) == [
         candidate_starts(Candidate.of("base_compliance"), None, peaks=[50.0])]
     assert len(start_families(Candidate.of("reaction_mass"), None, peaks=peaks)) == 1
+
+
+def test_a_frames_five_mode_families_each_start_at_a_misfit_peak():
+    """engine.frame_mode_starts: the bounce sqrt(k_z / m_b) and the sway sqrt(k_h / m_b) at
+    two peaks as in frame_peak_starts; the rockings sqrt(k_rx / (m_b r_x^2)) and
+    sqrt(k_ry / (m_b r_y^2)) each at one of the other peaks from 0.8 times the bounce up,
+    the torsion sqrt(k_rz / (m_b r_z^2)) at one from the sway up. Counted by hand for
+    three peaks: (bounce 84, sway 39.5) leaves 20 Hz, below both; (39.5, 20) leaves 84
+    Hz for all three rotations: one start. Fitted unmoved, a family of their own."""
+    import math
+
+    from avis.diagnosis.effect_fit import Candidate
+    from avis.diagnosis.engine import FRAME_MODE_MASS, frame_mode_starts, start_families
+
+    def hz(k, inertia):
+        return math.sqrt(k / inertia) / (2 * math.pi)
+
+    (only,) = frame_mode_starts([84.0, 39.5, 20.0])
+    m = only["m_b"]
+    assert m == FRAME_MODE_MASS
+    got = (hz(only["k_z"], m), hz(only["k_h"], m), hz(only["k_rx"], m * only["r_x"] ** 2),
+           hz(only["k_ry"], m * only["r_y"] ** 2), hz(only["k_rz"], m * only["r_z"] ** 2))
+    assert got == pytest.approx((39.5, 20.0, 84.0, 84.0, 84.0), rel=1e-12)
+    # four peaks, (bounce, sway) with the sway 0.3-1 times the bounce: (60, 40) leaves 70
+    # and 90, both above 0.8 x 60 and above 40 (2 x 2 x 2 starts); (70, 40) leaves 60 and
+    # 90, both above 56 and 40 (8); (70, 60) leaves 40 and 90: 90 only (1); (90, 40),
+    # (90, 60) and (90, 70) leave nothing above 72 (none); 40 bounces over no sway
+    starts = frame_mode_starts([40.0, 60.0, 70.0, 90.0])
+    assert len(starts) == 8 + 8 + 1
+    for s in starts:
+        m = s["m_b"]
+        bounce = hz(s["k_z"], m)
+        for key, r in (("k_rx", "r_x"), ("k_ry", "r_y")):
+            assert hz(s[key], m * s[r] ** 2) >= 0.8 * bounce - 1e-9
+        assert hz(s["k_rz"], m * s["r_z"] ** 2) >= hz(s["k_h"], m) - 1e-9
+    assert frame_mode_starts([50.0]) == []
+    *_, modes = start_families(Candidate.of("base_compliance"), None, peaks=[40.0, 60.0, 70.0, 90.0])
+    assert [m[0]["k_rx"] for m in modes] == [s["k_rx"] for s in starts] and not modes.moved
 
 
 def test_a_first_members_damping_is_cut_for_the_pair_screen_beside_a_dissipation():

@@ -73,8 +73,8 @@ from .blas_threads import single_threaded_blas
 from .claims import ClaimCheck, check_claim, counted_parameters
 from .compare import Comparison, compare_campaign
 from .effect_fit import Candidate, CampaignData, FitOutcome, fit_parameters
-from .engine import (RefitEngine, START_VALUES, candidate_starts, default_candidates, weak_mode,
-                     misfit_peaks, plate_mode_starts, start_families)
+from .engine import (RefitEngine, START_VALUES, StartFamily, candidate_starts, default_candidates,
+                     weak_mode, misfit_peaks, plate_mode_starts, start_families)
 from .pair_rule import check_second_member
 from .parameters import describe as describe_parameter, is_parameter_effect
 
@@ -754,7 +754,7 @@ class _Search:
                 continue
             self.tried_pairs.add(frozenset((lead, cand.label)))
             combo = lead_cand.combined(cand)
-            grouped = start_families(cand, engine.table, peaks=peaks)
+            grouped = start_families(cand, engine.table, peaks=peaks, modes=False)
             listed = grouped[0]  # the candidate's own starts (candidate_starts)
             if repeated:
                 # A second mode of one kind is screened with the first one free too, and
@@ -772,7 +772,8 @@ class _Search:
                 out = engine.screen(combo, lead_fit, _nominal_projector(lead_fit),
                                     lead_fit.n_parameters - n_lead, starts=starts)
             else:
-                families = [[list(lead_values) + [s[0]] for s in family] for family in grouped]
+                families = [StartFamily([list(lead_values) + [s[0]] for s in family],
+                                        getattr(family, "moved", True)) for family in grouped]
                 out = engine.screen(combo, lead_fit, projector, lead_fit.n_parameters,
                                     families=families, free_from_entry=len(lead_cand.entries))
                 relaxed = _relaxed_damping(lead_cand, lead_values)

@@ -28,7 +28,7 @@ from .parameters import parameter_candidates_for
 
 __all__ = ["RefitEngine", "candidate_starts", "default_candidates", "START_VALUES",
            "REFINE_DIRECTIONS", "SCAN_FACTORS", "plate_mode_starts", "misfit_peaks", "resonance_starts",
-           "frame_peak_starts", "start_families"]
+           "frame_peak_starts", "frame_mode_starts", "StartFamily", "start_families"]
 
 
 def _rm(m, f, zeta, contact):
@@ -237,6 +237,52 @@ def frame_peak_starts(peaks: Sequence[float], lowest_sway: float = 0.3) -> list[
     return out
 
 
+#: Frame mass (kg) of :func:`frame_mode_starts` (the fit moves it freely: held-out seed 47's
+#: 24 kg frame refit to 1.08 per residual from every mode at its peak with 15, 25 or 40 kg).
+FRAME_MODE_MASS = 15.0
+
+
+def _frame(m, f_z, f_h, f_rx, f_ry, f_rz):
+    """A frame of mass m bouncing at f_z, swaying at f_h, rocking about x at f_rx and
+    about y at f_ry and twisting at f_rz (Hz, each the frame's own on its feet)."""
+    out = _base(m, f_z, f_h / f_z, 1.0, 1.0)
+    for k, r, f in (("k_rx", out["r_x"], f_rx), ("k_ry", out["r_y"], f_ry), ("k_rz", out["r_z"], f_rz)):
+        out[k] = m * (r * 2 * math.pi * f) ** 2
+    return out
+
+
+def frame_mode_starts(peaks: Sequence[float], lowest_sway: float = 0.3,
+                      lowest_rocking: float = 0.8) -> list[dict[str, float]]:
+    """Frames with each of their five mode families at a misfit peak: the bounce and the
+    sway as in :func:`frame_peak_starts`, the rocking about x, the rocking about y (from
+    ``lowest_rocking`` times the bounce up) and the torsion (from the sway up) each at one
+    of the other peaks, the two rockings at one peak too. A heavy frame's rotations are
+    sharp modes of their own, and a start whose rockings stand at one ratio of the bounce
+    is off by more than their bandwidth: held-out seed 47, a 24 kg frame rocking at 66 and
+    78 Hz over a 37 Hz bounce, from the peak starts (rocking at 1.4 and 2.0 times the
+    bounce) moved and fitted to 153 per residual; from every mode at its peak, to 1.08."""
+    out = []
+    for i, bounce in enumerate(peaks):
+        for j, sway in enumerate(peaks):
+            if i == j or not lowest_sway <= sway / bounce <= 1.0:
+                continue
+            rest = [p for k, p in enumerate(peaks) if k not in (i, j)]
+            rocking = [p for p in rest if p >= lowest_rocking * bounce]
+            torsion = [p for p in rest if p >= sway]
+            out += [_frame(FRAME_MODE_MASS, bounce, sway, fx, fy, ft)
+                    for fx in rocking for fy in rocking for ft in torsion]
+    return out
+
+
+class StartFamily(list):
+    """Starts picked and fitted apart (see :meth:`RefitEngine.screen`); ``moved=False``:
+    the best are fitted where they stand, not first moved by :meth:`RefitEngine.refine`."""
+
+    def __init__(self, starts=(), moved: bool = True):
+        super().__init__(starts)
+        self.moved = moved
+
+
 #: Directions in which the best starts of an effect are moved before they are fitted
 #: (:meth:`RefitEngine.refine`): each scales its parameters together, by a factor to
 #: the power given. A base frame has five mode families the grid meets only roughly
@@ -309,22 +355,26 @@ def candidate_starts(candidate: Candidate, table: TableDescription | None = None
 
 
 def start_families(candidate: Candidate, table: TableDescription | None = None,
-                   peaks: Sequence[float] = ()) -> list[list[list[dict[str, float]]]]:
-    """The starts of :func:`candidate_starts` and, for a base frame alone, a second family:
-    the frames of :func:`frame_peak_starts` first, then those starts.
+                   peaks: Sequence[float] = (), modes: bool = True
+                   ) -> list[list[list[dict[str, float]]]]:
+    """The starts of :func:`candidate_starts` and, for a base frame alone, a second family
+    (the frames of :func:`frame_peak_starts` first, then those starts) and a third, fitted
+    unmoved (the frames of :func:`frame_mode_starts`).
     :meth:`RefitEngine.screen` picks, moves and fits the best starts of each family apart
     and keeps the best fit. Ranked by one evaluation, the peak starts can crowd out the
     grid's start that would have fitted best (held-out seed 39, compliant_base 1: with
     the peak starts among the grid's, the frame ended at 54 per residual for 1.07), and
     apart from the grid's best they fit worse than beside them (seed 37, compliant_base
     1: 39 per residual alone, 1.08 together)."""
-    grid = candidate_starts(candidate, table, peaks=peaks)
+    grid = StartFamily(candidate_starts(candidate, table, peaks=peaks))
     if len(candidate.entries) == 1 and candidate.entries[0][0].id == "base_compliance":
         eff, opts = candidate.entries[0]
         typical = {p.name: p.start_value for p in eff.fitted_parameters(opts)}
         peak_frames = [[{**typical, **s}] for s in frame_peak_starts(peaks)]
+        mode_frames = [[{**typical, **s}] for s in frame_mode_starts(peaks)] if modes else []
         if peak_frames:
-            return [grid, peak_frames + grid]
+            return [grid, StartFamily(peak_frames + grid)] + (
+                [StartFamily(mode_frames, moved=False)] if mode_frames else [])
     return [grid]
 
 
@@ -405,11 +455,12 @@ class RefitEngine:
             families = [starts]
         elif families is None:
             families = start_families(candidate, self.table, peaks=peaks)
-        families = [list(f) for f in families if f]
+        families = [StartFamily(f, getattr(f, "moved", True)) for f in families if f]
         if free_from_entry:
             # the first entries start at their fitted values in ``nominal``'s space
             fitted = nominal.space.split(nominal.theta)[1]
-            families = [[list(fitted) + list(s[len(fitted):]) for s in f] for f in families]
+            families = [StartFamily([list(fitted) + list(s[len(fitted):]) for s in f], f.moved)
+                        for f in families]
 
         keep = self.options.screen_starts if n_fitted_starts is None else n_fitted_starts
         refined = any(REFINE_DIRECTIONS.get(e.id) for e, _ in candidate.entries[free_from_entry:])
@@ -419,16 +470,18 @@ class RefitEngine:
             # start of one family, unmoved; a second member beside it fitted from its
             # best start only
             keep, refined = min(keep, 1 if free_from_entry else 2), False
-            merged = [s for f in families for s in f]
-            families = [merged[:: max(1, math.ceil(len(merged) / AMPLITUDE_DEPENDENT_STARTS))]]
+            # (not the frame's modes at the peaks: a family fitted unmoved beside the rest)
+            merged = [s for f in families if f.moved for s in f]
+            families = [StartFamily(merged[:: max(1, math.ceil(len(merged)
+                                                              / AMPLITUDE_DEPENDENT_STARTS))])]
         # Two nominal bases: the nominal fit's values (which may have bent to mimic the
         # effect) and the table's own (right when the effect undoes that bending, or adds
         # to them, e.g. back-EMF damping on top of the mounts' damping).
         bases = [nominal_values] + ([dict(table_values)] if table_values else [])
         pairs, seen, memo = [], set(), {}
         for family in families:
-            for b, st in self._picked(space, bases, family, projector, keep, refined,
-                                      free_from_entry, memo):
+            for b, st in self._picked(space, bases, family, projector, keep,
+                                      refined and family.moved, free_from_entry, memo):
                 key = (b, repr(st))  # a start two families both picked is fitted once
                 if key not in seen:
                     seen.add(key)
