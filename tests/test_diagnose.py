@@ -358,6 +358,44 @@ def test_a_line_scan_crosses_the_ridge_small_steps_do_not(monkeypatch):
     assert abs(math.sqrt(moved[0]["k_z"] / start["k_z"]) - 0.6) < 0.01
 
 
+def test_the_best_start_on_the_bent_values_is_fitted_from_the_tables_values_too(monkeypatch):
+    """engine.RefitEngine._picked with two nominal bases (0: the nominal fit's values, 1:
+    the table's) on a made-up projected chi-square for four starts of a reaction mass:
+    the best three by one evaluation stand on base 0 (1, 2, 3), the best on base 1 is
+    start D (4; swapped in for the worst pick, as before), and start A, the best of all,
+    is fitted from base 1 too although it ranks last there (held-out seed 47's reaction
+    masses: 182 per residual from the bent values, 5.9 from the table's). A moved effect
+    (a base frame) is not given the extra fit."""
+    from avis.diagnosis.engine import RefitEngine
+
+    starts = [[{"m_a": m}] for m in (0.1, 0.2, 0.3, 0.4)]   # A, B, C, D
+    value = {(0, 0.1): 1.0, (0, 0.2): 2.0, (0, 0.3): 3.0, (0, 0.4): 9.0,
+             (1, 0.1): 99.0, (1, 0.2): 50.0, (1, 0.3): 60.0, (1, 0.4): 4.0}
+
+    class Space:
+        @staticmethod
+        def start(base, effects):
+            return base["id"], effects[0]["m_a"]
+
+    def projected(space, theta, projector):
+        return value[theta]
+
+    engine = RefitEngine.__new__(RefitEngine)
+    monkeypatch.setattr(engine, "_projected_chi2", projected)
+    bases = [{"id": 0}, {"id": 1}]
+    picked = engine._picked(Space, bases, starts, None, keep=3, refined=False, free_from_entry=0)
+    assert sorted((b, st[0]["m_a"]) for b, st in picked) == [(0, 0.1), (0, 0.2), (1, 0.1),
+                                                              (1, 0.4)]
+    # one base: nothing added
+    one = engine._picked(Space, bases[:1], starts, None, keep=3, refined=False, free_from_entry=0)
+    assert sorted(st[0]["m_a"] for _, st in one) == [0.1, 0.2, 0.3]
+    # a moved effect: its best 2 keep moved, then the best keep kept, no extra fit
+    monkeypatch.setattr(engine, "refine", lambda space, base, st, *a: (st, value[(base["id"],
+                                                                         st[0]["m_a"])]))
+    moved = engine._picked(Space, bases, starts, None, keep=2, refined=True, free_from_entry=0)
+    assert len(moved) == 2
+
+
 def test_frames_bounce_at_one_misfit_peak_and_sway_at_another():
     """engine.frame_peak_starts: for every ordered pair of peaks whose second is 0.3 to 1
     times the first, frames of each listed mass bouncing at the first (sqrt(k_z / m_b))

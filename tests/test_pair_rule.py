@@ -238,6 +238,7 @@ SEEN_MISSES = [
     ("compliant_base", 39, 0, {"base_compliance"}),
     ("compliant_base", 39, 1, {"base_compliance"}),
     ("compliant_base", 47, 0, {"base_compliance"}),
+    ("reaction_mass", 47, 1, {"reaction_mass"}),
     # the second plate mode (245 Hz, above the band) is not found: a third effect is
     # not searched, so the pair leaves 5.6 per residual (the single mode: 80.8)
     ("pair", 42, 1, {"plate_mode", "mount_damping"}, 8.0),
@@ -294,7 +295,10 @@ def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named, 
     frequency, from the table's values too, and the pair refits to 5.6 (the second
     mode, above the band, is left). Seed 47's base frame (24 kg, bouncing at 37 Hz,
     rocking at 66 and 78 Hz): from starts rocking at one ratio of the bounce it fitted
-    to 153 per residual; engine.frame_mode_starts puts each rotation at a peak."""
+    to 153 per residual; engine.frame_mode_starts puts each rotation at a peak. Seed 47's
+    reaction masses (0.14 kg at 19 Hz on every actuator, 46 % on the lower plate): the
+    best start fitted to 182 per residual on the nominal fit's bent values and to 5.9
+    on the table's, where it ranked below twenty others; it is fitted from both now."""
     from truth.campaigns import draw_truth, measure, write_campaign
 
     from avis.diagnosis.diagnose import diagnose

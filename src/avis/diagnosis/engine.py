@@ -567,6 +567,15 @@ class RefitEngine:
                         picked[j] = best_b
                         break
             pairs = [pairs[i] for i in picked]
+        if not refined and len(bases) > 1:
+            # the best start on the nominal fit's values is fitted from the table's values
+            # too: its projection there misjudges it (held-out seed 47: reaction masses at
+            # 19 Hz, 46 % on the lower plate, on every actuator; the best start, 15 Hz and
+            # 85 % on the lower plate, fitted to 182 per residual on the bent values and to
+            # 5.9 on the table's, where it ranked below twenty others)
+            first = next((st for b, st in pairs if b == 0), None)
+            pairs += [(b, first) for b in range(1, len(bases))
+                      if first is not None and (b, first) not in pairs]
         if refined:
             moved = [(b, *once("moved", b, st, lambda: self.refine(
                          space, bases[b], st, projector, free_from_entry))) for b, st in pairs]
