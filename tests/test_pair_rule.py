@@ -239,6 +239,7 @@ SEEN_MISSES = [
     ("compliant_base", 39, 1, {"base_compliance"}),
     ("compliant_base", 47, 0, {"base_compliance"}),
     ("reaction_mass", 47, 1, {"reaction_mass"}),
+    ("pair", 48, 0, {"base_compliance", "actuator_lag"}),
     # the second plate mode (245 Hz, above the band) is not found: a third effect is
     # not searched, so the pair leaves 5.6 per residual (the single mode: 80.8)
     ("pair", 42, 1, {"plate_mode", "mount_damping"}, 8.0),
@@ -298,7 +299,10 @@ def test_misses_of_held_out_seeds_are_named(tmp_path, klass, seed, case, named, 
     to 153 per residual; engine.frame_mode_starts puts each rotation at a peak. Seed 47's
     reaction masses (0.14 kg at 19 Hz on every actuator, 46 % on the lower plate): the
     best start fitted to 182 per residual on the nominal fit's bent values and to 5.9
-    on the table's, where it ranked below twenty others; it is fitted from both now."""
+    on the table's, where it ranked below twenty others; it is fitted from both now.
+    Seed 48's pair 0 (a 4.8 kg frame beside a lag per coil at 181-217 Hz): beside the
+    frame a delay screened best and refitted to 11.3 per residual; the lag per coil,
+    screened seventh, was never refitted (1.07 when it is); diagnose.DRIVE_LAGS."""
     from truth.campaigns import draw_truth, measure, write_campaign
 
     from avis.diagnosis.diagnose import diagnose

@@ -616,6 +616,16 @@ def _usable(cands: Sequence[Candidate], data: CampaignData, notes: list[str]) ->
 #: Effects a model may carry twice (a second elastic mode of the plate).
 REPEATABLE = frozenset({"plate_mode"})
 
+#: Second members of one physics, a lag in the drive path growing with frequency (a pure
+#: delay; a first-order lag on every coil, or one per coil): when a pair with one of them
+#: is refitted, the pairs with the others are too. Screened beside a first member held
+#: at its single fit, which bent to mimic part of the lag, they misjudge each other:
+#: held-out seed 48, pair 0 (a 4.8 kg frame beside a lag per coil at 181-217 Hz): beside
+#: the frame, the delay screened at 149 per residual and refitted to 11.3 and was named;
+#: the lag on every coil screened at 229 and refits to 4.40; the lag per coil screened
+#: at 214, seventh, and refits to 1.07.
+DRIVE_LAGS = frozenset({"time_delay", "actuator_lag"})
+
 
 class _Search:
     """The candidates of one diagnosis through its phases: ``final`` holds each label's
@@ -845,9 +855,12 @@ class _Search:
                 continue
             refit_pair(label)
         # a second mode of one kind is always refitted: its screening (the first mode
-        # moving too) ends short, and a single mode fitted to two may be neither
+        # moving too) ends short, and a single mode fitted to two may be neither; and
+        # beside a refitted drive lag, the other forms of it (DRIVE_LAGS)
+        lags = any(second_kind(lbl) in DRIVE_LAGS for lbl in labels)
         for label in [lbl for lbl in pair_out
-                      if lbl not in labels and second_kind(lbl) in lead_cand.ids]:
+                      if lbl not in labels and (second_kind(lbl) in lead_cand.ids or (
+                          lags and second_kind(lbl) in DRIVE_LAGS))]:
             refit_pair(label)
         if labels:
             self.reconverge(lead, min(labels, key=lambda k: self.score(self.final[k])))
