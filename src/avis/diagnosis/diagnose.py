@@ -783,7 +783,7 @@ class _Search:
                                     lead_fit.n_parameters - n_lead, starts=starts)
             else:
                 families = [StartFamily([list(lead_values) + [s[0]] for s in family],
-                                        getattr(family, "moved", True)) for family in grouped]
+                                        family.moved) for family in grouped]
                 out = engine.screen(combo, lead_fit, projector, lead_fit.n_parameters,
                                     families=families, free_from_entry=len(lead_cand.entries))
                 relaxed = _relaxed_damping(lead_cand, lead_values)

@@ -355,11 +355,11 @@ def candidate_starts(candidate: Candidate, table: TableDescription | None = None
 
 
 def start_families(candidate: Candidate, table: TableDescription | None = None,
-                   peaks: Sequence[float] = (), modes: bool = True
-                   ) -> list[list[list[dict[str, float]]]]:
+                   peaks: Sequence[float] = (), modes: bool = True) -> list[StartFamily]:
     """The starts of :func:`candidate_starts` and, for a base frame alone, a second family
-    (the frames of :func:`frame_peak_starts` first, then those starts) and a third, fitted
-    unmoved (the frames of :func:`frame_mode_starts`).
+    (the frames of :func:`frame_peak_starts` first, then those starts) and, with
+    ``modes``, a third, fitted unmoved (the frames of :func:`frame_mode_starts`; not for
+    a frame beside a first member, whose misfit peaks are the first member's too).
     :meth:`RefitEngine.screen` picks, moves and fits the best starts of each family apart
     and keeps the best fit. Ranked by one evaluation, the peak starts can crowd out the
     grid's start that would have fitted best (held-out seed 39, compliant_base 1: with
