@@ -25,12 +25,14 @@ def test_ctrl_c_during_measure_keeps_the_old_campaign(tmp_path):
     old = analytic_campaign(reference_table())
     save_campaign(old, out)
     before = {p.name: p.read_bytes() for p in out.iterdir()}
-    # The Python loop and 600 s per test keep the measurement running well past the
+    # The Python loop and 3000 s per test keep the measurement running well past the
     # interrupt (the compiled loop measures a 200 s test in about 0.5 s; its own Ctrl-C is
-    # tested in test_fast_loop.py).
+    # tested in test_fast_loop.py). With 600 s per test, the suite on a loaded machine saw
+    # test 1 end (8.8 s) before the interrupt at 7 s of CPU, which then came between tests
+    # ("interrupted", without a time).
     env = dict(os.environ, PYTHONUNBUFFERED="1", AVIS_FAST_LOOP="0")
     proc = subprocess.Popen([sys.executable, "-m", "avis.cli", "measure", "--fmu", str(fmu),
-                             "--tests", "1,2,3", "--duration", "600", str(out)],
+                             "--tests", "1,2,3", "--duration", "3000", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                             preexec_fn=default_sigint)
     # start-up (a few s of CPU), then well into the first test's co-simulation: on an
