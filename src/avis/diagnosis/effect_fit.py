@@ -132,13 +132,32 @@ class CampaignData:
     def residuals(self, model, subset: bool = False) -> np.ndarray:
         """Weighted residuals (real parts then imaginary parts, test by test)."""
         out = []
-        for k, t in enumerate(self.tests):
+        for k, (t, h) in enumerate(zip(self.tests, self.responses(model, subset))):
             idx = self.fit_index[k] if subset else slice(None)
-            f = t.frequency_hz[idx]
-            h = model.frequency_response(f, dict(t.drive), t.response, level=t.level)
             d = (h - t.H[idx]) / self.sigma[k][idx]
             out += [d.real, d.imag]
         return np.concatenate(out)
+
+    def responses(self, model, subset: bool = False) -> list[np.ndarray]:
+        """The model's response for each test (on the fit subset or every point). A
+        linear model with :meth:`frequency_responses` evaluates the tests that share a
+        frequency grid at once (:meth:`TableModel.frequency_responses`)."""
+        grids = [t.frequency_hz[self.fit_index[k]] if subset else t.frequency_hz
+                 for k, t in enumerate(self.tests)]
+        batch = getattr(model, "frequency_responses", None)
+        if batch is None or getattr(model, "amplitude_dependent", False):
+            return [model.frequency_response(f, dict(t.drive), t.response, level=t.level)
+                    for f, t in zip(grids, self.tests)]
+        groups: dict[bytes, list[int]] = {}
+        for k, f in enumerate(grids):
+            groups.setdefault(f.tobytes(), []).append(k)
+        out: list[np.ndarray] = [np.empty(0)] * len(self.tests)
+        for ks in groups.values():
+            ys = batch(grids[ks[0]], [(dict(self.tests[k].drive), self.tests[k].response)
+                                      for k in ks])
+            for k, y in zip(ks, ys):
+                out[k] = y
+        return out
 
     def chi2_per_test(self, model) -> list[float]:
         """Mean squared misfit per real residual of each test (every point)."""
@@ -200,6 +219,11 @@ class FrfModel:
             self._warm[key] = self.model.last_contact_state
             return h
         return self.model.frequency_response(freqs_hz, drive, response)
+
+    def frequency_responses(self, freqs_hz, tests):
+        """Several ``(drive, response)`` pairs of a linear model on one grid (see
+        :meth:`TableModel.frequency_responses`)."""
+        return self.model.frequency_responses(freqs_hz, tests)
 
     @property
     def amplitude_dependent(self) -> bool:
