@@ -416,8 +416,9 @@ class TableModel:
             coef[k] = (self._displacement_row(response) @ Vq) * (G @ self.drive_vector(drive))
             powers[k] = _QUANTITY_POWER[response.quantity]
         y = (coef @ (1.0 / gap).T) * s[None, :] ** powers[:, None]
-        for k, (_, response) in enumerate(tests):
-            y[k] *= self._signal_factor(s, response, delayed=True)
+        if self.system.voltage_delay or self.system.output_filters:
+            for k, (_, response) in enumerate(tests):
+                y[k] *= self._signal_factor(s, response, delayed=True)
         return y
 
     def _displacement_row(self, response: Response) -> np.ndarray:
