@@ -129,22 +129,31 @@ class CampaignData:
                 out[float(f)] = (max(m, float(zi)), s2 + float(zi) ** 2, max(lm, float(li)))
         return out
 
-    def residuals(self, model, subset: bool = False) -> np.ndarray:
-        """Weighted residuals (real parts then imaginary parts, test by test)."""
+    def residuals(self, model, subset: bool = False, modal: bool = False) -> np.ndarray:
+        """Weighted residuals (real parts then imaginary parts, test by test).
+
+        ``modal``: the tests on one grid evaluated at once from the model's modal form
+        (:meth:`responses`), some three times faster and within about 1e-10 of the
+        response, for ranking starts. Fits keep the default (the stacked solve, one test
+        at a time): the modal form's rounding, some 1e-12, becomes 1e-5 in the
+        finite-difference Jacobians, and with it three of the 21 held-out misses of
+        tests/test_pair_rule.py, named right with the stacked solve, ended at another
+        verdict (the searches' fits stop after a fixed number of evaluations, so their
+        end points follow their paths)."""
         out = []
-        for k, (t, h) in enumerate(zip(self.tests, self.responses(model, subset))):
+        for k, (t, h) in enumerate(zip(self.tests, self.responses(model, subset, modal))):
             idx = self.fit_index[k] if subset else slice(None)
             d = (h - t.H[idx]) / self.sigma[k][idx]
             out += [d.real, d.imag]
         return np.concatenate(out)
 
-    def responses(self, model, subset: bool = False) -> list[np.ndarray]:
-        """The model's response for each test (on the fit subset or every point). A
-        linear model with :meth:`frequency_responses` evaluates the tests that share a
-        frequency grid at once (:meth:`TableModel.frequency_responses`)."""
+    def responses(self, model, subset: bool = False, modal: bool = False) -> list[np.ndarray]:
+        """The model's response for each test (on the fit subset or every point). With
+        ``modal``, a linear model with :meth:`frequency_responses` evaluates the tests
+        that share a frequency grid at once (:meth:`TableModel.frequency_responses`)."""
         grids = [t.frequency_hz[self.fit_index[k]] if subset else t.frequency_hz
                  for k, t in enumerate(self.tests)]
-        batch = getattr(model, "frequency_responses", None)
+        batch = getattr(model, "frequency_responses", None) if modal else None
         if batch is None or getattr(model, "amplitude_dependent", False):
             return [model.frequency_response(f, dict(t.drive), t.response, level=t.level)
                     for f, t in zip(grids, self.tests)]

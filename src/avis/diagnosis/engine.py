@@ -417,8 +417,11 @@ class RefitEngine:
                               max_nfev=max_nfev or self.options.max_nfev_nominal)
 
     def _projected_chi2(self, space, theta, projector) -> float:
+        """The chi-square of the residual projected off the nominal Jacobian, one
+        evaluation ranking a start (from the modal form: CampaignData.residuals)."""
         try:
-            r = self.data.residuals(space.model(theta, self.data.drive_band), subset=True)
+            r = self.data.residuals(space.model(theta, self.data.drive_band), subset=True,
+                                    modal=True)
         except (ValueError, np.linalg.LinAlgError):
             return math.inf
         if not np.all(np.isfinite(r)):
