@@ -3,8 +3,8 @@
 form (``CampaignData.residuals(..., modal=True)``, what ranks a start) against the
 stacked solve one test at a time (the default, what every fit uses).
 
-Timed: the residuals of the twelve Table 1 tests on the thinned fit grid (the first
-test campaign's 0.25-100 Hz grid thinned as a diagnosis thins it), for a new
+Timed: the residuals of the twelve Table 1 tests on the thinned fit grid (0.5-100 Hz
+every 0.25 Hz, as the independent truth campaigns, thinned as a diagnosis thins it), for a new
 ``TableModel`` each time (as a fit builds one per evaluation; the build is counted),
 for the rigid table and one model of each kind of state an effect adds. Both methods
 are timed alternately, ``--repeat`` rounds of ``--models`` evaluations each, and the
@@ -23,10 +23,11 @@ import argparse
 import datetime as _dt
 import os
 import platform
-import re
 import sys
 import time
 from pathlib import Path
+
+from _common import update_doc
 
 HEADING = "## One diagnosis evaluation: modal form and stacked solve (issue 8)"
 
@@ -57,7 +58,9 @@ def main(argv=None) -> int:
     from avis.physics import TableModel, reference_table
 
     table = reference_table()
-    data = CampaignData(analytic_campaign(table), (0.25, 100.0))
+    # the independent truth campaigns' grid: 0.5-100 Hz every 0.25 Hz
+    data = CampaignData(analytic_campaign(table, frequencies_hz=np.arange(2, 401) * 0.25),
+                        (0.5, 100.0))
     n_points = sum(len(i) for i in data.fit_index)
     load_before = os.getloadavg()
     rows = []
@@ -77,8 +80,7 @@ def main(argv=None) -> int:
             a, b = evaluate(False), evaluate(True)
             diff = float(np.max(np.abs(a - b)))
             model = TableModel(table, effects)
-            modal_used = model._modal_form() is not None and (
-                model._modal_form()[3] < model.MODAL_CONDITION_LIMIT)
+            modal_used = model.modal_form_applies(data.tests[0].frequency_hz[data.fit_index[0]])
             rows.append(f"| {label} | {model.A.shape[0]} | {best[False] * 1e3:.2f} | "
                         f"{best[True] * 1e3:.2f} | {best[False] / best[True]:.1f} | "
                         f"{diff:.1e} | {'yes' if modal_used else 'no (solved)'} |")
@@ -105,13 +107,7 @@ def main(argv=None) -> int:
     text = "\n".join(lines)
     print(text)
     if args.write_doc:
-        doc = args.write_doc.read_text(encoding="utf-8") if args.write_doc.exists() else "# Performance\n"
-        old = re.compile(re.escape(HEADING) + r".*?(?=\n## |\Z)", re.S)
-        if old.search(doc):
-            doc = old.sub(lambda _: text.rstrip() + "\n", doc, count=1)
-        else:
-            doc = doc.rstrip() + "\n\n" + text
-        args.write_doc.write_text(doc, encoding="utf-8")
+        update_doc(args.write_doc, text.rstrip() + "\n", HEADING)
     return 0
 
 

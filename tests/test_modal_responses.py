@@ -48,8 +48,7 @@ MODELS = {
 def test_the_modal_form_gives_the_stacked_solves_numbers(name, quantity):
     model = TableModel(reference_table(), MODELS[name])
     tests = _tests(quantity)
-    modal = model._modal_form()
-    assert modal is not None and modal[3] < model.MODAL_CONDITION_LIMIT  # the modal path ran
+    assert model.modal_form_applies(F)  # the modal path ran
     assert _relative(model.frequency_responses(F, tests), _one_by_one(model, tests)) < 1e-10
 
 
@@ -72,6 +71,7 @@ def test_a_model_beyond_the_limits_is_solved_one_test_at_a_time():
     tests = _tests()
     lam = stiff._modal_form()[0]
     assert np.max(np.abs(lam)) > stiff.MODAL_SPREAD_LIMIT * 2 * np.pi * F.max()
+    assert not stiff.modal_form_applies(F)
     reference = _one_by_one(stiff, tests)
     np.testing.assert_array_equal(stiff.frequency_responses(F, tests), reference)
 
@@ -86,6 +86,7 @@ def test_a_defective_model_is_solved_one_test_at_a_time():
     # reaction masses on no spring: free masses, double integrators (Jordan blocks at 0)
     free = TableModel(reference_table(), [("reaction_mass", {"m_a": 0.2})])
     assert free._modal_form()[3] >= free.MODAL_CONDITION_LIMIT
+    assert not free.modal_form_applies(F)
     tests = _tests("acceleration")
     np.testing.assert_array_equal(free.frequency_responses(F, tests), _one_by_one(free, tests))
 

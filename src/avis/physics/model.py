@@ -380,6 +380,14 @@ class TableModel:
                 pass
         return self._modal
 
+    def modal_form_applies(self, freqs_hz: Sequence[float]) -> bool:
+        """Whether :meth:`frequency_responses` takes ``freqs_hz`` from the modal form
+        (within :data:`MODAL_CONDITION_LIMIT` and :data:`MODAL_SPREAD_LIMIT`)."""
+        modal = self._modal_form()
+        top = self.MODAL_SPREAD_LIMIT * 2.0 * np.pi * float(np.max(freqs_hz, initial=0.0))
+        return (modal is not None and modal[3] < self.MODAL_CONDITION_LIMIT
+                and float(np.max(np.abs(modal[0]))) <= top)
+
     def frequency_responses(self, freqs_hz: Sequence[float],
                             tests: Sequence[tuple[Mapping[str, float] | Sequence[float], Response]]
                             ) -> np.ndarray:
@@ -400,9 +408,7 @@ class TableModel:
                              "friction (use frequency_response with a level)")
         f = np.ascontiguousarray(freqs_hz, dtype=float)
         modal = self._modal_form()
-        top = self.MODAL_SPREAD_LIMIT * 2.0 * np.pi * np.max(f, initial=0.0)
-        if (modal is None or modal[3] >= self.MODAL_CONDITION_LIMIT
-                or np.max(np.abs(modal[0])) > top):
+        if not self.modal_form_applies(f):
             return np.array([self.frequency_response(f, d, r) for d, r in tests],
                             dtype=complex).reshape(len(tests), len(f))
         lam, Vq, G, _ = modal
