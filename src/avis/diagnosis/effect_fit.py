@@ -133,8 +133,8 @@ class CampaignData:
         """Weighted residuals (real parts then imaginary parts, test by test).
 
         ``modal``: the tests on one grid evaluated at once from the model's modal form
-        (:meth:`responses`), some three times faster and within about 1e-10 of the
-        response, for ranking starts. Fits keep the default (the stacked solve, one test
+        (:meth:`responses`), 1.9-3.5 times faster (benchmarks/frequency_responses.py) and
+        within about 1e-10 of the response, for ranking starts. Fits keep the default (the stacked solve, one test
         at a time): the modal form's rounding, some 1e-12, becomes 1e-5 in the
         finite-difference Jacobians, and with it three of the 21 held-out misses of
         tests/test_pair_rule.py, named right with the stacked solve, ended at another

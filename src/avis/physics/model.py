@@ -18,6 +18,7 @@ steps is :meth:`TableModel.descriptor` (see :mod:`.descriptor` and :mod:`.steppe
 from __future__ import annotations
 
 import functools
+from dataclasses import replace
 import math
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -162,7 +163,6 @@ class TableModel:
         self._actuator_names = tuple(table.actuator_names)
         self._rows: dict[Any, tuple[np.ndarray, np.ndarray]] = {}
         self._factors: dict[Any, np.ndarray] = {}
-        self._points: dict[Any, np.ndarray] = {}
 
     @classmethod
     def from_table(cls, table: TableDescription) -> "TableModel":
@@ -428,15 +428,12 @@ class TableModel:
         return y
 
     def _displacement_row(self, response: Response) -> np.ndarray:
-        """The sensor's displacement over the coordinates (its point and direction)."""
+        """The sensor's displacement over the coordinates (its point and direction): the
+        displacement row of :meth:`response_row`."""
         if response.quantity not in _QUANTITY_POWER:
             raise ValueError(f"unknown quantity {response.quantity!r} "
                              "(displacement, velocity or acceleration)")
-
-        def row(_):
-            r, n = self._point_and_direction(response)
-            return n @ self.system.point_jacobian(r)
-        return _memo(self._points, response, row)
+        return self.response_row(replace(response, quantity="displacement"))[0][: self._nq]
 
     def _need_level(self, level: float | None) -> float:
         if level is None:
