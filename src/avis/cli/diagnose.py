@@ -52,6 +52,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=Path("out/diagnose"),
                         help="output folder (default: %(default)s)")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    parser.add_argument("--jobs", type=_positive, default=None, metavar="N",
+                        help="worker processes for the independent fits (default: the "
+                             "AVIS_JOBS environment variable, else every core this process "
+                             "may use); the result does not depend on it")
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
 
 
 def _buildable(effect) -> bool:
@@ -101,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
         # now lists them beside its own
         diagnosis = diagnose(campaign, table=table, effects=None, band=band,
                              criterion=args.criterion, pairs=not args.no_pairs,
-                             uncertain=not args.no_parameters, **fit)
+                             uncertain=not args.no_parameters, jobs=args.jobs, **fit)
     title = f"avis diagnose: {campaign.name} vs {table.name}"
     files = write_diagnosis_report(out, title, diagnosis, refit, extra)
     result = (diagnosis or refit).to_dict()

@@ -69,14 +69,17 @@ from ..identification.fit import fit_set
 from ..identification.residuals import MeasurementWeights
 from ..identification.table1 import IDENTIFIED_PARAMETERS
 from ..physics import TableDescription
+from ..progress import Progress
 from .blas_threads import single_threaded_blas
 from .claims import ClaimCheck, check_claim, counted_parameters
 from .compare import Comparison, compare_campaign
 from .effect_fit import Candidate, CampaignData, FitOutcome, fit_parameters
-from .engine import (RefitEngine, START_VALUES, StartFamily, candidate_starts, default_candidates,
-                     weak_mode, misfit_peaks, plate_mode_starts, start_families)
+from .engine import (REFINE_DIRECTIONS, RefitEngine, START_VALUES, StartFamily, candidate_starts,
+                     default_candidates, weak_mode, misfit_peaks, plate_mode_starts,
+                     start_families)
 from .pair_rule import check_second_member
 from .parameters import describe as describe_parameter, is_parameter_effect
+from .workers import ordered_map, resolve_jobs
 
 __all__ = ["DiagnoseOptions", "FittedParameter", "CandidateResult", "Verdict", "Diagnosis",
            "FitSet", "diagnose", "default_candidates", "candidate_starts", "START_VALUES",
@@ -454,7 +457,8 @@ def diagnose(campaign: Campaign, *, table: TableDescription | None = None,
              free: Sequence[str] = (), fix: Sequence[str] = (),
              ties: Mapping[str, str] | None = None, uncertain: bool = True,
              options: DiagnoseOptions = DiagnoseOptions(),
-             weights: MeasurementWeights = MeasurementWeights()) -> Diagnosis:
+             weights: MeasurementWeights = MeasurementWeights(),
+             jobs: int | None = None) -> Diagnosis:
     """Rank candidate missing effects for ``campaign`` (see the module docstring).
 
     Parameters
@@ -473,10 +477,14 @@ def diagnose(campaign: Campaign, *, table: TableDescription | None = None,
         ``ties={}`` unties d2 (it is then held).
     uncertain : also rank the known-but-uncertain parameters the fit holds (the mass,
         L1..L5) as candidates.
+    jobs : worker processes for the independent fits (:mod:`.workers`; default
+        ``AVIS_JOBS`` or the cores this process may use). The result does not depend on
+        it: the same fits are made and decided on in the same order.
     """
+    jobs = resolve_jobs(jobs)
     with single_threaded_blas():
         return _diagnose(campaign, table, effects, candidates, pairs, band, criterion,
-                         parameters, free, fix, ties, uncertain, options, weights)
+                         parameters, free, fix, ties, uncertain, options, weights, jobs)
 
 
 def _campaign_band(campaign: Campaign, band):
@@ -487,7 +495,7 @@ def _campaign_band(campaign: Campaign, band):
 
 
 def _diagnose(campaign, table, effects, candidates, pairs, band, criterion, parameters, free,
-              fix, ties, uncertain, options, weights) -> Diagnosis:
+              fix, ties, uncertain, options, weights, jobs) -> Diagnosis:
     t0 = time.perf_counter()
     if criterion is not None:
         options = replace(options, criterion=criterion)
@@ -500,7 +508,7 @@ def _diagnose(campaign, table, effects, candidates, pairs, band, criterion, para
 
     start = {n: table.parameters()[n] for n in fitset.fitted}
     nominal_fit, projector, peaks = _fit_nominal(engine, start, notes)
-    search = _Search(engine, candidate_result(engine, nominal_fit, None))
+    search = _Search(engine, candidate_result(engine, nominal_fit, None), jobs)
     cands = _usable(candidates if candidates is not None else
                     default_candidates(table, effects, fitted=fitset.fitted, uncertain=uncertain),
                     data, notes)
@@ -627,12 +635,23 @@ REPEATABLE = frozenset({"plate_mode"})
 DRIVE_LAGS = frozenset({"time_delay", "actuator_lag"})
 
 
+def _screen_cost(candidate: Candidate, engine: RefitEngine, peaks) -> float:
+    """A rough cost of screening ``candidate`` (its starts; a refined effect's are moved
+    some two hundred evaluations each; friction's solve a linearisation per
+    evaluation), to start the dearest first on the workers."""
+    starts = sum(len(f) for f in start_families(candidate, engine.table, peaks=peaks))
+    refined = any(REFINE_DIRECTIONS.get(e.id) for e, _ in candidate.entries)
+    return starts * (50.0 if refined else 1.0) * (20.0 if candidate.amplitude_dependent else 1.0)
+
+
 class _Search:
     """The candidates of one diagnosis through its phases: ``final`` holds each label's
     latest fit, ``results`` the refitted ones as :class:`CandidateResult`."""
 
-    def __init__(self, engine: RefitEngine, nominal: CandidateResult):
-        self.engine, self.options, self.nominal = engine, engine.options, nominal
+    def __init__(self, engine: RefitEngine, nominal: CandidateResult, jobs: int = 1):
+        self.engine, self.options, self.nominal, self.jobs = engine, engine.options, nominal, jobs
+        # refits made ahead on idle workers: label -> (the fit refitted, its refit)
+        self.ahead: dict[str, tuple[FitOutcome, FitOutcome]] = {}
         self.final: dict[str, FitOutcome] = {}
         self.results: dict[str, CandidateResult] = {}
         self.by_label: dict[str, Candidate] = {}
@@ -671,8 +690,31 @@ class _Search:
         return next((lbl for lbl in sorted(labels, key=lambda k: self.score(self.final[k]))
                      if self.claimable(lbl)), None)
 
-    def refit(self, label: str) -> CandidateResult:
-        self.final[label] = self.engine.refit(self.final[label])
+    def map(self, fn, items, what: str = "", cost=None) -> list:
+        """``[fn(item) for item in items]`` on the workers (:func:`.workers.ordered_map`),
+        with progress on stderr under ``what`` when it takes a while."""
+        progress = Progress(len(items), f"diagnose: {what}", unit="fits") if what else None
+        try:
+            return ordered_map(fn, items, self.jobs, cost=cost,
+                               done=progress.update if progress else None)
+        finally:
+            if progress is not None:
+                progress.close()
+
+    def refit(self, label: str, ahead: Sequence[tuple[str, FitOutcome]] = ()) -> CandidateResult:
+        """``label``'s fit refitted with every parameter free. ``ahead``: the (label, fit)
+        refits that may be asked for next, made beside it on idle workers; one is used
+        only if it is asked for with the very fit it was made from."""
+        made = self.ahead.pop(label, None)
+        if made is None or made[0] is not self.final[label]:
+            batch = [(label, self.final[label])] + [
+                (lbl, fit) for lbl, fit in ahead
+                if lbl != label and lbl not in self.results][: self.jobs - 1]
+            fits = self.map(self.engine.refit, [fit for _, fit in batch])
+            for (lbl, fit), out in zip(batch, fits):
+                self.ahead[lbl] = (fit, out)
+            made = self.ahead.pop(label)
+        self.final[label] = made[1]
         self.results[label] = candidate_result(self.engine, self.final[label], self.nominal.score)
         return self.results[label]
 
@@ -682,9 +724,10 @@ class _Search:
         chi-square) get a few free iterations (engine.polish)."""
         engine = self.engine
         screened: dict[str, FitOutcome] = {}
-        for cand in cands:
-            out = engine.screen(cand, nominal_fit, projector, nominal_fit.n_parameters,
-                                table_values=start, peaks=peaks)
+        outs = self.map(lambda cand: engine.screen(
+            cand, nominal_fit, projector, nominal_fit.n_parameters, table_values=start,
+            peaks=peaks), cands, "screening", cost=lambda cand: _screen_cost(cand, engine, peaks))
+        for cand, out in zip(cands, outs):
             self.by_label[cand.label] = cand
             if out is not None:
                 screened[cand.label] = out
@@ -693,8 +736,9 @@ class _Search:
         scale = engine.data.n_residuals / engine.data.n_fit_residuals
         by_projection = sorted(screened, key=lambda k: engine.score(
             scale * screened[k].fit_cost, counted_parameters(screened[k])))
-        for label in by_projection[: self.options.polish_top]:
-            screened[label] = engine.polish(screened[label])
+        top = by_projection[: self.options.polish_top]
+        for label, out in zip(top, self.map(engine.polish, [screened[k] for k in top])):
+            screened[label] = out
         self.final = dict(screened)
 
     def refit_best(self) -> None:
@@ -703,13 +747,14 @@ class _Search:
         is significant."""
         o = self.options
         screened = dict(self.final)
-        for n, label in enumerate(self.ranked(screened)):
+        order = self.ranked(screened)
+        for n, label in enumerate(order):
             if n >= o.refit_max:
                 break
             if n >= o.refit_top and (any(self.claimable(lbl) for lbl in self.results)
                                      or not self.significant(screened[label])):
                 break
-            self.refit(label)
+            self.refit(label, ahead=[(lbl, screened[lbl]) for lbl in order[n + 1: o.refit_max]])
 
     def pairs(self, cands, peaks, table_values: Mapping[str, float]) -> list[str]:
         """Phase 4: pairs from up to ``pair_leads`` first members (:meth:`pair_lead`), each
@@ -752,8 +797,8 @@ class _Search:
         lead_fit, lead_cand = self.final[lead], self.by_label[lead]
         Jl = lead_fit.jacobian
         projector, _ = np.linalg.qr(Jl[:, np.linalg.norm(Jl, axis=0) > 0])
-        lead_values = lead_fit.space.split(lead_fit.theta)[1]
         pair_out = {}
+        todo = []
         for cand in cands:
             repeated = set(cand.ids) & set(lead_cand.ids)
             # a second plate mode is physics (any plate has many); two variants of
@@ -763,56 +808,14 @@ class _Search:
                     frozenset((lead, cand.label)) in self.tried_pairs):
                 continue
             self.tried_pairs.add(frozenset((lead, cand.label)))
-            combo = lead_cand.combined(cand)
-            grouped = start_families(cand, engine.table, peaks=peaks, modes=False)
-            listed = grouped[0]  # the candidate's own starts (candidate_starts)
-            if repeated:
-                # A second mode of one kind is screened with the first one free too, and
-                # from a weak second mode (the pair starts where the single ended): a single
-                # mode fitted to two (two modes above the band seen by their static
-                # compliance, a rank-two term) sits at a frequency and shape neither has,
-                # and a second mode added to it with the first held fits nothing (held-out
-                # seed 9: one mode at 515 Hz for the truth's 198 and 231 Hz; the pair
-                # screened at 1449 per residual against the single's 3.6). The misfit is
-                # projected off the nominal parameters only: off the first mode's own
-                # columns too, the first mode could wander along them freely.
-                listed = [[weak_mode(s[0])] for s in listed] + listed
-                starts = [list(lead_values) + [s[0]] for s in listed]
-                n_lead = sum(p.kind == "effect" for p in lead_fit.space.params)
-                out = engine.screen(combo, lead_fit, _nominal_projector(lead_fit),
-                                    lead_fit.n_parameters - n_lead, starts=starts)
-            else:
-                families = [StartFamily([list(lead_values) + [s[0]] for s in family],
-                                        family.moved) for family in grouped]
-                out = engine.screen(combo, lead_fit, projector, lead_fit.n_parameters,
-                                    families=families, free_from_entry=len(lead_cand.entries))
-                relaxed = _relaxed_damping(lead_cand, lead_values)
-                if relaxed and cand.entries[-1][0].adds_damping and not combo.amplitude_dependent:
-                    # A dissipation beside a first member that has a damping of its own:
-                    # fitted alone, the first took the second's damping (held-out seed 31:
-                    # a plate mode's damping ratio 0.30 where the truth's is 0.045, beside
-                    # mount dashpots; held there the dashpots fit nothing, the pair from
-                    # the truth's values refits to 1.10 per residual). The pair is
-                    # screened once more with the first member's damping cut and both
-                    # members free, the misfit projected off the nominal parameters only.
-                    # (Seed 33's reaction masses, fitted alone at 40 Hz without a contact
-                    # damper for the truth's 45 Hz with one, are not reached so: the pair
-                    # still screens at 604; from the first member's own starts, 3339.)
-                    # A plate mode first also restarts from its textbook shapes at its
-                    # frequency (_reshaped_modes), a family of its own beside the cut
-                    # one, and both start from the table's own values too (held-out seed
-                    # 42, pair 1: a mode and dashpots screened from the single's nominal
-                    # values only, cut or reshaped, at 236 per residual for the single's
-                    # 80.8; reshaped from the table's, 14.3, refitted 5.58).
-                    n_lead = sum(p.kind == "effect" for p in lead_fit.space.params)
-                    again = engine.screen(
-                        combo, lead_fit, _nominal_projector(lead_fit),
-                        lead_fit.n_parameters - n_lead, table_values=table_values,
-                        families=[[r + [s[0]] for r in group for s in listed] for group in
-                                  (relaxed, _reshaped_modes(lead_cand, lead_values, engine.table))])
-                    if again is not None and (out is None or again.chi2 < out.chi2):
-                        out = again
+            todo.append(cand)
+        outs = self.map(lambda cand: self._screen_pair(lead_fit, lead_cand, projector, cand,
+                                                       peaks, table_values),
+                        todo, f"pairs on {lead}",
+                        cost=lambda cand: _screen_cost(cand, engine, peaks))
+        for cand, out in zip(todo, outs):
             if out is not None:
+                combo = lead_cand.combined(cand)
                 pair_out[combo.label] = out
                 self.by_label[combo.label] = combo
         labels: list[str] = []
@@ -820,21 +823,28 @@ class _Search:
         def second_kind(label: str) -> str:
             return self.by_label[label].entries[-1][0].id
 
-        def refit_pair(label: str) -> None:
+        def alone(label: str) -> list[tuple[str, FitOutcome]]:
+            second = label.split(" + ", 1)[1]
+            return ([(second, self.final[second])]
+                    if second in self.final and second not in self.results else [])
+
+        def refit_pair(label: str, then: Sequence[str] = ()) -> None:
+            """``then``: the pairs that may be refitted next (made ahead on idle workers)."""
             labels.append(label)
             self.final[label] = pair_out[label]
-            self.refit(label)
+            nexts = [item for lbl in then for item in [(lbl, pair_out[lbl])] + alone(lbl)]
+            self.refit(label, ahead=alone(label) + nexts)
             self.judge_second(label, len(lead_cand.entries), len(pair_out))
             if self.explains_more(label, lead):
                 self.pair_findings.add(label)
-            second = label.split(" + ", 1)[1]
-            if second in self.final and second not in self.results:
-                self.refit(second)  # alone, it says how much the first one adds
+            for second, _ in alone(label):
+                self.refit(second, ahead=nexts)  # alone, it says how much the first one adds
 
         # a refit with an amplitude-dependent member solves a linearisation per test and
         # level at every evaluation: friction's pairs stop at the best pair_refit_top
         most = o.pair_refit_top if lead_cand.amplitude_dependent else o.pair_refit_max
-        for label in self.ranked(pair_out):
+        order = self.ranked(pair_out)
+        for n, label in enumerate(order):
             # a claimable pair that removes too little of what the first member leaves
             # is no finding, and does not end the refits (held-out seed 30, pair 1: a
             # high-pass with a lag per coil beside it, claimable at 106 per residual from
@@ -853,20 +863,80 @@ class _Search:
             # beside mount damping refused, the back-EMF of the truth never refitted)
             if len(labels) >= o.pair_refit_top and second_kind(label) in map(second_kind, labels):
                 continue
-            refit_pair(label)
+            refit_pair(label, then=order[n + 1:])
         # a second mode of one kind is always refitted: its screening (the first mode
         # moving too) ends short, and a single mode fitted to two may be neither; and
         # beside a refitted drive lag, the other forms of it (DRIVE_LAGS)
         lags = any(second_kind(lbl) in DRIVE_LAGS for lbl in labels)
-        for label in [lbl for lbl in pair_out
-                      if lbl not in labels and (second_kind(lbl) in lead_cand.ids or (
-                          lags and second_kind(lbl) in DRIVE_LAGS))]:
-            refit_pair(label)
+        forced = [lbl for lbl in pair_out
+                  if lbl not in labels and (second_kind(lbl) in lead_cand.ids or (
+                      lags and second_kind(lbl) in DRIVE_LAGS))]
+        for n, label in enumerate(forced):
+            refit_pair(label, then=forced[n + 1:])
         if labels:
             self.reconverge(lead, min(labels, key=lambda k: self.score(self.final[k])))
         for label, out in pair_out.items():
             self.final.setdefault(label, out)
         return labels
+
+    def _screen_pair(self, lead_fit: FitOutcome, lead_cand: Candidate, projector: np.ndarray,
+                     cand: Candidate, peaks, table_values: Mapping[str, float]) -> FitOutcome | None:
+        """The screening of ``cand`` as a second member beside ``lead_cand`` (its refit
+        ``lead_fit``; ``projector``: an orthonormal basis of that refit's Jacobian):
+        :meth:`pairs_on`'s one independent fit per second member (on a worker)."""
+        engine = self.engine
+        lead_values = lead_fit.space.split(lead_fit.theta)[1]
+        repeated = set(cand.ids) & set(lead_cand.ids)
+        combo = lead_cand.combined(cand)
+        grouped = start_families(cand, engine.table, peaks=peaks, modes=False)
+        listed = grouped[0]  # the candidate's own starts (candidate_starts)
+        if repeated:
+            # A second mode of one kind is screened with the first one free too, and
+            # from a weak second mode (the pair starts where the single ended): a single
+            # mode fitted to two (two modes above the band seen by their static
+            # compliance, a rank-two term) sits at a frequency and shape neither has,
+            # and a second mode added to it with the first held fits nothing (held-out
+            # seed 9: one mode at 515 Hz for the truth's 198 and 231 Hz; the pair
+            # screened at 1449 per residual against the single's 3.6). The misfit is
+            # projected off the nominal parameters only: off the first mode's own
+            # columns too, the first mode could wander along them freely.
+            listed = [[weak_mode(s[0])] for s in listed] + listed
+            starts = [list(lead_values) + [s[0]] for s in listed]
+            n_lead = sum(p.kind == "effect" for p in lead_fit.space.params)
+            out = engine.screen(combo, lead_fit, _nominal_projector(lead_fit),
+                                lead_fit.n_parameters - n_lead, starts=starts)
+        else:
+            families = [StartFamily([list(lead_values) + [s[0]] for s in family],
+                                    family.moved) for family in grouped]
+            out = engine.screen(combo, lead_fit, projector, lead_fit.n_parameters,
+                                families=families, free_from_entry=len(lead_cand.entries))
+            relaxed = _relaxed_damping(lead_cand, lead_values)
+            if relaxed and cand.entries[-1][0].adds_damping and not combo.amplitude_dependent:
+                # A dissipation beside a first member that has a damping of its own:
+                # fitted alone, the first took the second's damping (held-out seed 31:
+                # a plate mode's damping ratio 0.30 where the truth's is 0.045, beside
+                # mount dashpots; held there the dashpots fit nothing, the pair from
+                # the truth's values refits to 1.10 per residual). The pair is
+                # screened once more with the first member's damping cut and both
+                # members free, the misfit projected off the nominal parameters only.
+                # (Seed 33's reaction masses, fitted alone at 40 Hz without a contact
+                # damper for the truth's 45 Hz with one, are not reached so: the pair
+                # still screens at 604; from the first member's own starts, 3339.)
+                # A plate mode first also restarts from its textbook shapes at its
+                # frequency (_reshaped_modes), a family of its own beside the cut
+                # one, and both start from the table's own values too (held-out seed
+                # 42, pair 1: a mode and dashpots screened from the single's nominal
+                # values only, cut or reshaped, at 236 per residual for the single's
+                # 80.8; reshaped from the table's, 14.3, refitted 5.58).
+                n_lead = sum(p.kind == "effect" for p in lead_fit.space.params)
+                again = engine.screen(
+                    combo, lead_fit, _nominal_projector(lead_fit),
+                    lead_fit.n_parameters - n_lead, table_values=table_values,
+                    families=[[r + [s[0]] for r in group for s in listed] for group in
+                              (relaxed, _reshaped_modes(lead_cand, lead_values, engine.table))])
+                if again is not None and (out is None or again.chi2 < out.chi2):
+                    out = again
+        return out
 
     def reconverge(self, lead: str, pair_label: str) -> None:
         """The first member refitted alone from the pair's values of its parameters (the

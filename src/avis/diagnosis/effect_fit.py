@@ -455,6 +455,20 @@ class FitOutcome:
     fit_residuals: int = 0  # residuals of the subset the Jacobian was computed on
     fit_cost: float = float("nan")  # the minimised sum of squares (projected, on the subset)
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled without the model (its effects' closures do not pickle; a worker
+        process sends its fits back: :mod:`.workers`); unpickling rebuilds it from the
+        space and theta, as every fit builds it."""
+        state = dict(self.__dict__)
+        model = state.pop("model")
+        state["_drive_band"] = model.drive_band if model is not None else None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        band = state.pop("_drive_band")
+        self.__dict__.update(state)
+        self.model = self.space.model(self.theta, band) if band is not None else None
+
     def covariance(self, n_residuals: int, held: Sequence[int] = ()) -> np.ndarray | None:
         """Covariance of theta from (J^T J)^-1 (J on the fit subset), inflated by chi2 / dof when the model does not explain the data (chi2 /
         dof > 1); rows and columns of parameters the data do not see are infinite on the
