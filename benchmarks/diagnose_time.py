@@ -14,8 +14,10 @@ its variants, the held table parameters as candidates, pairs allowed), best of
   truth model's, tests/truth: a table 3 % off Table 1, twelve tests at 0.25 Hz, and for
   the time-domain classes three tests repeated at 0.3 V).
 
-The goal is under 60 s for a 12-test campaign on a 2-core machine. The CPU time is the
-process's own: on a shared machine the wall time also counts the others' share of the
+Each campaign is timed on every worker count of ``--jobs`` (default 1 and 2), and the
+diagnoses are compared: they must be the same, number for number. The goal is under
+60 s for a 12-test campaign on a 2-core machine. The CPU time is the process's and its
+workers': on a shared machine the wall time also counts the others' share of the
 cores, so both are written, with the load average.
 
 Usage::
@@ -39,16 +41,30 @@ from pathlib import Path
 HEADING = "## Diagnosis (issues 5 and 8)"
 
 
-def _timed(campaign, repeat: int):
+def _timed(campaign, repeat: int, jobs: int):
+    """Best and worst wall time, the CPU time of the best run (this process and its
+    workers) and the result, of ``repeat`` diagnoses on ``jobs`` workers."""
     from avis.diagnosis.diagnose import diagnose
 
-    wall, cpu, result = [], [], None
+    runs, result = [], None
     for _ in range(repeat):
-        t0, c0 = time.perf_counter(), time.process_time()
-        result = diagnose(campaign)
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    return min(wall), max(wall), min(cpu), result
+        t0, c0 = time.perf_counter(), os.times()
+        result = diagnose(campaign, jobs=jobs)
+        c1 = os.times()
+        cpu = sum(getattr(c1, k) - getattr(c0, k) for k in
+                  ("user", "system", "children_user", "children_system"))
+        runs.append((time.perf_counter() - t0, cpu))
+    best = min(runs)
+    return best[0], max(runs)[0], best[1], result
+
+
+def _numbers(result) -> str:
+    """The diagnosis as JSON without its elapsed time (to compare runs)."""
+    import json
+
+    out = result.to_dict()
+    out.pop("elapsed_s", None)
+    return json.dumps(out, sort_keys=True, default=str)
 
 
 def main(argv=None) -> int:
@@ -58,6 +74,8 @@ def main(argv=None) -> int:
     parser.add_argument("--campaign", type=Path, action="append", default=[],
                         help="a saved campaign folder to time as well (repeatable)")
     parser.add_argument("--repeat", type=int, default=2)
+    parser.add_argument("--jobs", default="1,2",
+                        help="worker counts to time, comma-separated (default: %(default)s)")
     parser.add_argument("--write-doc", type=Path, default=None)
     args = parser.parse_args(argv)
 
@@ -67,13 +85,18 @@ def main(argv=None) -> int:
     cases = [(f"co-simulated, hidden {args.effect}, seed {args.seed}",
               hidden_effect_campaign(args.effect, args.seed, HiddenEffectOptions(repeat_levels_v=())))]
     cases += [(f"`{folder}`", load_campaign(folder)) for folder in args.campaign]
+    jobs = [int(j) for j in args.jobs.split(",")]
     load_before = os.getloadavg()
     rows = []
     for label, campaign in cases:
-        best, worst, cpu, result = _timed(campaign, args.repeat)
+        timed = {j: _timed(campaign, args.repeat, j) for j in jobs}
+        result = timed[jobs[0]][3]
         n_points = sum(len(t.frequency_hz) for t in campaign.tests)
+        same = all(_numbers(timed[j][3]) == _numbers(result) for j in jobs)
+        walls = " | ".join(f"{timed[j][0]:.1f} ({timed[j][1]:.1f})" for j in jobs)
+        cpus = " | ".join(f"{timed[j][2]:.1f}" for j in jobs)
         rows.append(f"| {label} | {len(campaign.tests)} tests, {n_points} points | "
-                    f"{len(result.ranking)} | {best:.1f} | {worst:.1f} | {cpu:.1f} | "
+                    f"{len(result.ranking)} | {walls} | {cpus} | {'yes' if same else '**no**'} | "
                     f"{result.verdict.kind}: {result.verdict.label} |")
         print(rows[-1], flush=True)
     load_after = os.getloadavg()
@@ -83,16 +106,24 @@ def main(argv=None) -> int:
         "`diagnose` with every default (catalog and variants, held table parameters, pairs); "
         "the measurement is not timed. Written by `benchmarks/diagnose_time.py` (its "
         "docstring says what is timed).", "",
-        f"Command: `.venv/bin/python benchmarks/diagnose_time.py --repeat {args.repeat}{extra} "
-        "--write-doc docs/performance.md`", "",
+        f"Command: `.venv/bin/python benchmarks/diagnose_time.py --repeat {args.repeat} "
+        f"--jobs {args.jobs}{extra} --write-doc docs/performance.md`", "",
         f"Machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
         f"{platform.system()} {platform.release()}; load average {load_before[0]:.2f} before, "
         f"{load_after[0]:.2f} after (other processes shared the cores); "
         f"{_dt.date.today().isoformat()}.", "",
-        "| campaign | size | candidates ranked | wall, best (s) | wall, worst (s) | "
-        "CPU, best (s) | verdict |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| campaign | size | candidates ranked | "
+        + " | ".join(f"wall, {j} job{'s' * (j > 1)}: best (worst), s" for j in jobs) + " | "
+        + " | ".join(f"CPU, {j} job{'s' * (j > 1)}, s" for j in jobs)
+        + " | same numbers | verdict |",
+        "| --- | --- | --- | " + "--- | " * (2 * len(jobs)) + "--- | --- |",
         *rows, "",
+        "Jobs: worker processes (`diagnose(jobs=...)`, `avis diagnose --jobs`; the default "
+        "is every core). CPU: this process and its workers. Same numbers: every job count "
+        "gave the same diagnosis, JSON for JSON (elapsed time aside). The screens and refits "
+        "that depend only on the fit they build on run on the workers "
+        "(`avis/diagnosis/workers.py`); the decisions between them, the nominal fit and the "
+        "report stay in the diagnosing process.", "",
         "Goal: under 60 s for a 12-test campaign. Where the time goes: the nominal refit "
         "(20 parameters), one screening fit per candidate from its best three starts (each "
         "start costs one evaluation; effect parameters only, residual projected off the "

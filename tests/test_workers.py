@@ -188,3 +188,22 @@ def test_the_cli_refuses_a_bad_jobs_count(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "avis.cli", "diagnose", str(tmp_path / "none"),
                            "--jobs", "0"], capture_output=True, text=True)
     assert proc.returncode == 2 and "--jobs: expected a positive integer, got '0'" in proc.stderr
+
+
+def _in_a_daemon(queue):
+    queue.put([p for _, p in ordered_map(_square_and_pid, range(3), 2)])
+
+
+@forking
+def test_a_daemonic_process_runs_the_calls_itself():
+    """A multiprocessing (or Dask) worker is daemonic and may not have children: the
+    calls run in it, one after the other."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")
+    queue = ctx.Queue()
+    proc = ctx.Process(target=_in_a_daemon, args=(queue,), daemon=True)
+    proc.start()
+    pids = queue.get(timeout=30)
+    proc.join(30)
+    assert proc.exitcode == 0 and set(pids) == {proc.pid}

@@ -651,7 +651,7 @@ class _Search:
     def __init__(self, engine: RefitEngine, nominal: CandidateResult, jobs: int = 1):
         self.engine, self.options, self.nominal, self.jobs = engine, engine.options, nominal, jobs
         # refits made ahead on idle workers: label -> (the fit refitted, its refit)
-        self.ahead: dict[str, tuple[FitOutcome, FitOutcome]] = {}
+        self.ahead: dict[str, tuple[FitOutcome, tuple]] = {}
         self.final: dict[str, FitOutcome] = {}
         self.results: dict[str, CandidateResult] = {}
         self.by_label: dict[str, Candidate] = {}
@@ -710,13 +710,22 @@ class _Search:
             batch = [(label, self.final[label])] + [
                 (lbl, fit) for lbl, fit in ahead
                 if lbl != label and lbl not in self.results][: self.jobs - 1]
-            fits = self.map(self.engine.refit, [fit for _, fit in batch])
-            for (lbl, fit), out in zip(batch, fits):
+            for (lbl, fit), out in zip(batch, self.map(self._attempt_refit,
+                                                       [fit for _, fit in batch])):
                 self.ahead[lbl] = (fit, out)
             made = self.ahead.pop(label)
-        self.final[label] = made[1]
+        refitted, error = made[1]
+        if error is not None:  # raised only for a refit asked for, not one made ahead
+            raise error
+        self.final[label] = refitted
         self.results[label] = candidate_result(self.engine, self.final[label], self.nominal.score)
         return self.results[label]
+
+    def _attempt_refit(self, fit: FitOutcome) -> tuple[FitOutcome | None, Exception | None]:
+        try:
+            return self.engine.refit(fit), None
+        except Exception as exc:  # noqa: BLE001 - raised by refit() if this one is asked for
+            return None, exc
 
     def screen(self, cands, nominal_fit: FitOutcome, projector, start, peaks, notes) -> None:
         """Phase 2: every candidate's effect parameters against the projected misfit; the

@@ -12,7 +12,8 @@ without its model, which is rebuilt from its parameter space and theta.
 
 Where workers cannot be used, the calls run in this process, one after the other, with
 the same results: ``jobs=1``; a platform without ``fork`` (Windows; macOS's default is
-spawn, and fork is not used there); inside a worker (no nesting). A worker that dies
+spawn, and fork is not used there); inside a worker (no nesting); in a daemonic process
+(a multiprocessing or Dask worker's, which may not have children). A worker that dies
 (killed, out of memory) costs no result: the calls it did not return run here, as does
 a call whose result does not pickle (a user effect pickle cannot find by its module).
 
@@ -70,8 +71,11 @@ def resolve_jobs(jobs: int | None) -> int:
 
 
 def _forking() -> bool:
+    """Workers can be forked here: Linux, not inside a worker, and not in a daemonic
+    process (a Dask or multiprocessing worker's, which may not have children)."""
     return (not _IN_WORKER and sys.platform.startswith("linux")
-            and "fork" in multiprocessing.get_all_start_methods())
+            and "fork" in multiprocessing.get_all_start_methods()
+            and not multiprocessing.current_process().daemon)
 
 
 def _start_worker() -> None:

@@ -364,9 +364,11 @@ def diagnose_run(task, outputs: dict) -> None:
             campaign = _load_campaign_files(task.data["campaign"], Path(tmp))
         model_table = truth
     effects = None if setup["effects"] is None else list(setup["effects"])
+    # one core per task: the sweep's workers are the parallelism (and a Dask worker's
+    # process may not fork workers of its own)
     result = diagnose(campaign, table=model_table, effects=effects, pairs=bool(setup["pairs"]),
                       band=None if setup["band_hz"] is None else tuple(setup["band_hz"]),
-                      criterion=setup["criterion"])
+                      criterion=setup["criterion"], jobs=1)
     outputs["verdict"] = result.verdict.kind
     outputs["effect"] = result.verdict.label
     if campaign_path == "analytic":
