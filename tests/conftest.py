@@ -2,9 +2,17 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
+
+# The suite already runs its tests on every core (pytest-xdist); a diagnosis inside a
+# test forking workers of its own on top made the whole suite slower (37 min 19 s
+# against CI's 28 min 38 s the stop before: 73 CPU-minutes, 6.6 of them in the
+# kernel). Tests that are about the workers give ``jobs`` themselves
+# (tests/test_workers.py). Subprocesses inherit this.
+os.environ.setdefault("AVIS_JOBS", "1")
 
 
 @pytest.fixture(scope="session")

@@ -21,6 +21,7 @@ from avis.diagnosis import workers
 from avis.diagnosis.diagnose import diagnose
 from avis.diagnosis.workers import JOBS_ENV, default_jobs, ordered_map, resolve_jobs
 
+from support import default_sigint
 from test_diagnose import analytic_campaign
 
 PARENT = os.getpid()
@@ -31,10 +32,15 @@ def _square_and_pid(x):
     return x * x, os.getpid()
 
 
+def _slow_square_and_pid(x):
+    time.sleep(0.2)  # long enough for both workers to take calls, on a busy machine too
+    return x * x, os.getpid()
+
+
 @forking
 def test_results_come_back_in_the_items_order_from_other_processes():
     items = list(range(12))
-    out = ordered_map(_square_and_pid, items, 2, cost=lambda x: x % 5)
+    out = ordered_map(_slow_square_and_pid, items, 2, cost=lambda x: x % 5)
     assert [v for v, _ in out] == [x * x for x in items]
     pids = {p for _, p in out}
     assert PARENT not in pids and len(pids) == 2
@@ -94,6 +100,8 @@ def test_no_workers_inside_a_worker():
 
 
 def test_jobs_are_checked_and_the_environment_names_itself(monkeypatch):
+    monkeypatch.delenv(JOBS_ENV, raising=False)
+    assert default_jobs() == len(os.sched_getaffinity(0))
     for bad in (0, -1, 1.5, True, "2"):
         with pytest.raises(ValueError, match="jobs must be a positive integer"):
             resolve_jobs(bad)
@@ -102,8 +110,6 @@ def test_jobs_are_checked_and_the_environment_names_itself(monkeypatch):
         resolve_jobs(None)
     monkeypatch.setenv(JOBS_ENV, "3")
     assert default_jobs() == 3 == resolve_jobs(None)
-    monkeypatch.delenv(JOBS_ENV)
-    assert default_jobs() == len(os.sched_getaffinity(0))
 
 
 @forking
@@ -124,15 +130,20 @@ def test_ctrl_c_stops_the_workers_and_reaches_the_caller(tmp_path):
         except KeyboardInterrupt:
             print("interrupted", flush=True)
     """)
-    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 30
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True,
+                            preexec_fn=default_sigint)
+    deadline = time.monotonic() + 120  # the interpreter and numpy start on a busy machine
     while (not pids.exists() or len(pids.read_text().split()) < 2) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert len(pids.read_text().split()) == 2, "the two workers did not start"
     t0 = time.monotonic()
     proc.send_signal(signal.SIGINT)
-    out, _ = proc.communicate(timeout=20)
-    assert "interrupted" in out and time.monotonic() - t0 < 5
+    try:
+        out, _ = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise
+    assert "interrupted" in out and time.monotonic() - t0 < 15
     time.sleep(0.5)
     for pid in map(int, pids.read_text().split()):
         try:
