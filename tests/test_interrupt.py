@@ -78,3 +78,33 @@ def test_an_interrupted_main_job_leaves_the_previous_output_and_a_marked_partial
     assert json.loads((out / "summary.json").read_text())["from"] == "the last run"
     partial = json.loads((tmp_path / "out.partial" / "summary.json").read_text())
     assert partial["status"] == "interrupted" and partial["stage"] == "stage 1/5"
+
+
+def test_a_complete_main_job_replaces_its_own_outputs_and_nothing_else(tmp_path):
+    """What other commands wrote into out/ (avis diagnose's out/diagnose, a user's
+    notes) survives a main job; the last run's entries are replaced or removed."""
+    import json
+
+    from avis.main_job import install_outputs
+
+    out, work = tmp_path / "out", tmp_path / "out.partial"
+    (out / "diagnose").mkdir(parents=True)
+    (out / "diagnose" / "diagnosis.json").write_text("{}")
+    (out / "notes.txt").write_text("mine")
+    (out / "old_figure.png").write_text("last run")
+    (out / "figure9.png").write_text("last run")
+    (out / "summary.json").write_text(json.dumps(
+        {"status": "complete", "entries": ["figure9.png", "old_figure.png", "summary.json",
+                                           "../escape", "a/b"]}))
+    (tmp_path / "escape").write_text("outside")
+    work.mkdir()
+    (work / "figure9.png").write_text("this run")
+    (work / "summary.json").write_text(json.dumps({"status": "complete",
+                                                   "entries": ["figure9.png", "summary.json"]}))
+    install_outputs(work, out)
+    assert (out / "figure9.png").read_text() == "this run"
+    assert not (out / "old_figure.png").exists()
+    assert (out / "diagnose" / "diagnosis.json").exists() and (out / "notes.txt").read_text() == "mine"
+    assert (tmp_path / "escape").read_text() == "outside"
+    assert json.loads((out / "summary.json").read_text())["entries"] == ["figure9.png", "summary.json"]
+    assert not work.exists() and not (tmp_path / ".out.old").exists()

@@ -53,7 +53,7 @@ from avis.physics import TableModel, reference_table, save_table
 from avis.physics.files import atomic_write_text, write_json
 from avis.plots import Curve, bode_figure
 
-__all__ = ["run_main_job"]
+__all__ = ["run_main_job", "install_outputs"]
 
 
 def _in_output(path: Path, stage_out: Path) -> str:
@@ -160,12 +160,45 @@ def _build_native_fmus(dist: Path, model) -> dict:
     return out
 
 
+def _previous_outputs(out: Path) -> set[str]:
+    """The entries of ``out`` the last complete run wrote (its summary.json's
+    ``entries``; plain names only), or none."""
+    try:
+        listed = json.loads((out / "summary.json").read_text(encoding="utf-8")).get("entries", [])
+    except (OSError, ValueError, AttributeError):
+        return set()
+    return {n for n in listed if isinstance(n, str) and n and n not in (".", "..")
+            and "/" not in n and "\\" not in n}
+
+
+def install_outputs(work: Path, out: Path) -> None:
+    """Move a complete run's entries from ``work`` into ``out``, replacing the same
+    names and the entries the last run wrote (:func:`_previous_outputs`), and nothing
+    else: what other commands wrote into ``out`` (``avis diagnose``'s out/diagnose, a
+    user's files) stays. ``work`` is removed."""
+    out.mkdir(parents=True, exist_ok=True)
+    new = sorted(p.name for p in work.iterdir())
+    old = out.parent / f".{out.name}.old"
+    if old.exists():
+        shutil.rmtree(old)
+    old.mkdir()
+    for name in sorted(_previous_outputs(out) | set(new)):
+        if os.path.lexists(out / name):
+            os.replace(out / name, old / name)
+    for name in new:
+        os.replace(work / name, out / name)
+    work.rmdir()
+    shutil.rmtree(old, ignore_errors=True)
+
+
 def run_main_job(out: Path, quick: bool = False) -> int:
     """Run the main job into ``out``, whole or not at all; returns 0 on success.
 
-    The job writes into ``<out>.partial/`` and only a complete run replaces ``out``; a
-    failed or interrupted run leaves ``out`` as it was and its work in ``<out>.partial/``,
-    whose summary.json says ``"status": "interrupted"`` or ``"failed"`` and at which stage.
+    The job writes into ``<out>.partial/`` and only a complete run replaces its outputs
+    in ``out`` (:func:`install_outputs`: the entries it wrote, listed in summary.json's
+    ``entries``; the rest of ``out`` stays); a failed or interrupted run leaves ``out``
+    as it was and its work in ``<out>.partial/``, whose summary.json says ``"status":
+    "interrupted"`` or ``"failed"`` and at which stage.
     """
     out = Path(out)
     work = out.parent / f"{out.name}.partial"
@@ -187,14 +220,9 @@ def run_main_job(out: Path, quick: bool = False) -> int:
         _say(f"avis main: {note}")
         raise
     summary = json.loads(json.dumps(summary).replace(str(work), str(out)))  # final paths
-    write_json(work / "summary.json", {"status": "complete", **summary})
-    old = out.parent / f".{out.name}.old"
-    if old.exists():
-        shutil.rmtree(old)
-    if out.exists():
-        os.replace(out, old)
-    os.replace(work, out)
-    shutil.rmtree(old, ignore_errors=True)
+    entries = sorted({p.name for p in work.iterdir()} | {"summary.json"})
+    write_json(work / "summary.json", {"status": "complete", **summary, "entries": entries})
+    install_outputs(work, out)
     _say(f"wrote {out}/ (summary.json, PNG figures, run results) in {summary['wall_time_s']} s")
     if report := summary.get("hidden_effect", {}).get("report"):
         _say(f"the hidden-effect report: {report}")
