@@ -60,3 +60,17 @@ def wait_for_cpu(proc, seconds: float, timeout: float = 120.0) -> float:
             break
         time.sleep(0.1)
     return used
+
+
+def interrupt(proc, timeout: float):
+    """Ctrl-C (SIGINT) to ``proc`` and its (stdout, stderr) once it has ended; killed,
+    and the timeout raised, if it has not ended within ``timeout`` seconds."""
+    import signal
+    import subprocess
+
+    proc.send_signal(signal.SIGINT)
+    try:
+        return proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise

@@ -4,7 +4,6 @@ status 130, and the output folder it was writing into is left as it was."""
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -15,7 +14,7 @@ from avis.build_scripts.build_plant import build_plant_fmu
 from avis.identification.campaign_io import load_campaign, save_campaign
 from avis.identification.synthetic import analytic_campaign
 from avis.physics import reference_table
-from support import default_sigint, wait_for_cpu
+from support import default_sigint, interrupt, wait_for_cpu
 
 
 @pytest.mark.slow
@@ -39,12 +38,7 @@ def test_ctrl_c_during_measure_keeps_the_old_campaign(tmp_path):
     # idle machine 8 s of wall time, under load (the suite on every core) more
     used = wait_for_cpu(proc, 7.0)
     assert used >= 7.0, f"the measurement ended or stalled after {used:.1f} s of CPU"
-    proc.send_signal(signal.SIGINT)
-    try:
-        stdout, stderr = proc.communicate(timeout=120)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        raise
+    stdout, stderr = interrupt(proc, timeout=120)
     assert proc.returncode == 130, (stdout, stderr)
     assert "interrupted at t = " in stderr, stderr
     assert "fmi2Fatal" not in stderr and "Traceback" not in stderr

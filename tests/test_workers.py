@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import os
 import pickle
-import signal
 import subprocess
 import sys
 import textwrap
@@ -21,7 +20,7 @@ from avis.diagnosis import workers
 from avis.diagnosis.diagnose import diagnose
 from avis.diagnosis.workers import JOBS_ENV, default_jobs, ordered_map, resolve_jobs
 
-from support import default_sigint
+from support import default_sigint, interrupt
 from test_diagnose import analytic_campaign
 
 PARENT = os.getpid()
@@ -137,12 +136,7 @@ def test_ctrl_c_stops_the_workers_and_reaches_the_caller(tmp_path):
         time.sleep(0.05)
     assert len(pids.read_text().split()) == 2, "the two workers did not start"
     t0 = time.monotonic()
-    proc.send_signal(signal.SIGINT)
-    try:
-        out, _ = proc.communicate(timeout=60)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        raise
+    out, _ = interrupt(proc, timeout=60)
     assert "interrupted" in out and time.monotonic() - t0 < 15
     time.sleep(0.5)
     for pid in map(int, pids.read_text().split()):
