@@ -318,3 +318,28 @@ def test_combined_seeds_count_each_class_and_list_each_miss(tmp_path):
     assert "| clean | 1 of 2 (50 %) | s11 0: clean -> cm_offset (wrong) |" in text
     assert "| pair | 1 of 2 (50 %) | s10 0: back_emf+mount_damping -> mount_damping (partial) |" in text
     assert "| **all** | **2 of 4** | |" in text
+
+
+def test_combined_times_per_size_and_class(tmp_path):
+    """tests.truth.combine --times: medians, largest and the count over 60 s per campaign
+    size (tests counted in campaign.toml) and class (made-up times, counted by hand)."""
+    import json
+
+    from truth.combine import load, times_table
+
+    rows = [{"campaign": "clean_0", "class": "clean", "case": 0, "diagnose_s": 20.0},
+            {"campaign": "clean_1", "class": "clean", "case": 1, "diagnose_s": 70.0},
+            {"campaign": "pair_0", "class": "pair", "case": 0, "diagnose_s": 40.0},
+            {"campaign": "friction_0", "class": "friction", "case": 0, "diagnose_s": 150.0},
+            {"campaign": "pair_1", "class": "pair", "case": 1, "outcome": "error"}]
+    folder = tmp_path / "s10"
+    for r, n in zip(rows, (12, 12, 12, 15, 12)):
+        (folder / "campaigns" / r["campaign"]).mkdir(parents=True)
+        (folder / "campaigns" / r["campaign"] / "campaign.toml").write_text("[[test]]\n" * n)
+    (folder / "score.json").write_text(json.dumps(rows))
+    text = times_table(load([folder]))
+    assert "| 12 | clean | 2 | 45.0 | 70.0 | 1 |" in text
+    assert "| 12 | pair | 1 | 40.0 | 40.0 | 0 |" in text
+    assert "| 12 | **all** | 3 | 40.0 | 70.0 | 1 |" in text
+    assert "| 15 | friction | 1 | 150.0 | 150.0 | 1 |" in text
+    assert "| 15 | **all** | 1 | 150.0 | 150.0 | 1 |" in text
