@@ -110,6 +110,27 @@ def test_campaign_residuals_batched_equal_the_test_by_test_ones():
             return model.frequency_response(*args, **kwargs)
 
     for subset in (False, True):
-        np.testing.assert_allclose(data.residuals(model, subset=subset),
+        # the fits' residuals (the stacked solve, tests batched): the same bits
+        np.testing.assert_array_equal(data.residuals(model, subset=subset),
+                                      data.residuals(OneByOne(), subset=subset))
+        np.testing.assert_allclose(data.residuals(model, subset=subset, modal=True),
                                    data.residuals(OneByOne(), subset=subset),
                                    rtol=1e-9, atol=1e-9)
+    # points added to the fit subset are evaluated from then on (the kept grids renewed)
+    before = data.n_fit_residuals
+    missing = sorted(set(data.tests[0].frequency_hz) - set(data.tests[0].frequency_hz[data.fit_index[0]]))
+    assert data.augment(missing[:3]) > 0
+    r = data.residuals(model, subset=True)
+    assert len(r) == data.n_fit_residuals > before
+    np.testing.assert_array_equal(r, data.residuals(OneByOne(), subset=True))
+
+
+@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("quantity", QUANTITIES)
+def test_the_stacked_batch_is_the_one_test_solve_bit_for_bit(name, quantity):
+    """frequency_responses(modal=False), what fits evaluate: the very numbers of
+    frequency_response test by test (a fit's path follows its rounding)."""
+    model = TableModel(reference_table(), MODELS[name])
+    tests = _tests(quantity)
+    np.testing.assert_array_equal(model.frequency_responses(F, tests, modal=False),
+                                  _one_by_one(model, tests))

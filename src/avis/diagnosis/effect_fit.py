@@ -88,6 +88,9 @@ class CampaignData:
         self.sigma = tuple(measurement_sigma(t, weights)[0] for t in tests)
         self.absolute = all(measurement_sigma(t, weights)[1] for t in tests)
         self.fit_index = tuple(_thin(t.frequency_hz, min_log_spacing, dense_below_hz) for t in tests)
+        # what every evaluation passes per test, made once (the same values)
+        self._drives = tuple(dict(t.drive) for t in tests)
+        self._responses = tuple(t.response for t in tests)
         self.n_points = int(sum(len(t.frequency_hz) for t in tests))
         self.n_residuals = 2 * self.n_points
         self.n_fit_residuals = int(2 * sum(len(i) for i in self.fit_index))
@@ -97,6 +100,26 @@ class CampaignData:
         #: the random drive's band (Hz), for friction's equivalent linearisation
         self.drive_band = (tuple(float(v) for v in band_rec) if band_rec is not None
                            else self.band)
+
+    @property
+    def fit_index(self) -> tuple[np.ndarray, ...]:
+        return self._fit_index
+
+    @fit_index.setter
+    def fit_index(self, index) -> None:
+        self._fit_index = tuple(index)
+        self._views: dict[bool, tuple] = {}
+
+    def _view(self, subset: bool) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]:
+        """Per test (frequencies, measured H, sigma) on the fit subset or every point,
+        kept until :attr:`fit_index` changes (an evaluation would index them again)."""
+        view = self._views.get(subset)
+        if view is None:
+            view = self._views[subset] = tuple(
+                (np.ascontiguousarray(t.frequency_hz[idx]), t.H[idx], s[idx])
+                for t, s, idx in zip(self.tests, self.sigma,
+                                     self.fit_index if subset else [slice(None)] * len(self.tests)))
+        return view
 
     def augment(self, frequencies_hz) -> int:
         """Add the points at ``frequencies_hz`` (every test that has them) to the fit
@@ -141,29 +164,29 @@ class CampaignData:
         verdict (the searches' fits stop after a fixed number of evaluations, so their
         end points follow their paths)."""
         out = []
-        for k, (t, h) in enumerate(zip(self.tests, self.responses(model, subset, modal))):
-            idx = self.fit_index[k] if subset else slice(None)
-            d = (h - t.H[idx]) / self.sigma[k][idx]
+        for (_, H, sigma), h in zip(self._view(subset), self.responses(model, subset, modal)):
+            d = (h - H) / sigma
             out += [d.real, d.imag]
         return np.concatenate(out)
 
     def responses(self, model, subset: bool = False, modal: bool = False) -> list[np.ndarray]:
-        """The model's response for each test (on the fit subset or every point). With
-        ``modal``, a linear model with :meth:`frequency_responses` evaluates the tests
-        that share a frequency grid at once (:meth:`TableModel.frequency_responses`)."""
-        grids = [t.frequency_hz[self.fit_index[k]] if subset else t.frequency_hz
-                 for k, t in enumerate(self.tests)]
-        batch = getattr(model, "frequency_responses", None) if modal else None
+        """The model's response for each test (on the fit subset or every point). A
+        linear model with :meth:`frequency_responses` evaluates the tests that share a
+        frequency grid together (:meth:`TableModel.frequency_responses`): from its
+        modal form with ``modal``, else by the stacked solve (the numbers of
+        ``frequency_response``, bit for bit)."""
+        grids = [f for f, _, _ in self._view(subset)]
+        batch = getattr(model, "frequency_responses", None)
         if batch is None or getattr(model, "amplitude_dependent", False):
-            return [model.frequency_response(f, dict(t.drive), t.response, level=t.level)
-                    for f, t in zip(grids, self.tests)]
+            return [model.frequency_response(f, dict(d), r, level=lv)
+                    for f, d, r, lv in zip(grids, self._drives, self._responses, self.levels)]
         groups: dict[bytes, list[int]] = {}
         for k, f in enumerate(grids):
             groups.setdefault(f.tobytes(), []).append(k)
         out: list[np.ndarray] = [np.empty(0)] * len(self.tests)
         for ks in groups.values():
-            ys = batch(grids[ks[0]], [(dict(self.tests[k].drive), self.tests[k].response)
-                                      for k in ks])
+            ys = batch(grids[ks[0]], [(self._drives[k], self._responses[k]) for k in ks],
+                       modal=modal)
             for k, y in zip(ks, ys):
                 out[k] = y
         return out
@@ -229,10 +252,10 @@ class FrfModel:
             return h
         return self.model.frequency_response(freqs_hz, drive, response)
 
-    def frequency_responses(self, freqs_hz, tests):
+    def frequency_responses(self, freqs_hz, tests, modal: bool = True):
         """Several ``(drive, response)`` pairs of a linear model on one grid (see
         :meth:`TableModel.frequency_responses`)."""
-        return self.model.frequency_responses(freqs_hz, tests)
+        return self.model.frequency_responses(freqs_hz, tests, modal=modal)
 
     @property
     def amplitude_dependent(self) -> bool:
