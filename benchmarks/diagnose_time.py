@@ -23,7 +23,7 @@ cores, so both are written, with the load average.
 Usage::
 
     .venv/bin/python benchmarks/diagnose_time.py
-    .venv/bin/python benchmarks/diagnose_time.py --campaign out/dev/s1/actuator_lag_1 \\
+    .venv/bin/python benchmarks/diagnose_time.py --campaign out/dev/s1/campaigns/actuator_lag_1 \\
         --write-doc docs/performance.md
 """
 
@@ -136,8 +136,9 @@ def main(argv=None) -> int:
         "family's best six along its mode families (line scans, then a pattern search: "
         "about two hundred evaluations each) and fits each family's best three. An "
         "evaluation is the "
-        "model's frequency response for every test on the thinned grid: in a fit, one "
-        "stacked solve per model; where it only ranks a start (the projected chi-square), "
+        "model's frequency response for every test on the thinned grid: in a fit, the "
+        "stacked solve of every test in one batch (the resolvent once per model); where "
+        "it only ranks a start (the projected chi-square), "
         "every test at once from the model's modal form (one eigen-decomposition; the "
         "stacked solve where its eigenvectors are ill-conditioned; the benchmark "
         "`benchmarks/frequency_responses.py` below). The sensor rows, drive weights and "
