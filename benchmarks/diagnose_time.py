@@ -137,7 +137,7 @@ def main(argv=None) -> int:
         "about two hundred evaluations each) and fits each family's best three. An "
         "evaluation is the "
         "model's frequency response for every test on the thinned grid: in a fit, the "
-        "stacked solve of every test in one batch (the resolvent once per model); where "
+        "stacked solve of each test (the resolvent kept per model and grid); where "
         "it only ranks a start (the projected chi-square), "
         "every test at once from the model's modal form (one eigen-decomposition; the "
         "stacked solve where its eigenvectors are ill-conditioned; the benchmark "

@@ -1,18 +1,15 @@
 #!/usr/bin/env python3
-"""Time of one diagnosis evaluation (issue 8): a campaign's twelve tests by the stacked
-solve one test at a time (``frequency_response`` per test, what every fit used until
-commit 339f7ca), by the stacked solve with the tests batched
-(``CampaignData.residuals``, what every fit uses: the same bits) and from the modal form
-(``CampaignData.residuals(..., modal=True)``, what ranks a start).
+"""Time of one diagnosis evaluation (issue 8): a campaign's twelve tests from the modal
+form (``CampaignData.residuals(..., modal=True)``, what ranks a start) against the
+stacked solve one test at a time (the default, what every fit uses).
 
 Timed: the residuals of the twelve Table 1 tests on the thinned fit grid (0.5-100 Hz
 every 0.25 Hz, as the independent truth campaigns, thinned as a diagnosis thins it), for a new
 ``TableModel`` each time (as a fit builds one per evaluation; the build is counted),
-for the rigid table and one model of each kind of state an effect adds. The methods
+for the rigid table and one model of each kind of state an effect adds. Both methods
 are timed alternately, ``--repeat`` rounds of ``--models`` evaluations each, and the
 best round kept (the machine is shared: the best round is the least disturbed). The
-largest difference of the modal form from the stacked solve is printed too, and whether
-the batched and the one-test-at-a-time residuals are the same bits.
+largest difference between the two results is printed too.
 
 Usage::
 
@@ -67,61 +64,44 @@ def main(argv=None) -> int:
     n_points = sum(len(i) for i in data.fit_index)
     load_before = os.getloadavg()
     rows = []
-
-    class OneByOne:
-        """The model seen without ``frequency_responses``: residuals test by test."""
-
-        def __init__(self, model):
-            self.model = model
-
-        def frequency_response(self, *args, **kwargs):
-            return self.model.frequency_response(*args, **kwargs)
-
-    methods = ("one", "batched", "modal")
     with single_threaded_blas():
         for label, effects in MODELS.items():
-            def evaluate(method: str):
-                model = FrfModel(TableModel(table, effects), data.drive_band)
-                if method == "one":
-                    return data.residuals(OneByOne(model), subset=True)
-                return data.residuals(model, subset=True, modal=method == "modal")
+            def evaluate(modal: bool):
+                return data.residuals(FrfModel(TableModel(table, effects), data.drive_band),
+                                      subset=True, modal=modal)
 
-            best = dict.fromkeys(methods, np.inf)
+            best = {False: np.inf, True: np.inf}
             for _ in range(args.repeat):
-                for method in methods:
+                for modal in (False, True):
                     t0 = time.perf_counter()
                     for _ in range(args.models):
-                        evaluate(method)
-                    best[method] = min(best[method], (time.perf_counter() - t0) / args.models)
-            one, batched, modal = (evaluate(m) for m in methods)
-            diff = float(np.max(np.abs(batched - modal)))
-            same_bits = bool(np.array_equal(one, batched))
+                        evaluate(modal)
+                    best[modal] = min(best[modal], (time.perf_counter() - t0) / args.models)
+            a, b = evaluate(False), evaluate(True)
+            diff = float(np.max(np.abs(a - b)))
             model = TableModel(table, effects)
             modal_used = model.modal_form_applies(data.tests[0].frequency_hz[data.fit_index[0]])
-            rows.append(f"| {label} | {model.A.shape[0]} | {best['one'] * 1e3:.2f} | "
-                        f"{best['batched'] * 1e3:.2f} | {'yes' if same_bits else '**no**'} | "
-                        f"{best['modal'] * 1e3:.2f} | {best['batched'] / best['modal']:.1f} | "
+            rows.append(f"| {label} | {model.A.shape[0]} | {best[False] * 1e3:.2f} | "
+                        f"{best[True] * 1e3:.2f} | {best[False] / best[True]:.1f} | "
                         f"{diff:.1e} | {'yes' if modal_used else 'no (solved)'} |")
             print(rows[-1], flush=True)
     load_after = os.getloadavg()
     lines = [
         HEADING, "",
         "One evaluation: a new `TableModel` and the weighted residuals of the twelve Table 1 "
-        f"tests on the thinned fit grid ({n_points} points): by the stacked solve one test at "
-        "a time (what every fit used until commit 339f7ca), by the stacked solve with the "
-        "tests batched (`CampaignData.residuals`, what every fit uses now; same bits: the "
-        "two give the same residuals bit for bit) and from the modal form (`modal=True`, "
-        "what ranks the starts; ratio: batched over modal). Written by "
-        "`benchmarks/frequency_responses.py` (its docstring says what is timed).", "",
+        f"tests on the thinned fit grid ({n_points} points), by the stacked solve one test at "
+        "a time (`CampaignData.residuals`, what every fit uses) and from the modal form "
+        "(`modal=True`, what ranks the starts). Written by `benchmarks/frequency_responses.py` "
+        "(its docstring says what is timed).", "",
         f"Command: `.venv/bin/python benchmarks/frequency_responses.py --models {args.models} "
         f"--repeat {args.repeat} --write-doc docs/performance.md`", "",
         f"Machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
         f"{platform.system()} {platform.release()}; load average {load_before[0]:.2f} before, "
         f"{load_after[0]:.2f} after; {_dt.date.today().isoformat()}. Best of {args.repeat} "
         f"alternating rounds of {args.models} evaluations.", "",
-        "| model | states | one test at a time (ms) | tests batched (ms) | same bits | "
-        "modal form (ms) | ratio | largest difference (standard deviations) | modal form used |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| model | states | stacked solve (ms) | modal form (ms) | ratio | largest difference "
+        "(standard deviations) | modal form used |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
         *rows, "",
     ]
     text = "\n".join(lines)

@@ -16,6 +16,7 @@ import argparse
 import json
 import statistics
 import sys
+import tomllib
 from pathlib import Path
 
 from .campaigns import CLASSES
@@ -34,7 +35,7 @@ def load(folders: list[Path]) -> list[dict]:
         seed = folder.name
         for r in json.loads(path.read_text()):
             toml = folder / "campaigns" / r["campaign"] / "campaign.toml" if "campaign" in r else None
-            n_tests = (toml.read_text(encoding="utf-8").count("[[test]]")
+            n_tests = (len(tomllib.loads(toml.read_text(encoding="utf-8")).get("test", []))
                        if toml is not None and toml.exists() else None)
             rows.append({**r, "seed": seed, "n_tests": n_tests})
     return rows

@@ -395,8 +395,8 @@ class TableModel:
         ``(n_tests, n_f)``: the numbers of :meth:`frequency_response` (to rounding), for
         a model without amplitude-dependent effects.
 
-        ``modal=False``: the stacked solve of :meth:`frequency_response`, bit for bit
-        the same numbers, with what the tests share (the resolvent, s) looked up once.
+        ``modal=False``: :meth:`frequency_response` test by test (the stacked solve, its
+        resolvent kept per grid), so bit for bit its numbers.
 
         From the modal form of A: ``(sI - A)^-1 B = V diag(1 / (s - lambda)) V^-1 B``,
         one eigen-decomposition per model, then one matrix product for every test and
@@ -410,13 +410,10 @@ class TableModel:
             raise ValueError("frequency_responses is for linear models: this one has "
                              "friction (use frequency_response with a level)")
         f = np.ascontiguousarray(freqs_hz, dtype=float)
-        if not modal:
-            return self._stacked_responses(f, tests)
-        form = self._modal_form()
-        if not self.modal_form_applies(f):
+        if not modal or not self.modal_form_applies(f):
             return np.array([self.frequency_response(f, d, r) for d, r in tests],
                             dtype=complex).reshape(len(tests), len(f))
-        lam, Vq, G, _ = form
+        lam, Vq, G, _ = self._modal_form()
         s = 2j * np.pi * f
         gap = s[:, None] - lam[None, :]
         if np.any(gap == 0.0):
@@ -431,19 +428,6 @@ class TableModel:
             for k, (_, response) in enumerate(tests):
                 y[k] *= self._signal_factor(s, response, delayed=True)
         return y
-
-    def _stacked_responses(self, f: np.ndarray, tests) -> np.ndarray:
-        """:meth:`frequency_response` of each test (linear model) with the same
-        operations in the same order, so the same bits; the resolvent and s once."""
-        s = 2j * np.pi * f
-        R = self._voltage_resolvent(f)
-        out = np.empty((len(tests), len(f)), dtype=complex)
-        for k, (drive, response) in enumerate(tests):
-            w = self.drive_vector(drive)
-            C, Dout = self.response_row(response)
-            y = (R @ w) @ C + Dout[: self.n_actuators] @ w
-            out[k] = y * self._signal_factor(s, response, delayed=True)
-        return out
 
     def _displacement_row(self, response: Response) -> np.ndarray:
         """The sensor's displacement over the coordinates (its point and direction): the
